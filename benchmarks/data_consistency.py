@@ -49,7 +49,8 @@ def main():
 
     def residual(p):
         with torch.no_grad():
-            sx, sy = model.source(r, u, w, X, Y, {"alpha": torch.tensor(p[0]), "c": torch.tensor(p[1])})
+            pp = {"alpha": torch.tensor(p[0]), "c": torch.tensor(p[1])}
+            sx, sy = model.source(model.fields(r, u, w, X, Y, pp), pp)
         return np.concatenate([ax - sx.numpy(), ay - sy.numpy()])
 
     fit = least_squares(residual, [1.0, 1.0])

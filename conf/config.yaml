@@ -14,8 +14,10 @@ defaults:
 
 # the unknown parameters: initial values and the declared extra effects (physics.EFFECTS)
 identify:
-  init: {alpha: 0.5, c: 0.5}
-  effects: []
+  init: {alpha: 0.5, c: 0.5}   # effect parameters start from the effect's default unless given here
+  effects: []                  # e.g. [pressure]; names: physics.EFFECTS
+  constants: {}                # values for the effects' constants, e.g. {gamma: 2.0}
+  train_constants: []          # constants to train with the rest, e.g. [gamma]
 
 debug: false
 

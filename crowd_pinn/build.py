@@ -91,12 +91,20 @@ def load_data(cfg: dict, seed: int) -> RunData:
     return RunData(ds, obs, heldout, initial, source, notes)
 
 
+def declared_model(ident: dict, sc, effects=None) -> CrowdModel:
+    """The model to fit: identify.effects (or ``effects``), identify.constants (values for the
+    effects' constants, e.g. gamma) and identify.train_constants (constants to train)."""
+    effects = list(ident.get("effects") or []) if effects is None else list(effects)
+    try:
+        return CrowdModel(sc.v_max, sc.v0, effects, dict(ident.get("constants") or {}),
+                          tuple(ident.get("train_constants") or ()))
+    except KeyError as e:
+        raise ConfigError(f"identify: {e.args[0]}") from None
+
+
 def build_problem(cfg: dict, data: RunData, seed: int) -> PinnProblem:
     sc = data.dataset.scenario
-    effects = list(cfg["identify"].get("effects") or [])
-    for e in effects:
-        get_effect(e)
-    model = CrowdModel(sc.v_max, sc.v0, effects)
+    model = declared_model(cfg["identify"], sc)
     lo = [sc.domain["x"][0], sc.domain["y"][0], sc.domain["t"][0]]
     hi = [sc.domain["x"][1], sc.domain["y"][1], sc.domain["t"][1]]
     torch.manual_seed(seed)
@@ -110,6 +118,11 @@ def build_problem(cfg: dict, data: RunData, seed: int) -> PinnProblem:
     noise = NOISE.build(cfg["noise"])
     train = noise(data.train, np.random.default_rng([seed, 1]))
     init = dict(cfg["identify"]["init"])
+    for e in model.effects:  # effect parameters start from the effect's own small default
+        eff = get_effect(e)
+        for k in eff.parameters:
+            if k in model.parameter_names and k not in init:
+                init[k] = model.constants.get(k, eff.constants.get(k, eff.init.get(k)))
     for name in model.parameter_names:
         if name not in init:
             raise ConfigError(f"identify.init has no initial value for '{name}'; add identify.init.{name}=VALUE")

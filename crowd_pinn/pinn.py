@@ -35,8 +35,32 @@ def jet(net: nn.Module, X: torch.Tensor, mode: str = "auto"):
     return reverse_jet(net, X)
 
 
-def reverse_jet(net, X):
+def laplacian_v(X: torch.Tensor, du: torch.Tensor) -> torch.Tensor:
+    """(lap vx, lap vy) (N, 2) by differentiating the jet's first derivatives once more (reverse
+    mode, graph kept); X must have required grad before the jet was taken."""
+    out = []
+    for i in (1, 2):
+        lap = 0.0
+        for j in (0, 1):
+            g = torch.autograd.grad(du[:, i, j].sum(), X, create_graph=True)[0]
+            lap = lap + g[:, j]
+        out.append(lap)
+    return torch.stack(out, dim=1)
+
+
+def pde_jet(net: nn.Module, X: torch.Tensor, second: bool):
+    """(u, du, lap) at X; lap is None unless ``second`` (an effect reads lap v)."""
+    if not second:
+        u, du = jet(net, X)
+        return u, du, None
     X = X.detach().requires_grad_(True)
+    u, du = jet(net, X)
+    return u, du, laplacian_v(X, du)
+
+
+def reverse_jet(net, X):
+    if not X.requires_grad:
+        X = X.detach().requires_grad_(True)
     u = net(X)
     rows = [torch.autograd.grad(u[:, i].sum(), X, create_graph=True)[0] for i in range(3)]
     return u, torch.stack(rows, dim=1)
@@ -86,8 +110,9 @@ class PinnProblem(nn.Module):
         sides = list(self.X_bc)
         n_col = len(self.X_col)
         X = torch.cat([self.X_col] + [self.X_bc[s] for s in sides])
-        u, du = jet(self.net, X)
-        f = self.model.residuals(u[:n_col], du[:n_col], self.X_col[:, 0], self.X_col[:, 1], p)
+        u, du, lap = pde_jet(self.net, X, self.model.needs("lap_v"))
+        f = self.model.residuals(u[:n_col], du[:n_col], self.X_col[:, 0], self.X_col[:, 1], p,
+                                 None if lap is None else lap[:n_col])
         blocks.append(("pde", torch.stack([f["f1"], f["f2x"], f["f2y"]], dim=1), 1, 0))
         start = n_col
         for s in sides:
@@ -110,9 +135,16 @@ class PinnProblem(nn.Module):
 
     def pde_components(self) -> dict[str, float]:
         """RMS of f1, f2x, f2y at the current collocation points (for logging)."""
-        u, du = jet(self.net, self.X_col)
-        f = self.model.residuals(u, du, self.X_col[:, 0], self.X_col[:, 1], self.physical())
-        return {k: float(v.detach().pow(2).mean().sqrt()) for k, v in f.items()}
+        return {k: float(v.detach().pow(2).mean().sqrt()) for k, v in self.pde_at(self.X_col).items()}
+
+    def pde_at(self, X: torch.Tensor, model=None, params=None) -> dict[str, torch.Tensor]:
+        """f1, f2x, f2y of ``model`` (default: the declared one) with ``params`` (default: the
+        current values) on the fitted state at the points X (N, 3 = x, y, t)."""
+        model = model or self.model
+        p = params if params is not None else {**self.physical()}
+        u, du, lap = pde_jet(self.net, X, model.needs("lap_v"))
+        f = model.residuals(u, du, X[:, 0], X[:, 1], p, lap)
+        return {k: v.detach() for k, v in f.items()}
 
     def predict(self, txy: np.ndarray) -> np.ndarray:
         """u at points given as (t, x, y) rows."""

@@ -54,6 +54,30 @@ def _scenario_from_cfg(cfg: dict) -> Scenario:
                     truth={k: float(v) for k, v in cfg["truth"].items()})
 
 
+def scenario_model(cfg: dict, sc: Scenario, direction) -> tuple[CrowdModel, dict]:
+    """The data-generating model: the scenario's ``effects`` (physics.EFFECTS names, parameters in
+    ``truth``, constants defaulted) plus the declared regularization ``viscosity: mu`` (the
+    viscosity effect, kept out of ``truth`` since it is not a quantity to identify)."""
+    effects = list(cfg.get("effects", []) or [])
+    params = dict(sc.truth)
+    visc = float(cfg.get("viscosity", 0.0) or 0.0)
+    if visc > 0:
+        if "viscosity" in effects:
+            raise ConfigError("the scenario declares both 'viscosity: mu' and the viscosity effect; keep one")
+        effects.append("viscosity")
+        params["mu"] = visc
+    try:
+        model = CrowdModel(sc.v_max, direction, effects)
+    except KeyError as e:
+        raise ConfigError(f"data.effects: {e.args[0]}") from None
+    for k, v in model.fixed().items():
+        params.setdefault(k, v)
+    missing = [k for k in model.parameter_names if k not in params]
+    if missing:
+        raise ConfigError(f"data.truth has no value for {', '.join(missing)}; add data.truth.{missing[0]}=VALUE")
+    return model, params
+
+
 def simulate(cfg: dict, nx: int, ny: int) -> tuple[Scenario, Solution]:
     """Run the forward solver for a scenario config at nx x ny cells."""
     sc = _scenario_from_cfg(cfg)
@@ -65,10 +89,9 @@ def simulate(cfg: dict, nx: int, ny: int) -> tuple[Scenario, Solution]:
         dirs = (fx, fy)
     else:
         direction, dirs = sc.v0, sc.v0
-    model = CrowdModel(sc.v_max, direction, list(cfg.get("effects", []) or []))
-    solver = FiniteVolumeSolver(model, grid, sc.truth, sc.boundaries, sc.obstacles,
-                                viscosity=float(cfg.get("viscosity", 0.0)), cfl=float(cfg.get("cfl", 0.4)),
-                                limiter=cfg.get("limiter", "vanleer"))
+    model, params = scenario_model(cfg, sc, direction)
+    solver = FiniteVolumeSolver(model, grid, params, sc.boundaries, sc.obstacles,
+                                cfl=float(cfg.get("cfl", 0.4)), limiter=cfg.get("limiter", "vanleer"))
     rho, vx, vy = initial_state(cfg["initial"], grid, sc.v_max, sc.truth["c"], dirs)
     t0, t1 = sc.domain["t"]
     n_snap = int(round((t1 - t0) / float(cfg.get("snapshot_dt", 0.05)))) + 1
@@ -131,6 +154,7 @@ def generate_with_solution(cfg: dict) -> tuple[Dataset, Solution]:
     sc.extra = {"provenance": {"generator": "crowd_pinn.simulate", "grid": [nx, ny],
                                "solver": "MUSCL-" + cfg.get("limiter", "vanleer") + "/Rusanov/SSP-RK3",
                                "viscosity": float(cfg.get("viscosity", 0.0)),
+                               "effects": list(cfg.get("effects", []) or []),
                                "rho_range": [sol.rho_min, sol.rho_max], "steps": sol.steps}}
     if refinement is not None:
         sc.extra["refinement"] = refinement

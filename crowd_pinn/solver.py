@@ -1,15 +1,17 @@
 """Finite-volume forward solver for the conservative form of the crowd model.
 
-    U = (rho, rho vx, rho vy),   U_t + F(U)_x + G(U)_y = (0, rho S) [+ rho mu lap(v)]
+    U = (rho, rho vx, rho vy),   U_t + F(U)_x + G(U)_y = (0, rho S)
 
 with S the velocity source of :class:`crowd_pinn.physics.CrowdModel` (relaxation and effects, the
-same code the PINN residual uses). Space: MUSCL reconstruction of the primitive variables
-(rho, vx, vy) with a slope limiter, Rusanov (local Lax–Friedrichs) fluxes; the system is
-pressureless, so every wave travels at the normal velocity and the Rusanov speed is max |v_n|.
+same code the PINN residual uses; the effects read grad rho and lap v from central differences
+over the ghost-padded grid). A declared pressure law p(rho) enters the momentum fluxes instead,
+F = (rho vx, rho vx^2 + p, rho vx vy). Space: MUSCL reconstruction of the primitive variables
+(rho, vx, vy) with a slope limiter, Rusanov (local Lax–Friedrichs) fluxes with the wave speed
+|v_n| + sqrt(p'(rho)) (|v_n| without pressure).
 Time: the three-stage SSP Runge–Kutta scheme of Shu and Osher with a CFL-adaptive step.
 Boundaries: ``wall`` (mirror ghost cells: zero normal flux, reflecting), ``open`` (zero-gradient
-ghost cells: transmissive). Obstacles are cells masked as walls. ``viscosity`` adds mu lap(v) to
-the velocity equation: a declared model change, off unless asked for.
+ghost cells: transmissive). Obstacles are cells masked as walls; next to them the effects see a
+zero gradient. A diffusive effect (viscosity mu lap v) bounds the explicit step by dx^2 / mu.
 """
 from __future__ import annotations
 
@@ -20,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from .physics import CrowdModel
+from .physics import CrowdModel, get_effect
 
 SIDES = ("x_min", "x_max", "y_min", "y_max")
 RHO_TINY = 1e-10
@@ -113,13 +115,18 @@ class FiniteVolumeSolver:
     """
 
     def __init__(self, model: CrowdModel, grid: Grid, params: dict, boundaries: dict,
-                 obstacles=None, viscosity: float = 0.0, cfl: float = 0.4, limiter: str = "vanleer"):
+                 obstacles=None, cfl: float = 0.4, limiter: str = "vanleer"):
         for side in SIDES:
             if boundaries.get(side) not in ("open", "wall"):
                 raise ValueError(f"boundary '{side}' must be 'open' or 'wall', got {boundaries.get(side)!r}")
         self.model, self.grid, self.boundaries = model, grid, dict(boundaries)
         self.params = {k: torch.tensor(float(v), dtype=torch.float64) for k, v in params.items()}
-        self.viscosity, self.cfl, self.limiter = float(viscosity), float(cfl), limiter
+        missing = [k for k in model.parameter_names if k not in self.params]
+        if missing:
+            raise ValueError(f"the solver needs a value for {', '.join(missing)} (the declared effects' parameters)")
+        self.cfl, self.limiter = float(cfl), limiter
+        self.diffusivity = sum(get_effect(e).diffusivity({**model.fixed(), **params}) for e in model.effects
+                               if get_effect(e).diffusivity is not None)
         self.solid_np = grid.solid_mask(obstacles)
         self.solid = torch.from_numpy(self.solid_np)
         X, Y = grid.centres()
@@ -166,7 +173,16 @@ class FiniteVolumeSolver:
         UL, UR = self.conservative(WL), self.conservative(WR)
         FL = UL * WL[n]
         FR = UR * WR[n]
-        s = torch.maximum(WL[n].abs(), WR[n].abs())
+        law = self.model.pressure(WL[0], self.params) if self.model.effects else None
+        if law is None:
+            s = torch.maximum(WL[n].abs(), WR[n].abs())
+        else:
+            pl, al = law
+            pr, ar = self.model.pressure(WR[0], self.params)
+            FL = FL.clone(); FR = FR.clone()
+            FL[n] = FL[n] + pl
+            FR[n] = FR[n] + pr
+            s = torch.maximum(WL[n].abs() + al.clamp_min(0).sqrt(), WR[n].abs() + ar.clamp_min(0).sqrt())
         return 0.5 * (FL + FR) - 0.5 * s * (UR - UL)
 
     def _directional(self, Wp, axis: int):
@@ -221,24 +237,46 @@ class FiniteVolumeSolver:
         W = self.primitive(U)
         Wp = self._pad(W)
         dU = self._directional(Wp, 0) + self._directional(Wp, 1)
-        sx, sy = self.model.source(W[0], W[1], W[2], self.X, self.Y, self.params)
+        sx, sy = self.model.source(self.fields(W, Wp), self.params, skip_pressure=True)
         src = torch.stack([torch.zeros_like(sx), W[0] * sx, W[0] * sy])
-        if self.viscosity > 0:
-            v = Wp[1:, 1:-1, 1:-1]
-            lap = (v[:, 1:-1, 2:] - 2 * v[:, 1:-1, 1:-1] + v[:, 1:-1, :-2]) / self.grid.dx ** 2 \
-                + (v[:, 2:, 1:-1] - 2 * v[:, 1:-1, 1:-1] + v[:, :-2, 1:-1]) / self.grid.dy ** 2
-            src[1:] += self.viscosity * W[0] * lap
         out = dU + src
         return torch.where(self.solid[None], torch.zeros_like(out), out)
 
+    def fields(self, W, Wp):
+        """The effects' view of the grid state: central differences over the ghost-padded state,
+        with solid neighbours replaced by the cell itself (zero gradient next to obstacles)."""
+        m = self.model
+        c = Wp[:, 1:-1, 1:-1]  # one ghost layer around the real cells
+        E, Wn, N, S = c[:, 1:-1, 2:], c[:, 1:-1, :-2], c[:, 2:, 1:-1], c[:, :-2, 1:-1]
+        if self.has_obstacles:  # a solid neighbour reads as the cell itself
+            solid = torch.nn.functional.pad(self.solid[None, None].double(), (1, 1, 1, 1))[0, 0] > 0
+            E = torch.where(solid[1:-1, 2:][None], W, E)
+            Wn = torch.where(solid[1:-1, :-2][None], W, Wn)
+            N = torch.where(solid[2:, 1:-1][None], W, N)
+            S = torch.where(solid[:-2, 1:-1][None], W, S)
+        g = self.grid
+        kw = {}
+        if m.needs("grad_rho"):
+            kw["rho_x"] = (E[0] - Wn[0]) / (2 * g.dx)
+            kw["rho_y"] = (N[0] - S[0]) / (2 * g.dy)
+        if m.needs("lap_v"):
+            lap = (E[1:] - 2 * W[1:] + Wn[1:]) / g.dx ** 2 + (N[1:] - 2 * W[1:] + S[1:]) / g.dy ** 2
+            kw["lap_vx"], kw["lap_vy"] = lap[0], lap[1]
+        return m.fields(W[0], W[1], W[2], self.X, self.Y, self.params, **kw)
+
     def stable_dt(self, U) -> float:
         W = self.primitive(U)
-        speed = (W[1].abs() / self.grid.dx + W[2].abs() / self.grid.dy).max().item()
+        vx, vy = W[1].abs(), W[2].abs()
+        law = self.model.pressure(W[0], self.params) if self.model.effects else None
+        if law is not None:
+            a = law[1].clamp_min(0).sqrt()
+            vx, vy = vx + a, vy + a
+        speed = (vx / self.grid.dx + vy / self.grid.dy).max().item()
         dt = self.cfl / max(speed, 1e-8)
         rate = float(self.params["alpha"]) + 1e-12
         dt = min(dt, 0.25 * self.cfl / rate)  # resolves the relaxation exp(-alpha t) (0.1/alpha at cfl 0.4)
-        if self.viscosity > 0:
-            dt = min(dt, self.cfl * 0.25 / (self.viscosity * (1 / self.grid.dx ** 2 + 1 / self.grid.dy ** 2)))
+        if self.diffusivity > 0:
+            dt = min(dt, self.cfl * 0.25 / (self.diffusivity * (1 / self.grid.dx ** 2 + 1 / self.grid.dy ** 2)))
         return dt
 
     def step(self, U, dt):

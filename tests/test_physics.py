@@ -78,13 +78,14 @@ def test_boundary_operators():
 
 
 def test_effects_registry_lists_valid_names():
-    with pytest.raises(KeyError, match="valid names: linear_drag"):
+    with pytest.raises(KeyError, match="valid names: anticipation, density_relaxation, gradient_avoidance, "
+                                       "linear_drag, pressure, viscosity"):
         get_effect("nope")
     model = CrowdModel(1.4, (1.0, 0.0), ["linear_drag"])
-    assert model.parameter_names == ("alpha", "c", "beta")
+    assert model.parameter_names == ("alpha", "c", "drag")
     rho, vx, vy = torch.tensor([0.3]), torch.tensor([1.0]), torch.tensor([0.5])
-    p = {"alpha": torch.tensor(2.0), "c": torch.tensor(1.5), "beta": torch.tensor(0.1)}
-    sx, sy = model.source(rho, vx, vy, rho, rho, p)
+    p = {"alpha": torch.tensor(2.0), "c": torch.tensor(1.5), "drag": torch.tensor(0.1)}
+    sx, sy = model.source(model.fields(rho, vx, vy, rho, rho, p), p)
     ve = 1.4 * (1 - math.exp(-1.5 * 0.7 / 0.3))
     assert math.isclose(float(sx), 2 * (ve - 1.0) - 0.1, rel_tol=1e-12)
     assert math.isclose(float(sy), 2 * (0 - 0.5) - 0.05, rel_tol=1e-12)

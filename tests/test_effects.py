@@ -1,0 +1,172 @@
+"""The effect library: each term against an independent evaluation of its equation (the issue's
+formulas, with finite-difference derivatives), the same term from the solver's grid and from the
+PINN's jet, and exact linear solutions for the two effects that change the wave structure."""
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from crowd_pinn.physics import EFFECTS, CrowdModel
+from crowd_pinn.pinn import pde_jet
+from crowd_pinn.solver import FiniteVolumeSolver, Grid
+
+torch.set_default_dtype(torch.float64)
+V_MAX, ALPHA, C = 1.4, 2.0, 1.5
+V0 = (0.8, 0.6)
+PARAMS = {"kappa": 0.3, "gamma": 2.0, "beta": 0.7, "mu": 0.2, "eta": 0.8, "ell": 0.9, "drag": 0.4}
+
+
+def _field(X):
+    x, y, t = X[:, 0], X[:, 1], X[:, 2]
+    rho = 0.4 + 0.2 * torch.sin(0.3 * x + 0.2 * y - 0.5 * t)
+    vx = 1.0 + 0.3 * torch.cos(0.25 * x - 0.4 * t) * torch.sin(0.1 * y)
+    vy = 0.2 * torch.sin(0.2 * x + 0.3 * y + 0.7 * t)
+    return torch.stack([rho, vx, vy], 1)
+
+
+def _ve(r):
+    return V_MAX * (1 - np.exp(-C * (1 - r) / r))
+
+
+def _expected_source(name, x, y, t, h=1e-4):
+    """The issue's equation of each effect, with central-difference derivatives (numpy)."""
+    def u(xx, yy):
+        X = torch.tensor(np.stack([xx, yy, t], 1))
+        return _field(X).numpy()
+    U = u(x, y)
+    rho, vx, vy = U[:, 0], U[:, 1], U[:, 2]
+    gx = (u(x + h, y) - u(x - h, y)) / (2 * h)
+    gy = (u(x, y + h) - u(x, y - h)) / (2 * h)
+    lap = (u(x + h, y) + u(x - h, y) + u(x, y + h) + u(x, y - h) - 4 * U) / h ** 2
+    P = PARAMS
+    ve = _ve(rho)
+    d0 = np.array(V0)[:, None]
+    if name == "pressure":  # -(1/rho) grad(kappa rho^gamma)
+        px = (P["kappa"] * u(x + h, y)[:, 0] ** 2 - P["kappa"] * u(x - h, y)[:, 0] ** 2) / (2 * h)
+        py = (P["kappa"] * u(x, y + h)[:, 0] ** 2 - P["kappa"] * u(x, y - h)[:, 0] ** 2) / (2 * h)
+        return -px / rho, -py / rho
+    if name == "gradient_avoidance":
+        g = np.stack([gx[:, 0], gy[:, 0]])
+        w = d0 - P["beta"] * g / np.sqrt(1 + (g ** 2).sum(0))
+        d = w / np.linalg.norm(w, axis=0)
+        s = ALPHA * ve * (d - d0)
+        return s[0], s[1]
+    if name == "viscosity":
+        return P["mu"] * lap[:, 1], P["mu"] * lap[:, 2]
+    if name == "density_relaxation":
+        k = ALPHA * P["eta"] * rho
+        return k * (ve * V0[0] - vx), k * (ve * V0[1] - vy)
+    if name == "anticipation":
+        ahead = rho + P["ell"] * (V0[0] * gx[:, 0] + V0[1] * gy[:, 0])
+        k = ALPHA * (_ve(ahead) - ve)
+        return k * V0[0], k * V0[1]
+    if name == "linear_drag":
+        return -P["drag"] * vx, -P["drag"] * vy
+    raise AssertionError(f"no independent formula for effect {name}: add one here")
+
+
+def _params(model):
+    p = {"alpha": torch.tensor(ALPHA), "c": torch.tensor(C)}
+    for k in model.parameter_names[2:]:
+        p[k] = torch.tensor(PARAMS[k])
+    return p
+
+
+@pytest.mark.parametrize("name", sorted(EFFECTS))
+def test_pinn_residual_of_each_effect_matches_its_equation(name):
+    model = CrowdModel(V_MAX, V0, [name])
+    base = CrowdModel(V_MAX, V0)
+    rng = np.random.default_rng(1)
+    P = rng.uniform([1, 1, 0], [19, 9, 3], (40, 3))
+    X = torch.tensor(P)
+    u, du, lap = pde_jet(_field, X, model.needs("lap_v"))
+    f = model.residuals(u, du, X[:, 0], X[:, 1], _params(model), lap)
+    f0 = base.residuals(u, du, X[:, 0], X[:, 1], _params(base))
+    sx, sy = _expected_source(name, P[:, 0], P[:, 1], P[:, 2])
+    # f2 = f2_base - S_k
+    assert np.allclose((f0["f2x"] - f["f2x"]).detach().numpy(), sx, atol=2e-6)
+    assert np.allclose((f0["f2y"] - f["f2y"]).detach().numpy(), sy, atol=2e-6)
+    assert np.abs(sx).max() + np.abs(sy).max() > 1e-3  # the term is not trivially zero here
+    assert torch.equal(f["f1"], f0["f1"])  # velocity-equation effects leave the mass equation alone
+
+
+@pytest.mark.parametrize("name", sorted(EFFECTS))
+def test_solver_sees_the_same_term_on_its_grid_second_order(name):
+    model = CrowdModel(V_MAX, V0, [name])
+    params = {"alpha": ALPHA, "c": C, **{k: PARAMS[k] for k in model.parameter_names[2:]}}
+    errs = []
+    for n in (40, 80):
+        g = Grid((0, 20), (0, 10), 2 * n, n)
+        s = FiniteVolumeSolver(model, g, params, dict.fromkeys(("x_min", "x_max", "y_min", "y_max"), "open"))
+        X, Y = g.centres()
+        W = _field(torch.tensor(np.stack([X.ravel(), Y.ravel(), np.full(X.size, 1.0)], 1))).T.reshape(3, *X.shape)
+        sx, sy = model.source(s.fields(W, s._pad(W)), s.params)
+        base = CrowdModel(V_MAX, V0).source(CrowdModel(V_MAX, V0).fields(W[0], W[1], W[2], s.X, s.Y, s.params), s.params)
+        if EFFECTS[name].pressure is not None:  # in the flux, not a source: compare the law's source
+            sx, sy = model.effect_source(name, s.fields(W, s._pad(W)), s.params)
+            base = (0 * sx, 0 * sy)
+        ex, ey = _expected_source(name, X.ravel(), Y.ravel(), np.full(X.size, 1.0))
+        inner = (slice(2, -2), slice(2, -2))
+        e = max(np.abs((sx - base[0]).numpy()[inner] - ex.reshape(X.shape)[inner]).max(),
+                np.abs((sy - base[1]).numpy()[inner] - ey.reshape(X.shape)[inner]).max())
+        errs.append(e)
+    assert errs[1] < 1e-3
+    if errs[0] > 1e-9:  # terms without derivatives are exact on any grid
+        assert errs[0] / errs[1] > 3.5  # second order: halving h divides the error by ~4
+
+
+def test_pressure_makes_sound_waves_at_the_law_speed():
+    """Linear acoustics about rho0 at rest (alpha = 0): a density pulse splits into two pulses
+    travelling at a = sqrt(p'(rho0)) = sqrt(kappa gamma rho0)."""
+    kappa, rho0 = 0.5, 0.3
+    model = CrowdModel(V_MAX, (1.0, 0.0), ["pressure"])
+    g = Grid((0, 40), (0, 1), 800, 2)
+    s = FiniteVolumeSolver(model, g, {"alpha": 1e-9, "c": C, "kappa": kappa}, dict.fromkeys(
+        ("x_min", "x_max", "y_min", "y_max"), "wall"))
+    X, _ = g.centres()
+    rho = rho0 + 1e-3 * np.exp(-((X - 20) ** 2) / 0.5)
+    sol = s.run(rho, np.zeros_like(rho), np.zeros_like(rho), [0.0, 8.0])
+    a = math.sqrt(kappa * 2 * rho0)
+    prof = sol.states[-1, 0, 0] - rho0
+    right = g.x[0] + (np.argmax(np.where(X[0] > 20, prof, -1)) + 0.5) * g.dx
+    assert abs((right - 20) / 8.0 - a) / a < 0.02
+    assert abs(prof.max() - 0.5e-3) < 0.1e-3  # each half carries half the amplitude
+
+
+def test_viscosity_decays_a_shear_mode_at_the_exact_rate():
+    """vx = A cos(pi y / Ly), vy = 0, alpha = 0: (v . grad) v = 0, so vx_t = mu vx_yy and the mode
+    decays as exp(-mu (pi/Ly)^2 t) (walls: zero normal gradient of the tangential velocity)."""
+    mu, Ly, A, T = 0.2, 2.0, 0.1, 1.0
+    model = CrowdModel(V_MAX, (1.0, 0.0), ["viscosity"])
+    errs = []
+    for ny in (16, 32):
+        g = Grid((0, 1), (0, Ly), 2, ny)
+        s = FiniteVolumeSolver(model, g, {"alpha": 1e-9, "c": C, "mu": mu},
+                               dict(x_min="open", x_max="open", y_min="wall", y_max="wall"))
+        _, Y = g.centres()
+        sol = s.run(np.full_like(Y, 0.3), A * np.cos(np.pi * Y / Ly), np.zeros_like(Y), [0.0, T])
+        exact = A * np.cos(np.pi * Y / Ly) * math.exp(-mu * (math.pi / Ly) ** 2 * T)
+        errs.append(np.abs(sol.states[-1, 1] - exact).max() / A)
+    assert errs[1] < 2e-3 and errs[0] / errs[1] > 3.0
+
+
+def test_pressure_conserves_mass_with_walls():
+    model = CrowdModel(V_MAX, (1.0, 0.0), ["pressure", "gradient_avoidance"])
+    g = Grid((0, 10), (0, 5), 40, 20)
+    s = FiniteVolumeSolver(model, g, {"alpha": 2.0, "c": 1.5, "kappa": 0.2, "beta": 0.5},
+                           dict.fromkeys(("x_min", "x_max", "y_min", "y_max"), "wall"), [((6.0, 7.0), (1.0, 3.0))])
+    X, Y = g.centres()
+    rho = 0.1 + 0.4 * np.exp(-((X - 5) ** 2 + (Y - 2.5) ** 2) / 2.0)
+    sol = s.run(rho, np.full_like(rho, 0.5), np.full_like(rho, 0.1), np.linspace(0, 2, 3))
+    m = sol.mass()
+    assert np.max(np.abs(m - m[0])) / m[0] < 1e-12
+
+
+def test_constants_and_unknown_names():
+    m = CrowdModel(V_MAX, V0, ["pressure"])
+    assert m.parameter_names == ("alpha", "c", "kappa") and m.fixed() == {"gamma": 2.0}
+    m = CrowdModel(V_MAX, V0, ["pressure"], {"gamma": 3.0}, ("gamma",))
+    assert m.parameter_names == ("alpha", "c", "kappa", "gamma") and m.fixed() == {}
+    with pytest.raises(KeyError, match="not a constant of the declared effects"):
+        CrowdModel(V_MAX, V0, ["viscosity"], {"gamma": 3.0})
