@@ -8,6 +8,7 @@ defaults:
   - loss: fixed
   - trainer: default
   - tracking: sqlite
+  - diagnosis: default
   - _self_
   - experiment: null
   - hparams_search: null

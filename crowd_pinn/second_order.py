@@ -38,6 +38,9 @@ class _SecondOrder:
                  damping_min=1e-12, seed=0, armijo=1e-4, max_backtracks=12):
         if problem is None:
             raise ConfigError("this optimizer needs the PINN problem (build it with build_optimizer)")
+        if problem.model.needs("lap_v"):  # the tape sees first-order tangents only
+            raise ConfigError("the curvature optimizers build their per-point Jacobians from first-order tangents, "
+                              "and a declared effect needs lap v (viscosity); use optimizer=adam or optimizer=lbfgs")
         if not float(damping) > 0:
             raise ConfigError(f"optimizer.damping must be positive, got {damping}")
         self.problem, self.weights = problem, weights

@@ -54,6 +54,27 @@ def _scenario_from_cfg(cfg: dict) -> Scenario:
                     truth={k: float(v) for k, v in cfg["truth"].items()})
 
 
+def slow_zones(direction, zones):
+    """An effect outside every library entry, for testing the diagnosis: inside each zone
+    {box: [[xa, xb], [ya, yb]], factor: f, edge: w} the desired velocity v0 is scaled by f (people
+    slow down there, e.g. at a shop window), with tanh edges of width w (m) so the solution stays
+    resolved. Simulator-only: no model of the library describes it."""
+    def v0(x, y):
+        if callable(direction):
+            dx, dy = direction(x, y)
+        else:
+            dx, dy = torch.full_like(x, float(direction[0])), torch.full_like(x, float(direction[1]))
+        s = torch.ones_like(x)
+        for z in zones:
+            (xa, xb), (ya, yb) = z["box"]
+            w = float(z.get("edge", 0.5))
+            inside = 0.25 * (1 + torch.tanh((x - xa) / w)) * (1 - torch.tanh((x - xb) / w)) \
+                * 0.25 * (1 + torch.tanh((y - ya) / w)) * (1 - torch.tanh((y - yb) / w))
+            s = s - (1 - float(z["factor"])) * inside
+        return dx * s, dy * s
+    return v0
+
+
 def scenario_model(cfg: dict, sc: Scenario, direction) -> tuple[CrowdModel, dict]:
     """The data-generating model: the scenario's ``effects`` (physics.EFFECTS names, parameters in
     ``truth``, constants defaulted) plus the declared regularization ``viscosity: mu`` (the
@@ -89,6 +110,8 @@ def simulate(cfg: dict, nx: int, ny: int) -> tuple[Scenario, Solution]:
         dirs = (fx, fy)
     else:
         direction, dirs = sc.v0, sc.v0
+    if cfg.get("slow_zones"):
+        direction = slow_zones(direction, cfg["slow_zones"])
     model, params = scenario_model(cfg, sc, direction)
     solver = FiniteVolumeSolver(model, grid, params, sc.boundaries, sc.obstacles,
                                 cfl=float(cfg.get("cfl", 0.4)), limiter=cfg.get("limiter", "vanleer"))

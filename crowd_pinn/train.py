@@ -73,49 +73,15 @@ def _threads(value) -> int:
     return 1 if "Joblib" in target else max(1, min(2, os.cpu_count() or 1))
 
 
-def run(cfg: DictConfig) -> float:
-    c = OmegaConf.to_container(cfg, resolve=True)
+def fit_and_log(c: dict, cfg, data, problem, stages, iterations: int, log_every: int, out_dir: Path, client,
+                exp_id: str, run_name: str, tags: dict, start=None, every: int = 0) -> dict:
+    """One MLflow run around one fit: params, metric histories, result.json, history.csv and the
+    figures in ``out_dir``; the run ends FINISHED, or FAILED / KILLED with what was logged kept.
+    Returns the result dict (with the private key ``_errs``: the relative errors)."""
     tr = c["trainer"]
-    iterations = _positive_int(tr.get("iterations"), "trainer.iterations")
-    if c["optimizer"].get("iterations") is not None:  # second-order methods carry their own budget
-        iterations = _positive_int(c["optimizer"]["iterations"], "optimizer.iterations")
-        log.info(f"optimizer.iterations={iterations} replaces trainer.iterations (set optimizer.iterations=null to use it)")
-    log_every = _positive_int(tr.get("log_every"), "trainer.log_every")
-    if c["optimizer"].get("log_every") is not None:  # slow, few-step methods log more often
-        log_every = _positive_int(c["optimizer"]["log_every"], "optimizer.log_every")
-    seed = int(tr.get("seed", 0))
-    torch.set_num_threads(_threads(tr.get("threads")))
-    out_dir, choices, run_name = _hydra_context()
-    _check_paths(out_dir.resolve(), c["tracking"]["uri"])
-    out_dir.mkdir(parents=True, exist_ok=True)
-
-    data = load_data(c, seed)
-    for n in data.notes:
-        log.info(n)
-    problem = build_problem(c, data, seed)
-    stages = build_stages(c, problem, iterations)
     truth = data.dataset.scenario.truth
-    start = None
-    if tr.get("resume"):
-        start = ckpt.restore(problem, stages, ckpt.load(tr["resume"]))
-        log.info(f"resuming from {tr['resume']} at iteration {start[0]}")
-    every = int(tr.get("checkpoint_every") or 0)
-    if every < 0:
-        raise CrowdPinnError(f"trainer.checkpoint_every must be >= 0 (0: only on interruption), got {every}")
-
-    from mlflow.tracking import MlflowClient
-
     uri = c["tracking"]["uri"]
-    exp_id = os.environ.get("CROWD_PINN_EXPERIMENT_ID") or ensure_experiment(uri, c["tracking"]["experiment"])
-    client = MlflowClient(uri)
-    tags = {k: str(v) for k, v in choices.items() if not k.startswith("hydra")}
-    tags["data.source"] = data.source
-    tags["torch.threads"] = str(torch.get_num_threads())
-    if start is not None:
-        tags["resumed_from"] = str(Path(tr["resume"]).resolve())
-    parent = os.environ.get("CROWD_PINN_PARENT_RUN_ID")
-    if parent:
-        tags["mlflow.parentRunId"] = parent
+    tags = {**tags, "data.source": data.source, "torch.threads": str(torch.get_num_threads())}
     run_obj = client.create_run(exp_id, run_name=run_name, tags=tags)
     run_id = run_obj.info.run_id
     log.info(f"MLflow store: {uri} (experiment id {exp_id}, run {run_id}); open it with: mlflow ui --backend-store-uri {uri}")
@@ -161,6 +127,7 @@ def run(cfg: DictConfig) -> float:
         for p in figs + [out_dir / "result.json", out_dir / "history.csv"]:
             client.log_artifact(run_id, str(p), artifact_path="figures" if p.suffix == ".png" else None)
         client.set_terminated(run_id, "FINISHED")
+        result["_errs"] = errs
     except KeyboardInterrupt:
         _flush_quietly(buf)
         client.set_terminated(run_id, "KILLED")
@@ -171,6 +138,53 @@ def run(cfg: DictConfig) -> float:
         raise
     finally:
         signal.signal(signal.SIGTERM, old_term)
+    return result
+
+
+def run(cfg: DictConfig) -> float:
+    c = OmegaConf.to_container(cfg, resolve=True)
+    tr = c["trainer"]
+    iterations = _positive_int(tr.get("iterations"), "trainer.iterations")
+    if c["optimizer"].get("iterations") is not None:  # second-order methods carry their own budget
+        iterations = _positive_int(c["optimizer"]["iterations"], "optimizer.iterations")
+        log.info(f"optimizer.iterations={iterations} replaces trainer.iterations (set optimizer.iterations=null to use it)")
+    log_every = _positive_int(tr.get("log_every"), "trainer.log_every")
+    if c["optimizer"].get("log_every") is not None:  # slow, few-step methods log more often
+        log_every = _positive_int(c["optimizer"]["log_every"], "optimizer.log_every")
+    seed = int(tr.get("seed", 0))
+    torch.set_num_threads(_threads(tr.get("threads")))
+    out_dir, choices, run_name = _hydra_context()
+    _check_paths(out_dir.resolve(), c["tracking"]["uri"])
+    out_dir.mkdir(parents=True, exist_ok=True)
+
+    data = load_data(c, seed)
+    for n in data.notes:
+        log.info(n)
+    problem = build_problem(c, data, seed)
+    stages = build_stages(c, problem, iterations)
+    truth = data.dataset.scenario.truth
+    start = None
+    if tr.get("resume"):
+        start = ckpt.restore(problem, stages, ckpt.load(tr["resume"]))
+        log.info(f"resuming from {tr['resume']} at iteration {start[0]}")
+    every = int(tr.get("checkpoint_every") or 0)
+    if every < 0:
+        raise CrowdPinnError(f"trainer.checkpoint_every must be >= 0 (0: only on interruption), got {every}")
+
+    from mlflow.tracking import MlflowClient
+
+    uri = c["tracking"]["uri"]
+    exp_id = os.environ.get("CROWD_PINN_EXPERIMENT_ID") or ensure_experiment(uri, c["tracking"]["experiment"])
+    client = MlflowClient(uri)
+    tags = {k: str(v) for k, v in choices.items() if not k.startswith("hydra")}
+    if start is not None:
+        tags["resumed_from"] = str(Path(tr["resume"]).resolve())
+    parent = os.environ.get("CROWD_PINN_PARENT_RUN_ID")
+    if parent:
+        tags["mlflow.parentRunId"] = parent
+    result = fit_and_log(c, cfg, data, problem, stages, iterations, log_every, out_dir, client, exp_id,
+                         run_name, tags, start=start, every=every)
+    values, errs, rmse, wall = result["params"], result["_errs"], result["heldout_rmse"], result["wall_s"]
     summary = ", ".join(f"{k} = {v:.5f}" + (f" ({100 * errs['rel_error_' + k]:.3f} %)" if f"rel_error_{k}" in errs else "")
                         for k, v in values.items())
     log.info(f"done in {wall:.1f} s: {summary}; result: {out_dir / 'result.json'}")

@@ -1,0 +1,16 @@
+# crowd-pinn-diagnose: find the residual the declared model leaves and trace it to an effect.
+# See crowd_pinn/diagnose.py and crowd_pinn/attribution.py for the method and docs/diagnosis.md for the study.
+name: default
+candidates: [pressure, gradient_avoidance, viscosity, density_relaxation, anticipation]
+n_eval: 8192            # scrambled-Sobol points where the residuals are evaluated
+significance: 1.0       # a candidate must remove at least this many noise floors of residual energy
+min_explained: 0.25     # ... and explain at least this fraction of the base residual
+null_factor: 2.0        # ... and at least this multiple of the fraction it explains on the null twin
+max_effects: 2          # forward stepwise stops after this many effects
+warm_start: true        # the augmented fit starts from the base fit's network
+twin:
+  cell: 0.1             # m: the twin's solver cell size
+  snapshot_dt: 0.02     # s: the twin's snapshot spacing (observations interpolate linearly in time)
+map_times: 3            # x-y residual maps at this many interior times
+region_share: 0.5       # the unexplained region holds this share of the excess residual energy
+unexplained_warn: 0.3   # the report says the model still lacks an effect above this unexplained fraction

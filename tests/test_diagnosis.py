@@ -1,0 +1,178 @@
+"""The diagnosis: attribution on exact (solver) states of scenarios unlike the study's, the
+noise estimate, the region, and the command end to end (report, figures, MLflow runs)."""
+import copy
+import json
+import math
+import sqlite3
+
+import numpy as np
+import pytest
+import torch
+
+from crowd_pinn import attribution as A
+from crowd_pinn.dataset import Scenario
+from crowd_pinn.physics import CrowdModel
+from crowd_pinn.simulate import simulate
+from crowd_pinn.twin import scatter_noise, twin_dataset
+
+from conftest import SMALL_DATA, run_cli
+
+CANDIDATES = ["pressure", "gradient_avoidance", "viscosity", "density_relaxation", "anticipation"]
+RULE = dict(significance=1.0, min_explained=0.25, null_factor=2.0, max_effects=2)
+# a scenario unlike the study's corridor: 12 m x 6 m, other density profile, speeds, parameters
+# and a 2 s horizon (expansive along x, so the solution stays resolved)
+SCENE = {
+    "name": "hall", "domain": {"x": [0.0, 12.0], "y": [0.0, 6.0], "t": [0.0, 2.0]}, "v_max": 1.3,
+    "v0": [1.0, 0.0], "boundaries": {"x_min": "open", "x_max": "open", "y_min": "wall", "y_max": "wall"},
+    "truth": {"alpha": 1.6, "c": 1.2},
+    "initial": {"background": 0.12, "ridges": [{"amplitude": 0.5, "y": 2.0, "sigma_y": 1.2, "x_front": 4.0, "width": 1.5},
+                                               {"amplitude": 0.3, "y": 4.5, "sigma_y": 1.0, "x_front": 6.5, "width": 1.8}],
+                "velocity_fraction": 0.6, "vy_amplitude": 0.2},
+    "grid": [96, 48], "snapshot_dt": 0.02,
+}
+
+
+def _solve(effects=(), extra=None, zones=None):
+    cfg = copy.deepcopy(SCENE)
+    cfg["effects"] = list(effects)
+    cfg["truth"].update(extra or {})
+    if zones:
+        cfg["slow_zones"] = zones
+    sc, sol = simulate(cfg, *cfg["grid"])
+    return sc, sol
+
+
+@pytest.fixture(scope="module")
+def points():
+    rng = np.random.default_rng(3)
+    return np.stack([rng.uniform(0.3, 11.7, 6000), rng.uniform(0.3, 5.7, 6000), rng.uniform(0.1, 1.9, 6000)], 1)
+
+
+@pytest.fixture(scope="module")
+def null_reference(points):
+    """The twin: the base model re-simulated from the state at t0 (what the diagnosis does)."""
+    sc, sol = _solve()
+    base = CrowdModel(sc.v_max, sc.v0)
+    s = A.state_from_solution(sol, points)
+    floor = A.rms(A.residual(base, s, sc.truth))
+    p0, _ = A.fit_parameters(base, s, {"alpha": 1.0, "c": 1.0}, floor)
+    _, _, rows = A.rank(base, s, p0, CANDIDATES, floor)
+    return floor, {r["effect"]: r["explained_fraction"] for r in rows}
+
+
+def _diagnose(points, null_reference, **kw):
+    floor, null = null_reference
+    sc, sol = _solve(**kw)
+    base = CrowdModel(sc.v_max, sc.v0)
+    s = A.state_from_solution(sol, points)
+    p0, c0 = A.fit_parameters(base, s, {"alpha": 1.0, "c": 1.0}, floor)
+    first, selected, params = A.stepwise(base, s, p0, CANDIDATES, floor, null, RULE)
+    return sc, first, selected, params, c0
+
+
+@pytest.mark.parametrize("effect,value", [("pressure", {"kappa": 0.15}), ("gradient_avoidance", {"beta": 0.6}),
+                                          ("viscosity", {"mu": 0.4}), ("density_relaxation", {"eta": 1.5}),
+                                          ("anticipation", {"ell": 0.7})])
+def test_each_library_effect_is_selected_and_recovered(points, null_reference, effect, value):
+    sc, first, selected, params, _ = _diagnose(points, null_reference, effects=[effect], extra=value)
+    assert selected[:1] == [effect], [(r["effect"], r["explained_fraction"]) for r in first]
+    (name, true), = value.items()
+    assert abs(params[name] - true) / true < 0.2
+    assert abs(params["alpha"] - 1.6) / 1.6 < 0.03 and abs(params["c"] - 1.2) / 1.2 < 0.03
+    assert first[0]["effect"] == effect and first[0]["explained_fraction"] > 0.5
+
+
+def test_nothing_is_selected_without_an_effect(points, null_reference):
+    # the same scenario at another resolution: its own discretization error, not the twin's
+    cfg_grid = SCENE["grid"]
+    SCENE["grid"] = [120, 60]
+    try:
+        sc, first, selected, params, c0 = _diagnose(points, null_reference)
+    finally:
+        SCENE["grid"] = cfg_grid
+    assert selected == [], [(r["effect"], r["explained_fraction"], r["removed_floor_units"]) for r in first]
+    assert abs(params["alpha"] - 1.6) / 1.6 < 0.03 and abs(params["c"] - 1.2) / 1.2 < 0.03
+
+
+def test_an_effect_outside_the_library_is_not_explained_and_is_located(points, null_reference):
+    zone = [{"box": [[6.0, 9.0], [1.0, 3.5]], "factor": 0.5, "edge": 0.4}]
+    sc, first, selected, params, c0 = _diagnose(points, null_reference, zones=zone)
+    floor, _ = null_reference
+    model = CrowdModel(sc.v_max, sc.v0, selected)
+    sc_, sol = _solve(zones=zone)
+    s = A.state_from_solution(sol, points)
+    e = A.energy(A.residual(model, s, params), floor)
+    left = (e.mean() - 3) / (c0 - 3)
+    assert left > 0.3  # most of the excess stays unexplained
+    box = A.region(points, e)
+    assert box["x"][0] < 9.0 and box["x"][1] > 6.0 and box["y"][0] < 3.5 and box["y"][1] > 1.0
+    assert (box["x"][1] - box["x"][0]) * (box["y"][1] - box["y"][0]) < 0.5 * 12 * 6
+
+
+def test_scatter_noise_estimates_the_noise_of_a_smooth_field():
+    rng = np.random.default_rng(0)
+    n = 8000
+    t, x, y = rng.uniform(0, 3, n), rng.uniform(0, 20, n), rng.uniform(0, 10, n)
+    clean = np.stack([0.3 + 0.1 * np.sin(0.3 * x - t), 1.0 + 0.2 * np.cos(0.2 * y + 0.5 * t), 0.1 * np.sin(0.4 * x)], 1)
+    sig = np.array([0.02, 0.05, 0.01])
+    obs = np.c_[t, x, y, clean + rng.normal(0, 1, (n, 3)) * sig]
+    est = scatter_noise(obs, {"x": (0, 20), "y": (0, 10), "t": (0, 3)})
+    for k, s in zip(("rho", "vx", "vy"), sig):
+        assert abs(est[k] - s) / s < 0.2, est
+
+
+def test_twin_reproduces_the_declared_model_from_the_fitted_state():
+    """Started from the solver's own state at t0 with the true parameters, the twin is the data."""
+    sc, sol = _solve()
+    scn = Scenario(sc.name, sc.domain, sc.v_max, sc.v0, sc.boundaries, truth=sc.truth)
+    init = lambda x, y: tuple(sol.sample(np.zeros_like(x), x, y).T)
+    rng = np.random.default_rng(1)
+    pts = np.c_[rng.uniform(0, 2, 500), rng.uniform(0.5, 11.5, 500), rng.uniform(0.5, 5.5, 500)]
+    ds, info = twin_dataset(scn, init, sc.truth, [], pts, pts[:0], {"rho": 0.0, "vx": 0.0, "vy": 0.0},
+                            cell=12 / 96, snapshot_dt=0.02)
+    ref = sol.sample(pts[:, 0], pts[:, 1], pts[:, 2])
+    assert np.sqrt(np.mean((ds.observations[:, 3:] - ref) ** 2)) < 5e-3
+
+
+def test_region_finds_a_box():
+    rng = np.random.default_rng(0)
+    X = rng.uniform([0, 0, 0], [10, 5, 2], (5000, 3))
+    e = 3 + 50 * ((X[:, 0] > 6) & (X[:, 0] < 8) & (X[:, 1] > 1) & (X[:, 1] < 2)).astype(float)
+    r = A.region(X, e)
+    assert 6 <= r["x"][0] < r["x"][1] <= 8 and 1 <= r["y"][0] < r["y"][1] <= 2
+
+
+def test_diagnose_command_writes_the_report_and_the_runs(tmp_path):
+    out = tmp_path / "run"
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    r = run_cli(["crowd-pinn-diagnose", "data=hidden_pressure", *SMALL_DATA, "data.refinement_check=false",
+                 "trainer.iterations=60", "trainer.log_every=20", "trainer.progress=false", "diagnosis.n_eval=512",
+                 "diagnosis.twin.cell=0.5", "sampler.n_collocation=256", f"hydra.run.dir={out}", f"tracking.uri={uri}"],
+                tmp_path, tmp_path / "cache")
+    assert r.returncode == 0, r.stderr[-3000:]
+    rep = json.loads((out / "diagnosis.json").read_text())
+    for key in ("dataset", "base", "noise_floor", "candidates", "selected", "augmented", "unexplained_fraction",
+                "unexplained_region"):
+        assert key in rep
+    assert set(rep["base"]) >= {"params", "data_rmse", "heldout_rmse", "residual_rms"}
+    assert sorted(c["effect"] for c in rep["candidates"]) == sorted(CANDIDATES)
+    assert set(rep["unexplained_region"]) >= {"x", "y", "t"}
+    for f in ("residual_base.png", "candidates.png", "parameters.png"):
+        assert (out / f).stat().st_size > 1000
+    assert "candidates    explained" in r.stdout
+    db = sqlite3.connect(f"{tmp_path}/mlflow.db")
+    runs = dict(db.execute("select name, status from runs").fetchall())
+    assert runs["diagnose"] == "FINISHED" and runs["base"] == "FINISHED" and runs["twin"] == "FINISHED"
+    parent = db.execute("select run_uuid from runs where name='diagnose'").fetchone()[0]
+    kids = db.execute("select count(*) from tags where key='mlflow.parentRunId' and value=?", (parent,)).fetchone()[0]
+    assert kids == 2 + bool(rep["selected"])
+
+
+def test_diagnose_rejects_an_unknown_candidate_and_marks_the_run_failed(tmp_path):
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    r = run_cli(["crowd-pinn-diagnose", "diagnosis.candidates=[pressure,telepathy]", f"hydra.run.dir={tmp_path}/o",
+                 f"tracking.uri={uri}"], tmp_path, tmp_path / "cache")
+    assert r.returncode == 2
+    assert "diagnosis.candidates: unknown effect 'telepathy'; valid names:" in r.stderr and "Traceback" not in r.stderr
+    db = sqlite3.connect(f"{tmp_path}/mlflow.db")
+    assert db.execute("select status from runs where name='diagnose'").fetchone()[0] == "FAILED"
