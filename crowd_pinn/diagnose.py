@@ -3,7 +3,9 @@ the model lacks, add that effect, and report the error before and after.
 
 1. base fit: the declared model (identify.effects, usually none), exactly as crowd-pinn-train.
 2. residual: f1, f2x, f2y of the declared model on the *fitted state* at ``diagnosis.n_eval`` Sobol
-   points. The fitted state is the data's reconstruction that is smooth where the data are sparse,
+   points. All fits of a diagnosis weight the PDE term by ``diagnosis.pde_weight`` (0.1) times
+   loss.weights.pde, so the state follows the data more closely than the declared model would like
+   and the residual shows what the model lacks instead of being absorbed into a misfit. The fitted state is the data's reconstruction that is smooth where the data are sparse,
    with derivatives (and lap v) that noise alone does not drive; a model-free interpolant of scattered
    noisy data would put the noise into every derivative. The price is that the fit has pulled the
    state towards the declared model, so the residual is measured against the same pipeline run on a
@@ -120,6 +122,8 @@ def diagnose(c: dict, cfg, out_dir: Path, client, exp_id: str, parent_id: str) -
     if unknown:
         raise ConfigError(f"diagnosis.candidates: unknown effect '{unknown[0]}'; valid names: {', '.join(_effect_names())}")
     t_all = time.perf_counter()
+    c = copy.deepcopy(c)
+    c["loss"]["weights"]["pde"] = float(c["loss"]["weights"].get("pde", 1.0)) * float(dg["pde_weight"])
     data = load_data(c, seed)
     for n in data.notes:
         log.info(n)
@@ -153,6 +157,7 @@ def diagnose(c: dict, cfg, out_dir: Path, client, exp_id: str, parent_id: str) -
     ranking, selected, reg_params = A.stepwise(base_model, sb, pb.values(), dg["candidates"], floor, null, rule)
     chi2_base = A.chi2(fb, floor)
     excess_base = chi2_base - len(A.COMPONENTS)
+    at_floor = excess_base < float(dg["significance"]) * len(A.COMPONENTS)  # not one floor's worth above it
 
     # 4. refit with the selected effects
     augmented, fa, pa, model_a = None, fb, pb, base_model
@@ -175,6 +180,12 @@ def diagnose(c: dict, cfg, out_dir: Path, client, exp_id: str, parent_id: str) -
         unexplained = 0.0
     else:
         unexplained = float(np.clip((chi2_after - len(A.COMPONENTS)) / excess_base, 0.0, 1.0)) if selected else 1.0
+    share = float(dg["region_share"])
+    base["unexplained_fraction"] = 1.0 if excess_base > 0 else 0.0
+    base["residual_region"] = A.region(X, A.energy(fb, floor), share)
+    if augmented:
+        augmented["unexplained_fraction"] = unexplained
+        augmented["residual_region"] = A.region(X, e_after, share)
     truth = sc.truth or {}
     report = {
         "dataset": data.source,
@@ -190,8 +201,9 @@ def diagnose(c: dict, cfg, out_dir: Path, client, exp_id: str, parent_id: str) -
         "regression_params": reg_params if selected else None,
         "augmented": augmented,
         "unexplained_fraction": unexplained,
-        "unexplained_region": A.region(X, e_after, float(dg["region_share"])),
-        "verdict": _verdict(selected, unexplained, excess_base, float(dg["unexplained_warn"])),
+        "unexplained_region": A.region(X, e_after, share),
+        "base_excess_floor_units": excess_base / len(A.COMPONENTS),
+        "verdict": _verdict(selected, unexplained, at_floor, float(dg["unexplained_warn"])),
         "rule": rule, "wall_s": None,
     }
     if truth:
@@ -230,9 +242,9 @@ def _effect_names():
     return sorted(EFFECTS)
 
 
-def _verdict(selected, unexplained, excess, warn) -> str:
-    if excess <= 0:
-        return "the base residual is at the noise floor: nothing to explain, nothing selected"
+def _verdict(selected, unexplained, at_floor, warn) -> str:
+    if at_floor and not selected:
+        return "the base residual is within one noise floor of the twin's: nothing to explain, nothing selected"
     if not selected:
         return "the base residual exceeds the noise floor but no candidate explains it significantly: an effect outside the library"
     if unexplained > warn:

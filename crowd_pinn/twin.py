@@ -18,10 +18,11 @@ from .physics import CrowdModel
 from .solver import FiniteVolumeSolver, Grid
 
 
-def scatter_noise(obs: np.ndarray, domain: dict, k: int = 16) -> dict[str, float]:
+def scatter_noise(obs: np.ndarray, domain: dict, k: int = 40) -> dict[str, float]:
     """Noise standard deviation of rho, vx, vy from the data themselves: the residual of a local
-    linear fit over each point's k nearest neighbours in (x/Lx, y/Ly, t/T), with the k - 4 degrees
-    of freedom accounted for (a smooth field's curvature makes it an upper bound)."""
+    quadratic fit over each point's k nearest neighbours in (x/Lx, y/Ly, t/T), with the k - 10
+    degrees of freedom accounted for (the median over 2,000 points; what a quadratic cannot follow
+    makes it an upper bound)."""
     L = np.array([domain["x"][1] - domain["x"][0], domain["y"][1] - domain["y"][0], domain["t"][1] - domain["t"][0]])
     P = obs[:, [1, 2, 0]] / L
     n = len(P)
@@ -31,11 +32,12 @@ def scatter_noise(obs: np.ndarray, domain: dict, k: int = 16) -> dict[str, float
     for i, name in enumerate(("rho", "vx", "vy")):
         res = []
         for j, row in zip(take, nb):
-            A = np.c_[np.ones(len(row)), P[row] - P[j]]
+            d = P[row] - P[j]
+            A = np.c_[np.ones(len(row)), d, d ** 2, d[:, 0] * d[:, 1], d[:, 0] * d[:, 2], d[:, 1] * d[:, 2]]
             y = obs[row, 3 + i]
             coef, *_ = np.linalg.lstsq(A, y, rcond=None)
             r = y - A @ coef
-            res.append(float(r @ r) / max(len(row) - 4, 1))
+            res.append(float(r @ r) / max(len(row) - A.shape[1], 1))
         out[name] = float(np.sqrt(np.median(res)))
     return out
 

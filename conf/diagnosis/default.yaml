@@ -2,6 +2,8 @@
 # See crowd_pinn/diagnose.py and crowd_pinn/attribution.py for the method and docs/diagnosis.md for the study.
 name: default
 candidates: [pressure, gradient_avoidance, viscosity, density_relaxation, anticipation]
+pde_weight: 0.1         # every fit of a diagnosis weights the PDE term by this times loss.weights.pde:
+                        # the state follows the data, and the residual shows what the model lacks
 n_eval: 8192            # scrambled-Sobol points where the residuals are evaluated
 significance: 1.0       # a candidate must remove at least this many noise floors of residual energy
 min_explained: 0.25     # ... and explain at least this fraction of the base residual
