@@ -156,3 +156,25 @@ def test_paths_are_checked_before_anything_is_written(workdir, case):
     assert sorted(p.name for p in workdir.iterdir() if p != target) == before
     # Hydra made the run directory for its .hydra/ record and log; nothing of the run was written
     assert sorted(p.name for p in target.iterdir()) == [".hydra", "train.log"]
+
+
+def test_effects_switch_on_in_training_and_in_the_simulator(workdir):
+    out = workdir / "effects"
+    r = _run(["crowd-pinn-train", "data=hidden_pressure", "identify.effects=[pressure,viscosity]",
+              "+identify.init.kappa=0.2", "trainer.iterations=20", "trainer.log_every=10", *SMALL_DATA,
+              f"hydra.run.dir={out}"], workdir, workdir / "cache")
+    assert r.returncode == 0, r.stderr[-3000:]
+    res = json.loads((out / "result.json").read_text())
+    assert set(res["params"]) == {"alpha", "c", "kappa", "mu"} and "kappa" in res["rel_error"]
+    r = _run(["crowd-pinn-train", "identify.effects=[telepathy]", "trainer.iterations=5", *SMALL_DATA,
+              f"hydra.run.dir={workdir / 'bad'}"], workdir, workdir / "cache")
+    assert r.returncode == 2 and "unknown effect 'telepathy'; valid names: anticipation" in r.stderr
+    assert "Traceback" not in r.stderr
+    sim = workdir / "sim"
+    r = _run(["crowd-pinn-simulate", "data.effects=[anticipation]", "+data.truth.ell=0.5", *SMALL_DATA,
+              "data.refinement_check=false", f"+out={sim}", f"hydra.run.dir={workdir / 'simrun'}"],
+             workdir, workdir / "cache")
+    assert r.returncode == 0, r.stderr[-3000:]
+    import yaml
+    sc = yaml.safe_load((sim / "scenario.yaml").read_text())
+    assert sc["truth"]["ell"] == 0.5 and sc["provenance"]["effects"] == ["anticipation"]
