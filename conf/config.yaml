@@ -5,6 +5,7 @@ defaults:
   - optimizer: adam
   - sampler: uniform
   - noise: none
+  - observe: full
   - loss: fixed
   - trainer: default
   - tracking: sqlite

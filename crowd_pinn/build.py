@@ -13,6 +13,8 @@ from .dataset import Dataset, read_dataset
 from .errors import ConfigError
 from .networks import NETWORKS
 from .noise import NOISE
+from .observe import OBSERVATIONS
+from .weighting import WEIGHTINGS
 from .optimizers import build_optimizer
 from .physics import CrowdModel, get_effect
 from .pinn import PinnProblem
@@ -117,6 +119,7 @@ def build_problem(cfg: dict, data: RunData, seed: int) -> PinnProblem:
     sampler = SAMPLERS.build(cfg["sampler"], seed=seed)
     noise = NOISE.build(cfg["noise"])
     train = noise(data.train, np.random.default_rng([seed, 1]))
+    train, mask = OBSERVATIONS.build(cfg.get("observe") or {"name": "full"})(train, np.random.default_rng([seed, 2]))
     init = dict(cfg["identify"]["init"])
     for e in model.effects:  # effect parameters start from the effect's own small default
         eff = get_effect(e)
@@ -128,8 +131,10 @@ def build_problem(cfg: dict, data: RunData, seed: int) -> PinnProblem:
             raise ConfigError(f"identify.init has no initial value for '{name}'; add identify.init.{name}=VALUE")
         if not float(init[name]) > 0:
             raise ConfigError(f"identify.init.{name} must be positive (parameters are positive), got {init[name]}")
-    return PinnProblem(net, model, train, data.initial, sampler, sc.domain, sc.boundaries,
-                       dict(cfg["loss"]["weights"]), init, sc.obstacles, dtype)
+    problem = PinnProblem(net, model, train, data.initial, sampler, sc.domain, sc.boundaries,
+                          dict(cfg["loss"]["weights"]), init, sc.obstacles, dtype, obs_mask=mask)
+    problem.weighting = WEIGHTINGS.build(cfg["loss"])
+    return problem
 
 
 def build_stages(cfg: dict, problem: PinnProblem, iterations: int):

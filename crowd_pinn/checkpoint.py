@@ -27,7 +27,7 @@ def capture(problem, stages, iteration: int, history_rows: list) -> dict:
             "net": problem.net.state_dict(), "raw": {k: v.detach().clone() for k, v in problem.raw.items()},
             "X_col": problem.X_col, "X_bc": dict(problem.X_bc), "draws": int(problem.sampler.draws),
             "optimizers": [opt.state_dict() for opt, _ in stages], "rng": torch.get_rng_state(),
-            "history": [dict(r) for r in history_rows]}
+            "history": [dict(r) for r in history_rows], "loss_weights": dict(problem.weights)}
 
 
 def save(path: Path, state: dict):
@@ -71,6 +71,7 @@ def restore(problem, stages, state: dict):
     problem.X_col = state["X_col"].to(problem.dtype)
     problem.X_bc = {k: v.to(problem.dtype) for k, v in state["X_bc"].items()}
     problem.sampler.draws = state["draws"]
+    problem.weights.update(state.get("loss_weights", {}))  # in place: the optimizers hold this dict
     for (opt, _), s in zip(stages, state["optimizers"]):
         opt.load_state_dict(s)
     torch.set_rng_state(state["rng"])

@@ -187,6 +187,49 @@ class ResMLP(nn.Module):
         return u, Tu.transpose(1, 2)
 
 
+class RBFNet(nn.Module):
+    """A first layer of Gaussian radial basis units, then an MLP:
+        phi_j(z) = exp(-|z - c_j|^2 / (2 s_j^2)),  z the input normalized to [-1, 1]^3,
+    with trainable centres c_j and widths s_j (kept positive as exp(log s_j)). The centres start on
+    a scrambled Sobol' set over the normalized domain (even cover of space and time), every width
+    at the mean distance from a centre to its nearest neighbour (neighbouring units overlap).
+    """
+
+    def __init__(self, lo, hi, depth=2, width=64, activation="tanh", n_centres=128, seed=0):
+        super().__init__()
+        from scipy.stats import qmc
+
+        self.normalize = Normalize(lo, hi)
+        m = int(n_centres)
+        if m < 2:
+            raise ConfigError(f"model.n_centres must be at least 2, got {n_centres}")
+        c = 2 * qmc.Sobol(3, scramble=True, seed=int(seed)).random(m) - 1
+        d = ((c[:, None] - c[None]) ** 2).sum(-1) ** 0.5
+        d[range(m), range(m)] = float("inf")
+        s = float(d.min(1).mean())
+        self.centres = nn.Parameter(torch.as_tensor(c, dtype=torch.get_default_dtype()))
+        self.log_width = nn.Parameter(torch.full((m,), math.log(s), dtype=torch.get_default_dtype()))
+        self.body = _body(m, depth, width, activation)
+
+    def features(self, z):
+        diff = z[:, None, :] - self.centres[None]  # (N, m, 3)
+        s2 = torch.exp(2 * self.log_width)
+        return torch.exp(-0.5 * (diff ** 2).sum(-1) / s2), diff, s2
+
+    def forward(self, X):
+        return self.body(self.features(self.normalize(X))[0])
+
+    def forward_jet(self, X):
+        z = self.normalize(X)
+        T = torch.diag_embed(self.normalize.scale.expand_as(X))  # (N, 3 tangents, 3)
+        phi, diff, s2 = self.features(z)
+        # d phi_j / d z = -phi_j (z - c_j) / s_j^2  ->  tangent k: sum_i T[k, i] d phi_j / d z_i
+        grad = -(phi / s2)[:, :, None] * diff  # (N, m, 3)
+        Tphi = torch.einsum("nki,nmi->nkm", T, grad)
+        return _sequential_jet(self.body, phi, Tphi)
+
+
 NETWORKS.register("mlp")(MLP)
+NETWORKS.register("rbf")(RBFNet)
 NETWORKS.register("fourier")(FourierMLP)
 NETWORKS.register("resmlp")(ResMLP)

@@ -1,7 +1,7 @@
 """The PINN identification problem: network + unknown parameters + the per-term residual vectors.
 
     L = sum_k w_k / N_k ||r_k||^2,   k in {data, pde, ic, bc}
-    r_data = u(X_obs) - u_obs                      (observed fields only)
+    r_data = m * (u(X_obs) - u_obs)                (m = 1 where a field is observed, observe.py)
     r_pde  = (f1, f2x, f2y) at the collocation points
     r_ic   = u(x, y, t0) - u0(x, y)
     r_bc   = boundary operator of each side (physics.boundary_residual)
@@ -69,11 +69,13 @@ def reverse_jet(net, X):
 class PinnProblem(nn.Module):
     def __init__(self, net: nn.Module, model: CrowdModel, obs: np.ndarray, initial: np.ndarray,
                  sampler, domain: dict, boundaries: dict, weights: dict, param_init: dict,
-                 obstacles=(), dtype=torch.float32):
+                 obstacles=(), dtype=torch.float32, obs_mask=None):
         super().__init__()
         self.net, self.model, self.sampler = net, model, sampler
         self.boundaries, self.obstacles = dict(boundaries), list(obstacles)
         self.weights = {k: float(weights.get(k, 1.0)) for k in TERMS}
+        from .weighting import Fixed
+        self.weighting = Fixed(self.weights)  # build.py sets the configured scheme (weighting.py)
         self.lo = np.array([domain["x"][0], domain["y"][0], domain["t"][0]])
         self.hi = np.array([domain["x"][1], domain["y"][1], domain["t"][1]])
         self.dtype = dtype
@@ -82,6 +84,9 @@ class PinnProblem(nn.Module):
         t = lambda a: torch.as_tensor(a, dtype=dtype)
         self.register_buffer("X_obs", t(obs[:, [1, 2, 0]]))
         self.register_buffer("u_obs", t(obs[:, 3:6]))
+        # 1 where a field is observed (observe.py); None: everything is
+        full = obs_mask is None or bool(np.all(np.asarray(obs_mask) == 1))
+        self.register_buffer("obs_mask", None if full else t(obs_mask))
         self.register_buffer("X_ic", t(initial[:, [1, 2, 0]]))
         self.register_buffer("u_ic", t(initial[:, 3:6]))
         self.resample()
@@ -96,7 +101,9 @@ class PinnProblem(nn.Module):
     # ----------------------------------------------------------------- points
     def resample(self):
         t = lambda a: torch.as_tensor(a, dtype=self.dtype)
-        self.X_col = t(self.sampler.interior(self.lo, self.hi, self.obstacles))
+        first = not hasattr(self, "X_col")
+        self.X_col = t(self.sampler.interior(self.lo, self.hi, self.obstacles,
+                                             residual=None if first else self.residual_energy))
         self.X_bc = {s: t(self.sampler.boundary(self.lo, self.hi, s)) for s in ("x_min", "x_max", "y_min", "y_max")}
 
     # ----------------------------------------------------------------- residuals
@@ -106,7 +113,8 @@ class PinnProblem(nn.Module):
         and boundary points with their input derivatives, 2: initial points). Curvature methods use
         this per-point structure; everyone else uses :meth:`residuals`."""
         p = self.physical()
-        blocks = [("data", self.net(self.X_obs) - self.u_obs, 0, 0)]
+        r = self.net(self.X_obs) - self.u_obs
+        blocks = [("data", r if self.obs_mask is None else r * self.obs_mask, 0, 0)]
         sides = list(self.X_bc)
         n_col = len(self.X_col)
         X = torch.cat([self.X_col] + [self.X_bc[s] for s in sides])
@@ -132,6 +140,11 @@ class PinnProblem(nn.Module):
     def forward(self) -> torch.Tensor:
         """All residual rows as one vector, in block order (for torch.func transforms in tests)."""
         return torch.cat([R.reshape(-1) for _, R, _, _ in self.residual_blocks()])
+
+    def residual_energy(self, P: np.ndarray) -> np.ndarray:
+        """f1^2 + f2x^2 + f2y^2 at points P (n, 3 = x, y, t) (for adaptive samplers)."""
+        f = self.pde_at(torch.as_tensor(P, dtype=self.dtype))
+        return sum(v.double().pow(2) for v in f.values()).numpy()
 
     def pde_components(self) -> dict[str, float]:
         """RMS of f1, f2x, f2y at the current collocation points (for logging)."""

@@ -81,3 +81,20 @@ def density_snapshots(solution, times, path: Path, title: str = ""):
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
+
+
+def collocation_snapshots(snapshots, domain, path: Path):
+    """The collocation points of an adaptive sampler at its last resamplings, projected on x-y
+    (colour: t), one panel per resampling."""
+    fig, axes = plt.subplots(1, len(snapshots), figsize=(4.2 * len(snapshots), 3.2), squeeze=False)
+    for ax, (draw, P) in zip(axes[0], snapshots):
+        sc = ax.scatter(P[:, 0], P[:, 1], c=P[:, 2], s=3, cmap="viridis", vmin=domain["t"][0], vmax=domain["t"][1])
+        ax.set_title(f"draw {draw}")
+        ax.set_xlim(*domain["x"])
+        ax.set_ylim(*domain["y"])
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+    fig.colorbar(sc, ax=axes[0].tolist(), label="t (s)")
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

@@ -44,13 +44,17 @@ class BoxSampler:
             return eng.random_base2(m)[:n]
         return eng.random(n)
 
-    def interior(self, lo, hi, obstacles=()):
-        """(n, 3) points (x, y, t) in the box, outside obstacles. Each call is a new draw."""
+    def interior(self, lo, hi, obstacles=(), residual=None, n=None):
+        """(n, 3) points (x, y, t) in the box, outside obstacles. Each call is a new draw.
+        ``residual`` (points -> PDE residual energy) is for adaptive samplers; this one ignores it."""
         seed = self.seed * 1_000_003 + self.draws
         self.draws += 1
         lo, hi = np.asarray(lo, float), np.asarray(hi, float)
         out, k = [], 0
-        need = self.n
+        n = self.n if n is None else int(n)
+        if n == 0:
+            return np.empty((0, 3))
+        need = n
         while need > 0:
             p = lo + (hi - lo) * self.unit(max(need, 2) if k == 0 else 2 * need, 3, seed + 7919 * k)
             ok = np.ones(len(p), bool)
@@ -59,7 +63,7 @@ class BoxSampler:
             out.append(p[ok][:need])
             need -= len(out[-1])
             k += 1
-        return np.concatenate(out)[: self.n]
+        return np.concatenate(out)[:n]
 
     def boundary(self, lo, hi, side: str):
         """(n_boundary/4 per side) points on one side of the rectangle, uniform in the other coordinate and t."""
@@ -76,3 +80,42 @@ class BoxSampler:
 
 for _name in ("uniform", "sobol", "lhs"):
     SAMPLERS.register(_name)(lambda _m=_name, **kw: BoxSampler(_m, **kw))
+
+
+class RadSampler(BoxSampler):
+    """Residual-based adaptive distribution (RAD; Wu, Zhu, Tan, Kartha and Lu 2023): at each
+    resampling a ``share`` of the collocation points is drawn (with replacement, so the density is
+    exactly p; a repeated point only counts twice) from ``n_candidates`` uniform points with probability
+
+        p(x) ~ eps(x)^k / mean(eps^k) + c,    eps = |(f1, f2x, f2y)|^2 at x,
+
+    the rest uniformly (k = 1, c = 1 are the paper's recommended defaults). The first set, before
+    any residual exists, is uniform. The last ``keep_snapshots`` sets are kept for the figure."""
+
+    def __init__(self, n_collocation: int, resample_every: int = 500, n_boundary: int = 512, seed: int = 0,
+                 share: float = 0.5, k: float = 1.0, c: float = 1.0, n_candidates: int = 8192, keep_snapshots: int = 4):
+        super().__init__("uniform", n_collocation, resample_every, n_boundary, seed)
+        if not 0 <= float(share) <= 1 or float(k) < 0 or float(c) < 0 or int(n_candidates) < int(n_collocation):
+            raise ConfigError("sampler=rad needs 0 <= share <= 1, k >= 0, c >= 0 and n_candidates >= n_collocation")
+        self.share, self.k, self.c, self.n_candidates = float(share), float(k), float(c), int(n_candidates)
+        self.keep, self.snapshots = int(keep_snapshots), []
+
+    def probabilities(self, eps: np.ndarray) -> np.ndarray:
+        w = eps ** self.k
+        p = w / max(float(w.mean()), 1e-300) + self.c
+        return p / p.sum()
+
+    def interior(self, lo, hi, obstacles=(), residual=None, n=None):
+        if residual is None or self.share == 0:
+            pts = super().interior(lo, hi, obstacles)
+        else:
+            n_ad = int(round(self.share * self.n))
+            cand = super().interior(lo, hi, obstacles, n=self.n_candidates)
+            rng = np.random.default_rng([self.seed, self.draws, 17])
+            pick = rng.choice(len(cand), n_ad, replace=True, p=self.probabilities(np.asarray(residual(cand), float)))
+            pts = np.concatenate([cand[pick], super().interior(lo, hi, obstacles, n=self.n - n_ad)])
+        self.snapshots = (self.snapshots + [(self.draws, pts)])[-self.keep:]
+        return pts
+
+
+SAMPLERS.register("rad")(RadSampler)

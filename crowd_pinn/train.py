@@ -118,6 +118,9 @@ def fit_and_log(c: dict, cfg, data, problem, stages, iterations: int, log_every:
         figs = [plots.convergence(hist, truth, out_dir / "convergence.png", tuple(values)),
                 plots.fundamental_diagram(values, truth, data.dataset.scenario.v_max, out_dir / "fundamental_diagram.png"),
                 plots.initial_density(data.initial, problem.predict(data.initial[:, :3]), out_dir / "initial_density.png")]
+        snaps = getattr(problem.sampler, "snapshots", None)  # adaptive samplers keep their last sets
+        if snaps:
+            figs.append(plots.collocation_snapshots(snaps, data.dataset.scenario.domain, out_dir / "collocation_points.png"))
         (out_dir / "result.json").write_text(json.dumps(result, indent=2))
         with open(out_dir / "history.csv", "w") as f:
             keys = list(hist.rows[-1])

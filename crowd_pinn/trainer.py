@@ -85,6 +85,7 @@ def fit(problem, stages, iterations: int, log_every: int = 100, truth=None, prog
                 for _ in range(max(it - start, 0), n):
                     if opt.resample_ok and problem.sampler.due(it):
                         problem.resample()
+                    problem.weighting.update(problem, it)
                     loss, terms = opt.step(problem.residuals)
                     bad = [k for k, v in terms.items() if not math.isfinite(v)]
                     if bad or not math.isfinite(loss):
@@ -95,6 +96,7 @@ def fit(problem, stages, iterations: int, log_every: int = 100, truth=None, prog
                     if it % log_every == 0 or it == iterations or it == 1:
                         vals = problem.values()
                         row = {"iteration": it, "loss": loss, **{f"loss_{k}": v for k, v in terms.items()},
+                               **{f"weight_{k}": v for k, v in problem.weights.items()},
                                **vals, **rel_errors(vals, truth), "wall_s": wall0 + time.perf_counter() - t0}
                         hist.add(row)
                         if on_log:

@@ -11,7 +11,7 @@ from crowd_pinn.errors import ConfigError
 from crowd_pinn.networks import NETWORKS
 from crowd_pinn.train import CONF_DIR
 
-GROUPS = ["model", "optimizer", "sampler", "noise", "loss", "trainer", "tracking", "data"]
+GROUPS = ["model", "optimizer", "sampler", "noise", "observe", "loss", "trainer", "tracking", "data", "diagnosis"]
 
 
 def _options(group):
@@ -72,7 +72,7 @@ def test_the_documented_keys_exist():
 
 
 def test_unknown_registry_name_lists_valid_names():
-    with pytest.raises(ConfigError, match="valid names: fourier, mlp, resmlp"):
+    with pytest.raises(ConfigError, match="valid names: fourier, mlp, rbf, resmlp"):
         NETWORKS.build({"name": "transformer"}, lo=[0, 0, 0], hi=[1, 1, 1])
 
 

@@ -1,0 +1,2 @@
+# every field at every training point (the paper)
+name: full
