@@ -30,16 +30,34 @@ def convergence(history, truth, path: Path, names=("alpha", "c")):
     return path
 
 
-def fundamental_diagram(values, truth, v_max, path: Path):
-    """v_e(rho) identified against true (the paper's Fig. 3)."""
+WEIDMANN = {"v_free": 1.34, "gamma": 1.913, "rho_max": 5.4}  # Weidmann (1993), persons/m^2 and m/s
+
+
+def weidmann(rho_p: np.ndarray) -> np.ndarray:
+    """Weidmann's fundamental diagram v = v_free (1 - exp(-gamma (1/rho - 1/rho_max))) (persons/m^2):
+    the model's v_e with v_max = 1.34 m/s and c = gamma / rho_max = 0.354 when rho = rho_p / 5.4."""
+    w = WEIDMANN
+    r = np.clip(rho_p, 1e-3, None)
+    return np.clip(w["v_free"] * (1 - np.exp(-w["gamma"] * (1 / r - 1 / w["rho_max"]))), 0, None)
+
+
+def fundamental_diagram(values, truth, v_max, path: Path, observations=None, rho_max=None):
+    """v_e(rho) identified against true (the paper's Fig. 3). With measured data (``rho_max`` set,
+    persons/m^2 at rho = 1) in physical units over the measured speed-density scatter, with
+    Weidmann's (1993) classic diagram for comparison."""
+    scale = float(rho_max) if rho_max else 1.0
     rho = torch.linspace(0.01, 1.0, 200, dtype=torch.float64)
-    fig, ax = plt.subplots(figsize=(5, 3.6))
-    ax.plot(rho, equilibrium_speed(rho, values["c"], v_max), label=f"identified, c = {values['c']:.4f}")
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    if observations is not None and rho_max:
+        speed = np.hypot(observations[:, 4], observations[:, 5])
+        ax.scatter(observations[:, 3] * scale, speed, s=2, alpha=0.15, color="tab:gray", label="measured cells")
+        ax.plot(rho.numpy() * scale, weidmann(rho.numpy() * scale), "k:", label="Weidmann (1993)")
+    ax.plot(rho * scale, equilibrium_speed(rho, values["c"], v_max), label=f"identified, c = {values['c']:.4f}")
     if truth and "c" in truth:
-        ax.plot(rho, equilibrium_speed(rho, truth["c"], v_max), "k--", label=f"true, c = {truth['c']:g}")
-    ax.set_xlabel("rho (normalized)")
-    ax.set_ylabel("v_e (m/s)")
-    ax.legend()
+        ax.plot(rho * scale, equilibrium_speed(rho, truth["c"], v_max), "k--", label=f"true, c = {truth['c']:g}")
+    ax.set_xlabel("density (persons/m²)" if rho_max else "rho (normalized)")
+    ax.set_ylabel("speed (m/s)" if rho_max else "v_e (m/s)")
+    ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

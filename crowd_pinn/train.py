@@ -116,7 +116,8 @@ def fit_and_log(c: dict, cfg, data, problem, stages, iterations: int, log_every:
         buf.add(final, iterations)
         buf.flush()
         figs = [plots.convergence(hist, truth, out_dir / "convergence.png", tuple(values)),
-                plots.fundamental_diagram(values, truth, data.dataset.scenario.v_max, out_dir / "fundamental_diagram.png"),
+                plots.fundamental_diagram(values, truth, data.dataset.scenario.v_max, out_dir / "fundamental_diagram.png",
+                                          data.train, data.dataset.scenario.rho_max),
                 plots.initial_density(data.initial, problem.predict(data.initial[:, :3]), out_dir / "initial_density.png")]
         snaps = getattr(problem.sampler, "snapshots", None)  # adaptive samplers keep their last sets
         if snaps:
