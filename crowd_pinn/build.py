@@ -69,7 +69,16 @@ def load_data(cfg: dict, seed: int) -> RunData:
     rng = np.random.default_rng(seed)
     obs = ds.observations
     heldout = ds.heldout
-    if heldout is None:
+    window = d.get("heldout_window")
+    if window:  # hold out a whole later time window (measured data: forecast, not interpolate)
+        ta, tb = (float(v) for v in window)
+        inside = (obs[:, 0] >= ta) & (obs[:, 0] <= tb)
+        if not inside.any() or inside.all():
+            raise ConfigError(f"data.heldout_window {list(window)} must contain some observations but not all; "
+                              f"the data span t = {obs[:, 0].min():.3g} to {obs[:, 0].max():.3g} s")
+        heldout, obs = obs[inside], obs[~inside]
+        notes.append(f"held out the {int(inside.sum())} observations with {ta:g} <= t <= {tb:g} s (data.heldout_window)")
+    elif heldout is None:
         frac = float(d.get("heldout_fraction", 0.1))
         if not 0 <= frac < 1:
             raise ConfigError(f"data.heldout_fraction must lie in [0, 1), got {frac}")

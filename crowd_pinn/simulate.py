@@ -200,7 +200,7 @@ def load_or_generate(cfg: dict, cache_dir=None) -> tuple[Dataset, Path, bool]:
         if k not in cfg:
             raise ConfigError(f"data config: key '{k}' is missing from the synthetic scenario; add it under data")
     cache_dir = Path(cache_dir) if cache_dir else default_cache_dir()
-    sim_cfg = {k: v for k, v in cfg.items() if k not in ("kind", "cache_dir", "heldout_fraction")}
+    sim_cfg = {k: v for k, v in cfg.items() if k not in ("kind", "cache_dir", "heldout_fraction", "heldout_window")}
     d = cache_dir / f"{cfg['name']}-{cache_key(sim_cfg)}"
     if (d / "scenario.yaml").exists():
         return read_dataset(d), d, False

@@ -26,7 +26,7 @@ def run(cfg: DictConfig) -> Path:
     if d.get("kind") != "synthetic":
         raise ConfigError("crowd-pinn-simulate needs a scenario config: use data=synthetic or data=illustration")
     out = Path(cfg.get("out") or "simulation")
-    sim_cfg = {k: v for k, v in d.items() if k not in ("kind", "cache_dir", "heldout_fraction")}
+    sim_cfg = {k: v for k, v in d.items() if k not in ("kind", "cache_dir", "heldout_fraction", "heldout_window")}
     ds, sol = generate_with_solution(sim_cfg)
     write_dataset(out, ds)
     for n in ds.notes:
