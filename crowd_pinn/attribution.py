@@ -12,8 +12,11 @@ fraction is E_k = 1 - chi2_k / chi2_0 with chi2_0 the base model's minimum over 
 energy it removes, D_k = (chi2_0 - chi2_k) / 3, is counted in units of the whole noise floor.
 Forward stepwise (PDE-FIND style sparse regression with an explicit stopping rule): add the best
 candidate while D_k >= ``significance`` and E_k >= max(``min_explained``, ``null_factor`` x E_k on
-the twin); otherwise stop. On data without an effect chi2_0 ~ 3, so D_k < 1 for every candidate
-and nothing is selected.
+the twin); otherwise stop. The twin is the null hypothesis made concrete: the same fit of data the
+declared model generated. There every candidate explains a few per mille to 2 % of the residual
+(the PINN's own approximation error has no physics in it), so the defaults (0.1 floors, 10 %, 5x the
+twin) leave a wide margin against false discoveries while an effect explaining a tenth of the
+residual is kept.
 """
 from __future__ import annotations
 

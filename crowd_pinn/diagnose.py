@@ -87,12 +87,22 @@ class _Fits:
         problem = build_problem(c, data, self.seed)
         if warm is not None:
             problem.net.load_state_dict(warm.net.state_dict())
-        stages = build_stages(c, problem, iterations)
         d = self.out / name
         d.mkdir(parents=True, exist_ok=True)
+        if c["diagnosis"].get("reuse") and (d / "net.pt").exists() and (d / "result.json").exists():
+            state = torch.load(d / "net.pt", weights_only=True)
+            if set(state["raw"]) == set(problem.raw):
+                problem.net.load_state_dict(state["net"])
+                with torch.no_grad():
+                    for k, v in state["raw"].items():
+                        problem.raw[k].copy_(v)
+                log.info(f"[{name}] reusing the fit in {d} (diagnosis.reuse=true)")
+                return problem, json.loads((d / "result.json").read_text())
+        stages = build_stages(c, problem, iterations)
         log.info(f"[{name}] fitting {', '.join(problem.model.parameter_names)} on {data.source}")
         result = fit_and_log(c, self.cfg, data, problem, stages, iterations, log_every, d, self.client, self.exp,
                              name, {"mlflow.parentRunId": self.parent, "diagnosis.role": name})
+        torch.save({"net": problem.net.state_dict(), "raw": {k: v.detach() for k, v in problem.raw.items()}}, d / "net.pt")
         return problem, result
 
 

@@ -5,11 +5,12 @@ candidates: [pressure, gradient_avoidance, viscosity, density_relaxation, antici
 pde_weight: 0.1         # every fit of a diagnosis weights the PDE term by this times loss.weights.pde:
                         # the state follows the data, and the residual shows what the model lacks
 n_eval: 8192            # scrambled-Sobol points where the residuals are evaluated
-significance: 1.0       # a candidate must remove at least this many noise floors of residual energy
-min_explained: 0.25     # ... and explain at least this fraction of the base residual
-null_factor: 2.0        # ... and at least this multiple of the fraction it explains on the null twin
+significance: 0.1       # a candidate must remove at least this many noise floors of residual energy
+min_explained: 0.1      # ... and explain at least this fraction of the base residual
+null_factor: 5.0        # ... and at least this multiple of the fraction it explains on the null twin
 max_effects: 2          # forward stepwise stops after this many effects
 warm_start: true        # the augmented fit starts from the base fit's network
+reuse: true             # a fit whose run directory holds net.pt and result.json is loaded, not redone
 twin:
   cell: 0.1             # m: the twin's solver cell size
   snapshot_dt: 0.02     # s: the twin's snapshot spacing (observations interpolate linearly in time)
