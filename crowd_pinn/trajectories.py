@@ -97,14 +97,19 @@ def rotation(direction: str) -> np.ndarray:
 
 
 def fields(tr: Trajectories, box: dict, frames, slice_frames: int, grid_size: float, method: str,
-           gaussian_width: float, frame_step: int):
-    """Per time slice: (t, X, Y, density, vx, vy) on the cell centres of ``box`` (file coordinates)."""
+           gaussian_width: float, frame_step: int, walkable=None):
+    """Per time slice: (t, X, Y, density, vx, vy) on the cell centres of ``box`` (file coordinates);
+    ``walkable`` (a shapely polygon) cuts the walls out of the box."""
     import pedpy
 
     (x0, x1), (y0, y1) = box["x"], box["y"]
     if not (x1 > x0 and y1 > y0):
         raise DataError(f"data.box = {box} has zero or negative extent; give x: [x0, x1] and y: [y0, y1] with x1 > x0")
-    area = pedpy.WalkableArea([(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
+    if walkable is None:
+        area = pedpy.WalkableArea([(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
+    else:
+        from shapely.geometry import box as sbox
+        area = pedpy.WalkableArea(walkable.intersection(sbox(x0, y0, x1, y1)))
     df = tr.data.data
     f_lo, f_hi = (int(df["frame"].min()), int(df["frame"].max())) if frames is None else map(int, frames)
     vel = pedpy.compute_individual_speed(traj_data=tr.data, frame_step=int(frame_step), compute_velocity=True,
@@ -153,9 +158,20 @@ def to_dataset(cfg: dict, root: Path | None = None) -> Dataset:
     rho_max = float(cfg["rho_max"])
     if not rho_max > 0:
         raise DataError(f"data.rho_max must be positive (persons/m^2 at rho = 1), got {rho_max}")
+    from .geometry import box_layout, rotate_layout, walkable_area
+
+    walk = walkable_area(cfg, root)
+    boundaries, obstacles, notes = dict(cfg.get("boundaries") or {}), [], []
+    if walk is not None:  # walls and open ends from the geometry, then rotated with the data
+        sides, rects = box_layout(walk, cfg["box"])
+        boundaries, obstacles = rotate_layout(sides, rects, R)
+        notes.append(f"geometry: sides {boundaries}, {len(obstacles)} wall block(s) inside the box")
+    elif not boundaries:
+        raise DataError("the trajectory data need data.boundaries, data.geometry (a JuPedSim file) or "
+                        "data.walkable_area (a polygon) to know which sides are walls")
     slices = fields(tr, cfg["box"], cfg.get("frames"), int(cfg["slice_frames"]), float(cfg["grid_size"]),
                     cfg.get("density_method", "gaussian"), float(cfg.get("gaussian_width", 0.5)),
-                    int(cfg.get("frame_step", 4)))
+                    int(cfg.get("frame_step", 4)), walk)
     t0 = slices[0][0]
     rows = []
     for t, X, Y, dens, vx, vy in slices:
@@ -172,10 +188,11 @@ def to_dataset(cfg: dict, root: Path | None = None) -> Dataset:
     domain = {"x": [float(corners[0].min()), float(corners[0].max())],
               "y": [float(corners[1].min()), float(corners[1].max())],
               "t": [0.0, float(slices[-1][0] - t0)]}
-    sc = Scenario(str(cfg["name"]), domain, float(cfg["v_max"]), (1.0, 0.0), dict(cfg["boundaries"]), rho_max, [],
+    sc = Scenario(str(cfg["name"]), domain, float(cfg["v_max"]), (1.0, 0.0), boundaries, rho_max,
+                  [tuple(map(tuple, r)) for r in obstacles],
                   None, {"source": str(tr.path), "frames": cfg.get("frames"), "grid_size": cfg["grid_size"],
                          "slice_frames": cfg["slice_frames"], "density_method": cfg.get("density_method", "gaussian"),
                          "gaussian_width": cfg.get("gaussian_width", 0.5), "walking_direction": cfg["walking_direction"]})
     initial = table[table[:, 0] == 0.0]
     return Dataset(sc, table, None, initial, [f"converted {tr.path.name}: {len(slices)} time slices, "
-                                               f"{len(table)} observations"])
+                                               f"{len(table)} observations"] + notes)

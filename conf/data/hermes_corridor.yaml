@@ -10,7 +10,12 @@ unit: cm                    # the corridor files are in centimetres, without a h
 fps: 16
 walking_direction: "-y"     # rotated so that it becomes +x
 box: {x: [0.0, 1.8], y: [-4.0, 4.0]}   # the corridor, file coordinates (m)
-boundaries: {x_min: open, x_max: open, y_min: wall, y_max: wall}   # after the rotation
+# the walkable area of PedPy's fundamental-diagram notebook for b_cor = 1.8 (file coordinates, m):
+# walls and open ends of the box come from it (crowd_pinn/geometry.py); for b_cor = 3.0 move the
+# right wall: data.walkable_area with 1.8 -> 3.0 and 2.8 -> 4.0 (see docs/real-data.md)
+walkable_area: [[2.8, -6.5], [2.8, -4], [1.8, -4], [1.8, 4], [2.8, 4], [2.8, 8], [-1, 8], [-1, 4], [0, 4], [0, -4], [-1, -4], [-1, -6.5]]
+geometry: null              # or a JuPedSim geometry file in data.root (takes precedence)
+boundaries: null            # derived from the geometry; set {x_min: open, ...} only without one
 frames: [500, 1399]         # the steady-state window PedPy's fundamental-diagram notebook uses for uo-180-180-070
 slice_frames: 8             # frames per time slice (0.5 s)
 grid_size: 0.2              # m
