@@ -23,4 +23,5 @@ rho_max: 8.0                # persons/m^2 at rho = 1: above the 6.0 /m^2 measure
 v_max: 1.34
 n_observations: null
 heldout_fraction: 0.1
+heldout_window: null       # [ta, tb]: hold out every observation in this time window instead (a forecast)
 cache_dir: null

@@ -26,4 +26,5 @@ rho_max: 5.4                # persons/m^2 at rho = 1: Weidmann's (1993) jam dens
 v_max: 1.34                 # m/s: Weidmann's free walking speed
 n_observations: null        # all converted cells
 heldout_fraction: 0.1
+heldout_window: null       # [ta, tb]: hold out every observation in this time window instead (a forecast)
 cache_dir: null

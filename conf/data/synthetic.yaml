@@ -29,4 +29,5 @@ n_heldout: 2000
 n_initial: 2000
 seed: 0
 heldout_fraction: 0.1     # used only when a data set has no heldout.csv
+heldout_window: null       # [ta, tb]: hold out every observation in this time window instead (a forecast)
 cache_dir: null           # null: $CROWD_PINN_CACHE or ~/.cache/crowd_pinn
