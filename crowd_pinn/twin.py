@@ -17,6 +17,9 @@ from .dataset import Dataset, Scenario
 from .physics import CrowdModel
 from .solver import FiniteVolumeSolver, Grid
 
+MAX_CELLS = 40_000      # the twin's grid is coarsened beyond this many cells
+MAX_SNAPSHOTS = 1_000   # and its snapshots spread out beyond this many (memory)
+
 
 def scatter_noise(obs: np.ndarray, domain: dict, k: int = 40) -> dict[str, float]:
     """Noise standard deviation of rho, vx, vy from the data themselves: the residual of a local
@@ -49,6 +52,7 @@ def twin_dataset(sc: Scenario, state_t0, params: dict, effects, points: np.ndarr
     ``points`` and ``heldout`` (rows t, x, y, ...) with noise ``sigma``. Returns (data set, info);
     info["solution"] is the solver's solution."""
     (x0, x1), (y0, y1), (t0, t1) = sc.domain["x"], sc.domain["y"], sc.domain["t"]
+    cell = max(float(cell), math.sqrt((x1 - x0) * (y1 - y0) / MAX_CELLS))  # large halls: coarser, bounded cost
     nx, ny = max(8, int(round((x1 - x0) / cell))), max(4, int(round((y1 - y0) / cell)))
     grid = Grid((x0, x1), (y0, y1), nx, ny)
     X, Y = grid.centres()
@@ -57,7 +61,7 @@ def twin_dataset(sc: Scenario, state_t0, params: dict, effects, points: np.ndarr
     vx, vy = vx.reshape(X.shape), vy.reshape(X.shape)
     model = CrowdModel(sc.v_max, sc.v0, list(effects), dict(constants or {}))
     solver = FiniteVolumeSolver(model, grid, {**model.fixed(), **params}, sc.boundaries, sc.obstacles)
-    n_snap = max(2, int(math.ceil((t1 - t0) / snapshot_dt)) + 1)
+    n_snap = min(MAX_SNAPSHOTS, max(2, int(math.ceil((t1 - t0) / snapshot_dt)) + 1))
     sol = solver.run(rho, vx, vy, np.linspace(t0, t1, n_snap))
     rng = np.random.default_rng(seed)
 
