@@ -10,19 +10,12 @@ import torch
 from crowd_pinn.physics import EFFECTS, CrowdModel
 from crowd_pinn.pinn import pde_jet
 from crowd_pinn.solver import FiniteVolumeSolver, Grid
+from test_physics import _field  # the manufactured field (rho, vx, vy)(x, y, t)
 
 torch.set_default_dtype(torch.float64)
 V_MAX, ALPHA, C = 1.4, 2.0, 1.5
 V0 = (0.8, 0.6)
 PARAMS = {"kappa": 0.3, "gamma": 2.0, "beta": 0.7, "mu": 0.2, "eta": 0.8, "ell": 0.9, "drag": 0.4}
-
-
-def _field(X):
-    x, y, t = X[:, 0], X[:, 1], X[:, 2]
-    rho = 0.4 + 0.2 * torch.sin(0.3 * x + 0.2 * y - 0.5 * t)
-    vx = 1.0 + 0.3 * torch.cos(0.25 * x - 0.4 * t) * torch.sin(0.1 * y)
-    vy = 0.2 * torch.sin(0.2 * x + 0.3 * y + 0.7 * t)
-    return torch.stack([rho, vx, vy], 1)
 
 
 def _ve(r):
