@@ -232,8 +232,10 @@ def write_table(path: Path, a: np.ndarray) -> None:
     np.savetxt(path, a, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.10g")
 
 
-def write_dataset(path, ds: Dataset) -> Path:
-    """Write atomically: into a temporary sibling directory, then rename."""
+def write_dataset(path, ds: Dataset, replace: bool = True) -> Path:
+    """Write atomically: into a temporary sibling directory, then rename. ``replace=False`` (a
+    cache filled by parallel jobs): when the directory appeared meanwhile, keep it and drop ours,
+    so no reader ever sees a half-removed data set."""
     d = Path(path)
     d.parent.mkdir(parents=True, exist_ok=True)
     tmp = d.parent / f".{d.name}.tmp-{np.random.default_rng().integers(1 << 30)}"
@@ -244,8 +246,17 @@ def write_dataset(path, ds: Dataset) -> Path:
     if ds.initial is not None:
         write_table(tmp / "initial.csv", ds.initial)
     (tmp / "scenario.yaml").write_text(yaml.safe_dump(ds.scenario.to_dict(), sort_keys=False))
+    import shutil
+
+    if d.exists() and not replace:
+        shutil.rmtree(tmp, ignore_errors=True)
+        return d
     if d.exists():
-        import shutil
         shutil.rmtree(d)
-    tmp.rename(d)
+    try:
+        tmp.rename(d)
+    except OSError:  # another writer renamed its copy into place first
+        if replace or not (d / "scenario.yaml").exists():
+            raise
+        shutil.rmtree(tmp, ignore_errors=True)
     return d

@@ -205,5 +205,5 @@ def load_or_generate(cfg: dict, cache_dir=None) -> tuple[Dataset, Path, bool]:
     if (d / "scenario.yaml").exists():
         return read_dataset(d), d, False
     ds = generate(sim_cfg)
-    write_dataset(d, ds)
+    write_dataset(d, ds, replace=False)  # parallel jobs: the first complete copy stays
     return read_dataset(d), d, True
