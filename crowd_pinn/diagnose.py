@@ -167,7 +167,7 @@ def diagnose(c: dict, cfg, out_dir: Path, client, exp_id: str, parent_id: str) -
     ranking, selected, reg_params = A.stepwise(base_model, sb, pb.values(), dg["candidates"], floor, null, rule)
     chi2_base = A.chi2(fb, floor)
     excess_base = chi2_base - len(A.COMPONENTS)
-    at_floor = excess_base < float(dg["significance"]) * len(A.COMPONENTS)  # not one floor's worth above it
+    at_floor = excess_base < float(dg["floor_excess"]) * len(A.COMPONENTS)  # within the twin's chance spread
 
     # 4. refit with the selected effects
     augmented, fa, pa, model_a = None, fb, pb, base_model
@@ -186,12 +186,12 @@ def diagnose(c: dict, cfg, out_dir: Path, client, exp_id: str, parent_id: str) -
         augmented, fa = _summary(pa, data, model_a, sa)
     chi2_after = A.chi2(fa, floor)
     e_after = A.energy(fa, floor)
-    if excess_base <= 0:
-        unexplained = 0.0
+    if excess_base <= 0 or (at_floor and not selected):
+        unexplained = 0.0  # nothing above the noise floor to explain
     else:
         unexplained = float(np.clip((chi2_after - len(A.COMPONENTS)) / excess_base, 0.0, 1.0)) if selected else 1.0
     share = float(dg["region_share"])
-    base["unexplained_fraction"] = 1.0 if excess_base > 0 else 0.0
+    base["unexplained_fraction"] = 0.0 if (excess_base <= 0 or at_floor) else 1.0
     base["residual_region"] = A.region(X, A.energy(fb, floor), share)
     if augmented:
         augmented["unexplained_fraction"] = unexplained
@@ -254,7 +254,8 @@ def _effect_names():
 
 def _verdict(selected, unexplained, at_floor, warn) -> str:
     if at_floor and not selected:
-        return "the base residual is within one noise floor of the twin's: nothing to explain, nothing selected"
+        return ("the base residual is within diagnosis.floor_excess noise floors of the twin's: nothing to explain, "
+                "nothing selected")
     if not selected:
         return "the base residual exceeds the noise floor but no candidate explains it significantly: an effect outside the library"
     if unexplained > warn:
