@@ -41,6 +41,18 @@ def _positive_int(value, key):
     return value
 
 
+def iteration_budget(c: dict) -> tuple[int, int]:
+    """(iterations, log_every): trainer's, or the optimizer's own when it carries them (the
+    second-order methods take few, slow steps)."""
+    it = _positive_int(c["trainer"].get("iterations"), "trainer.iterations")
+    if c["optimizer"].get("iterations") is not None:
+        it = _positive_int(c["optimizer"]["iterations"], "optimizer.iterations")
+    every = _positive_int(c["trainer"].get("log_every"), "trainer.log_every")
+    if c["optimizer"].get("log_every") is not None:
+        every = _positive_int(c["optimizer"]["log_every"], "optimizer.log_every")
+    return it, every
+
+
 def load_data(cfg: dict, seed: int) -> RunData:
     d = cfg["data"]
     kind = d.get("kind")

@@ -36,7 +36,7 @@ from scipy.stats import qmc
 
 from . import attribution as A
 from . import diagnosis_plots as dplots
-from .build import RunData, _positive_int, build_problem, build_stages, declared_model, load_data
+from .build import RunData, build_problem, build_stages, declared_model, iteration_budget, load_data
 from .errors import ConfigError, run_cli
 from .physics import get_effect
 from .train import CONF_DIR, _check_paths, _hydra_context, _threads, fit_and_log
@@ -65,16 +65,6 @@ def _rmse(problem, rows: np.ndarray) -> dict:
     return {k: float(np.sqrt(np.mean(err[:, i] ** 2))) for i, k in enumerate(FIELDS)}
 
 
-def _iterations(c: dict) -> tuple[int, int]:
-    it = _positive_int(c["trainer"].get("iterations"), "trainer.iterations")
-    if c["optimizer"].get("iterations") is not None:
-        it = _positive_int(c["optimizer"]["iterations"], "optimizer.iterations")
-    every = _positive_int(c["trainer"].get("log_every"), "trainer.log_every")
-    if c["optimizer"].get("log_every") is not None:
-        every = _positive_int(c["optimizer"]["log_every"], "optimizer.log_every")
-    return it, every
-
-
 class _Fits:
     """The child fits of one diagnosis, each an MLflow run under the parent."""
 
@@ -83,7 +73,7 @@ class _Fits:
 
     def __call__(self, name: str, data: RunData, c=None, warm=None):
         c = c or self.c
-        iterations, log_every = _iterations(c)
+        iterations, log_every = iteration_budget(c)
         problem = build_problem(c, data, self.seed)
         if warm is not None:
             problem.net.load_state_dict(warm.net.state_dict())

@@ -17,7 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from . import checkpoint as ckpt
 from . import plots
-from .build import _positive_int, build_problem, build_stages, load_data
+from .build import _positive_int, build_problem, build_stages, iteration_budget, load_data
 from .errors import ConfigError, CrowdPinnError, run_cli
 from .trainer import fit, rel_errors
 from .tracking import MetricBuffer, ensure_experiment, flatten, uri_problem
@@ -148,13 +148,9 @@ def fit_and_log(c: dict, cfg, data, problem, stages, iterations: int, log_every:
 def run(cfg: DictConfig) -> float:
     c = OmegaConf.to_container(cfg, resolve=True)
     tr = c["trainer"]
-    iterations = _positive_int(tr.get("iterations"), "trainer.iterations")
-    if c["optimizer"].get("iterations") is not None:  # second-order methods carry their own budget
-        iterations = _positive_int(c["optimizer"]["iterations"], "optimizer.iterations")
+    iterations, log_every = iteration_budget(c)
+    if c["optimizer"].get("iterations") is not None:
         log.info(f"optimizer.iterations={iterations} replaces trainer.iterations (set optimizer.iterations=null to use it)")
-    log_every = _positive_int(tr.get("log_every"), "trainer.log_every")
-    if c["optimizer"].get("log_every") is not None:  # slow, few-step methods log more often
-        log_every = _positive_int(c["optimizer"]["log_every"], "optimizer.log_every")
     seed = int(tr.get("seed", 0))
     torch.set_num_threads(_threads(tr.get("threads")))
     out_dir, choices, run_name = _hydra_context()
