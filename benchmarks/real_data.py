@@ -22,10 +22,12 @@ import numpy as np
 
 CORRIDOR_300 = ("data.box.x=[0.0,3.0]", "data.walkable_area=[[4.0,-6.5],[4.0,-4],[3.0,-4],[3.0,4],[4.0,4],[4.0,8],"
                 "[-1,8],[-1,4],[0,4],[0,-4],[-1,-4],[-1,-6.5]]")
+SUBSAMPLE = ("data.n_observations=10000",)  # the reference's 10,000 observations, drawn from all converted cells
 RUNS = {  # name: overrides (the steady-state windows: frames, from PedPy's notebook for 070)
-    "uo-180-180-070": ["data=hermes_corridor", "data.run=uo-180-180-070.txt", "data.frames=[500,1399]"],
-    "uo-300-300-200": ["data=hermes_corridor", "data.run=uo-300-300-200.txt", "data.frames=[400,1299]", *CORRIDOR_300],
-    "AO_300": ["data=hermes_bottleneck"],
+    "uo-180-180-070": ["data=hermes_corridor", "data.run=uo-180-180-070.txt", "data.frames=[500,1399]", *SUBSAMPLE],
+    "uo-300-300-200": ["data=hermes_corridor", "data.run=uo-300-300-200.txt", "data.frames=[400,1299]", *CORRIDOR_300,
+                       *SUBSAMPLE],
+    "AO_300": ["data=hermes_bottleneck", *SUBSAMPLE],
 }
 
 
