@@ -39,6 +39,7 @@ from . import diagnosis_plots as dplots
 from .build import RunData, build_problem, build_stages, declared_model, iteration_budget, load_data
 from .errors import ConfigError, run_cli
 from .physics import get_effect
+from .runtime import configure
 from .train import CONF_DIR, _check_paths, _hydra_context, _threads, fit_and_log
 from .tracking import ensure_experiment, flatten
 from .twin import scatter_noise, twin_dataset
@@ -280,7 +281,7 @@ def print_table(r: dict, stream=sys.stdout):
 
 def run(cfg: DictConfig) -> dict:
     c = OmegaConf.to_container(cfg, resolve=True)
-    torch.set_num_threads(_threads(c["trainer"].get("threads")))
+    configure(_threads(c["trainer"].get("threads")), c["trainer"].get("allocator", "tuned"))
     out_dir, choices, _ = _hydra_context()
     _check_paths(out_dir.resolve(), c["tracking"]["uri"])
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -17,6 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from . import checkpoint as ckpt
 from . import plots
+from .runtime import configure, default_threads
 from .build import _positive_int, build_problem, build_stages, iteration_budget, load_data
 from .errors import ConfigError, CrowdPinnError, run_cli
 from .trainer import fit, rel_errors
@@ -70,7 +71,7 @@ def _threads(value) -> int:
         target = str(HydraConfig.get().launcher.get("_target_", ""))
     except ValueError:  # not under Hydra
         target = ""
-    return 1 if "Joblib" in target else max(1, min(2, os.cpu_count() or 1))
+    return default_threads(target)
 
 
 def fit_and_log(c: dict, cfg, data, problem, stages, iterations: int, log_every: int, out_dir: Path, client,
@@ -99,7 +100,8 @@ def fit_and_log(c: dict, cfg, data, problem, stages, iterations: int, log_every:
         buf = MetricBuffer(client, run_id)
         hist, terms = fit(problem, stages, iterations, log_every, truth,
                           progress=bool(tr.get("progress", True)), on_log=lambda r: buf.add(r, r["iteration"]),
-                          checkpoint=out_dir / "checkpoint.pt", checkpoint_every=every, start=start)
+                          checkpoint=out_dir / "checkpoint.pt", checkpoint_every=every, start=start,
+                          max_wall_s=tr.get("max_wall_s"))
         buf.flush()
         wall = time.perf_counter() - t_start
         values = problem.values()
@@ -107,7 +109,7 @@ def fit_and_log(c: dict, cfg, data, problem, stages, iterations: int, log_every:
         pde = problem.pde_components()
         errs = rel_errors(values, truth)
         result = {"params": values, "rel_error": {k.replace("rel_error_", ""): v for k, v in errs.items()},
-                  "loss_terms": terms, "pde_rms": pde, "heldout_rmse": rmse, "iterations": iterations,
+                  "loss_terms": terms, "pde_rms": pde, "heldout_rmse": rmse, "iterations": hist.rows[-1]["iteration"],
                   "wall_s": wall, "data": data.source, "notes": data.notes, "mlflow_run_id": run_id,
                   "tracking_uri": uri}
         final = {**{f"heldout_rmse_{k}": v for k, v in rmse.items()}, **{f"pde_rms_{k}": v for k, v in pde.items()},
@@ -152,7 +154,7 @@ def run(cfg: DictConfig) -> float:
     if c["optimizer"].get("iterations") is not None:
         log.info(f"optimizer.iterations={iterations} replaces trainer.iterations (set optimizer.iterations=null to use it)")
     seed = int(tr.get("seed", 0))
-    torch.set_num_threads(_threads(tr.get("threads")))
+    configure(_threads(tr.get("threads")), tr.get("allocator", "tuned"))
     out_dir, choices, run_name = _hydra_context()
     _check_paths(out_dir.resolve(), c["tracking"]["uri"])
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -60,7 +60,7 @@ class _Interrupts:
 
 def fit(problem, stages, iterations: int, log_every: int = 100, truth=None, progress=True, on_log=None,
         checkpoint: Path | None = None, checkpoint_every: int = 0, start: tuple | None = None,
-        stop_after: int | None = None):
+        stop_after: int | None = None, max_wall_s: float | None = None):
     """Run ``stages`` [(optimizer, n_iterations)] in turn for ``iterations`` in total.
 
     Returns (History, final terms dict). Stops with :class:`NonFiniteLoss` naming the iteration and
@@ -68,8 +68,11 @@ def fit(problem, stages, iterations: int, log_every: int = 100, truth=None, prog
     kept). Writes ``checkpoint`` every ``checkpoint_every`` iterations and when SIGINT or SIGTERM
     arrive (then raises KeyboardInterrupt). ``start`` = (iteration, history rows) continues a run
     whose state :func:`checkpoint.restore` has put back. ``stop_after`` ends the fit early, with a
-    checkpoint, after that many iterations in all.
+    checkpoint, after that many iterations in all; ``max_wall_s`` ends it, with a checkpoint, once
+    the fit has run that many wall seconds (a time-boxed run, e.g. for time-to-accuracy).
     """
+    if max_wall_s is not None and float(max_wall_s) <= 0:
+        raise CrowdPinnError(f"trainer.max_wall_s must be positive (or null), got {max_wall_s}")
     hist = History()
     it = 0
     if start is not None:
@@ -93,7 +96,8 @@ def fit(problem, stages, iterations: int, log_every: int = 100, truth=None, prog
                         raise NonFiniteLoss(f"the loss term '{(bad or ['total'])[0]}' became non-finite at iteration "
                                             f"{it + 1}; lower optimizer.lr or check the data for extreme values{kept}")
                     it += 1
-                    if it % log_every == 0 or it == iterations or it == 1:
+                    timed_out = max_wall_s is not None and time.perf_counter() - t0 >= float(max_wall_s)
+                    if it % log_every == 0 or it == iterations or it == 1 or timed_out:
                         vals = problem.values()
                         row = {"iteration": it, "loss": loss, **{f"loss_{k}": v for k, v in terms.items()},
                                **{f"weight_{k}": v for k, v in problem.weights.items()},
@@ -109,7 +113,7 @@ def fit(problem, stages, iterations: int, log_every: int = 100, truth=None, prog
                         save()
                         raise KeyboardInterrupt(f"signal {irq.signum} at iteration {it}"
                                                 + (f"; checkpoint {checkpoint}" if checkpoint else ""))
-                    if stop_after is not None and it >= stop_after:
+                    if timed_out or (stop_after is not None and it >= stop_after):
                         save()
                         return hist, terms
                 start += n

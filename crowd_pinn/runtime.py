@@ -1,0 +1,52 @@
+"""Process settings for a training job: torch's intra-op threads and glibc's allocator.
+
+Threads: trainer.threads, or when null one per job under a parallel launcher (joblib), else up to 2.
+The network is small (3 x 64): intra-op threads beyond the physical cores only add fork-join cost,
+and several jobs that each spin on all cores slow each other down about tenfold.
+
+Allocator: a training step allocates and frees the same few-megabyte tensors every iteration.
+glibc serves blocks above its mmap threshold with fresh mappings and trims the freed heap top back
+to the system, so each step page-faults its working memory in again (about 1,900 minor faults per
+reference step). ``allocator: tuned`` raises both thresholds to 1 GiB (mallopt), so freed blocks are
+kept and reused; benchmarks/performance.py measures what it saves. Other C libraries: no change.
+"""
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+
+import torch
+
+from .errors import ConfigError
+
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
+_TUNED = False
+
+
+def default_threads(launcher_target: str = "") -> int:
+    return 1 if "Joblib" in launcher_target else max(1, min(2, os.cpu_count() or 1))
+
+
+def tune_allocator() -> bool:
+    """Keep freed blocks in the heap (glibc mallopt); True where it took effect. Idempotent."""
+    global _TUNED
+    if _TUNED:
+        return True
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name or "libc.so.6")
+        ok = libc.mallopt(M_MMAP_THRESHOLD, 1 << 30) == 1 and libc.mallopt(M_TRIM_THRESHOLD, 1 << 30) == 1
+    except (OSError, AttributeError):  # not glibc
+        return False
+    _TUNED = ok
+    return ok
+
+
+def configure(threads: int, allocator: str = "tuned") -> dict:
+    """Apply the settings; returns what took effect (logged as tags)."""
+    if allocator not in ("tuned", "default"):
+        raise ConfigError(f"trainer.allocator must be 'tuned' or 'default', got '{allocator}'")
+    torch.set_num_threads(int(threads))
+    tuned = tune_allocator() if allocator == "tuned" else _TUNED
+    return {"torch.threads": str(torch.get_num_threads()), "allocator": "tuned" if tuned else "default"}

@@ -1,0 +1,100 @@
+"""The fast training path against independent evaluations, and the process settings."""
+import importlib.util
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from crowd_pinn.networks import NETWORKS
+from crowd_pinn.pinn import reverse_jet
+
+from conftest import SMALL_DATA
+
+
+@pytest.mark.parametrize("depth,width", [(3, 64), (5, 32)])
+def test_forward_mode_jet_equals_autograd_in_float32_with_random_weights(depth, width):
+    """The tangent pass (values + three input tangents in one pass) against nested reverse mode,
+    on random inputs and random weights well away from the initialization."""
+    g = torch.Generator().manual_seed(depth)
+    net = NETWORKS.build({"name": "mlp", "depth": depth, "width": width}, lo=[0, 0, 0], hi=[20, 10, 3])
+    with torch.no_grad():
+        for p in net.parameters():
+            p.copy_(torch.randn(p.shape, generator=g) * 0.4)
+    X = torch.rand(500, 3, generator=g) * torch.tensor([20.0, 10.0, 3.0])
+    u1, d1 = net.forward_jet(X)
+    u2, d2 = reverse_jet(net, X)
+    scale = d2.detach().abs().max()
+    assert torch.allclose(u1, u2, atol=1e-6) and float((d1 - d2).detach().abs().max() / scale) < 1e-5
+    w = torch.randn(d1.shape, generator=g)
+    ps = list(net.parameters())
+    g1 = torch.autograd.grad((w * d1).sum() + u1.pow(2).sum(), ps)
+    g2 = torch.autograd.grad((w * d2).sum() + u2.pow(2).sum(), ps)
+    for a, b in zip(g1, g2):
+        assert float((a - b).abs().max()) <= 1e-4 * float(b.abs().max()) + 1e-6
+
+
+def test_the_benchmark_baseline_computes_the_same_loss():
+    """benchmarks/performance.py times a naive step; at equal weights its loss is ours."""
+    spec = importlib.util.spec_from_file_location("perf", Path(__file__).parents[1] / "benchmarks" / "performance.py")
+    perf = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(perf)
+    from crowd_pinn.build import build_problem, load_data
+    from crowd_pinn.pinn import weighted_loss
+    c = perf.compose(SMALL_DATA)
+    data = load_data(c, 0)
+    prob = build_problem(c, data, 0)
+    step, net, loss_fn = perf.naive_step_fn(prob)
+    with torch.no_grad():
+        ours = [m for m in prob.net.modules() if isinstance(m, torch.nn.Linear)]
+        for a, b in zip(ours, [m for m in net if isinstance(m, torch.nn.Linear)]):
+            b.weight.copy_(a.weight)
+            b.bias.copy_(a.bias)
+    mine = float(weighted_loss(prob.residuals(), {k: 1.0 for k in prob.weights})[0])
+    assert np.isclose(float(loss_fn()), mine, rtol=1e-6)
+    step()  # and it trains
+    assert float(loss_fn()) != mine
+
+
+def test_allocator_setting_and_bad_value():
+    from crowd_pinn.errors import ConfigError
+    from crowd_pinn.runtime import configure, tune_allocator
+
+    assert tune_allocator() in (True, False)
+    tags = configure(1, "tuned")
+    assert tags["torch.threads"] == "1" and tags["allocator"] in ("tuned", "default")
+    with pytest.raises(ConfigError, match="trainer.allocator must be 'tuned' or 'default'"):
+        configure(1, "jemalloc")
+
+
+def test_max_wall_s_ends_the_fit_with_a_final_history_row():
+    from crowd_pinn.trainer import fit
+
+    class Slow:
+        resample_ok = False
+
+        def step(self, closure):
+            time.sleep(0.05)
+            return 1.0, {"data": 1.0}
+
+    class Problem:
+        weights = {"data": 1.0}
+        sampler = None
+
+        class weighting:
+            @staticmethod
+            def update(p, it):
+                pass
+
+        def residuals(self):
+            return {}
+
+        def values(self):
+            return {"alpha": 1.0, "c": 1.0}
+
+    hist, _ = fit(Problem(), [(Slow(), 1000)], 1000, log_every=100, progress=False, max_wall_s=0.3)
+    last = hist.rows[-1]
+    assert 3 <= last["iteration"] < 50 and last["wall_s"] >= 0.3
+    with pytest.raises(Exception, match="trainer.max_wall_s must be positive"):
+        fit(Problem(), [(Slow(), 10)], 10, progress=False, max_wall_s=0)
