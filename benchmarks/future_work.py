@@ -60,15 +60,16 @@ def summarize(out: Path, seeds):
         ec = 100 * np.array([r["rel_error"]["c"] for r in res])
         h = np.array([[r["heldout_rmse"][k] for k in ("rho", "vx", "vy")] for r in res])
         per_it = np.array([r["wall_s"] / r["iterations"] for r in res])
-        rows.append((name, len(res), ea.mean(), ea.std(), ec.mean(), ec.std(), h.mean(0), 1e3 * per_it.mean()))
+        share = float(np.mean([r.get("observed_share", 1.0) for r in res]))
+        rows.append((name, len(res), ea.mean(), ea.std(), ec.mean(), ec.std(), h.mean(0), 1e3 * per_it.mean(), share))
     ref = next((r for r in rows if r[0] == "reference"), None)
-    lines = ["| option | seeds | alpha error % | c error % | held-out RMSE rho / vx / vy | ms / iteration | helped? |",
-             "|---|---|---|---|---|---|---|"]
-    for name, n, ea, sa, ec, sc, h, ms in rows:
+    lines = ["| option | seeds | observed share | alpha error % | c error % | held-out RMSE rho / vx / vy | ms / iteration | helped? |",
+             "|---|---|---|---|---|---|---|---|"]
+    for name, n, ea, sa, ec, sc, h, ms, share in rows:
         helped = "-" if ref is None or name == "reference" else (
             "yes" if ea + ec < ref[2] + ref[4] - (sa + sc + ref[3] + ref[5]) else
             "no" if ea + ec > ref[2] + ref[4] + (sa + sc + ref[3] + ref[5]) else "within the seed spread")
-        lines.append(f"| {name} | {n} | {ea:.3f} ± {sa:.3f} | {ec:.3f} ± {sc:.3f} | "
+        lines.append(f"| {name} | {n} | {share:.2f} | {ea:.3f} ± {sa:.3f} | {ec:.3f} ± {sc:.3f} | "
                      + " / ".join(f"{v:.4f}" for v in h) + f" | {ms:.1f} | {helped} |")
     return "\n".join(lines) + "\n"
 
@@ -95,6 +96,52 @@ def early_c(out: Path, seeds, path: Path):
     plt.close(fig)
 
 
+PARTIAL = ("reference", "density_only", "velocity_only_50", "velocity_only_20", "sensors", "gap")
+
+
+def share_plot(out: Path, seeds, path: Path):
+    """alpha and c errors (mean and spread over seeds) against the share of the field values observed."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    for name in PARTIAL:
+        res = [json.loads((out / name / f"seed{s}" / "result.json").read_text()) for s in seeds
+               if (out / name / f"seed{s}" / "result.json").exists()]
+        if not res:
+            continue
+        share = np.mean([r.get("observed_share", 1.0) for r in res])
+        for k, m, dx in (("alpha", "o", -0.004), ("c", "s", 0.004)):
+            e = 100 * np.array([r["rel_error"][k] for r in res])
+            ax.errorbar(share + dx, max(e.mean(), 1e-3), yerr=e.std(), fmt=m, color="tab:blue" if k == "alpha" else "tab:red",
+                        label=k if name == "reference" else None, capsize=3)
+        ax.annotate(name, (share, max(100 * np.mean([r["rel_error"]["alpha"] for r in res]), 1e-3)),
+                    textcoords="offset points", xytext=(5, 5), fontsize=7)
+    ax.set_xlabel("share of the reference data's field values observed")
+    ax.set_ylabel("relative error (%)")
+    ax.set_yscale("log")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_docs(out: Path, table: str, docs: Path):
+    """The table between <!-- TABLE --> markers of docs/future-work.md; figures to docs/figures/."""
+    import shutil
+    figs = docs.parent / "figures"
+    figs.mkdir(exist_ok=True)
+    for src, dst in ((out / "early_c.png", "future_early_c.png"), (out / "share.png", "future_share.png"),
+                     (out / "rad" / "seed0" / "collocation_points.png", "future_rad_points.png")):
+        if src.exists():
+            shutil.copy(src, figs / dst)
+    if docs.exists():
+        text = docs.read_text()
+        if "<!-- TABLE -->" in text:
+            a, b = text.split("<!-- TABLE -->")[0], text.split("<!-- /TABLE -->")[1]
+            docs.write_text(a + "<!-- TABLE -->\n" + table + "<!-- /TABLE -->" + b)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("study/future"))
@@ -103,6 +150,7 @@ def main():
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--only", default="")
     ap.add_argument("--extra", nargs="*", default=[])
+    ap.add_argument("--docs", type=Path, default=Path(__file__).resolve().parent.parent / "docs" / "future-work.md")
     a = ap.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
     store = f"sqlite:///{a.out.resolve()}/mlflow.db"
@@ -117,6 +165,8 @@ def main():
     print(table)
     (a.out / "table.md").write_text(table)
     early_c(a.out, a.seeds, a.out / "early_c.png")
+    share_plot(a.out, a.seeds, a.out / "share.png")
+    write_docs(a.out, table, a.docs)
 
 
 if __name__ == "__main__":

@@ -117,6 +117,30 @@ def naive_step_fn(prob, arch="3x64"):
     return step, net, loss_fn
 
 
+def values_only_fn(prob, arch="3x64"):
+    """A bound for any eager implementation: the same number of network rows (values at the
+    observations, initial and boundary points, values + 3 tangents at the collocation points, as
+    4 rows each) through a plain nn.Sequential, forward and backward of a sum of squares, no
+    derivative structure at all."""
+    import torch
+    from torch import nn
+    d, w = ARCHS[arch]
+    layers, n_in = [], 3
+    for _ in range(d):
+        layers += [nn.Linear(n_in, w), nn.Tanh()]
+        n_in = w
+    net = nn.Sequential(*layers, nn.Linear(n_in, 3))
+    n = len(prob.X_obs) + len(prob.X_ic) + 4 * len(prob.X_col) + sum(len(v) for v in prob.X_bc.values())
+    X = torch.rand(n, 3)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+
+    def step():
+        opt.zero_grad()
+        net(X).pow(2).mean().backward()
+        opt.step()
+    return step
+
+
 def ours_step_fn(prob, stages, variant="ours"):
     import torch
 
@@ -198,7 +222,8 @@ def worker_step(threads, allocator, arch, compile_):
             b.bias.copy_(a.bias)
     ours_loss = float(weighted_loss(prob.residuals(), {k: 1.0 for k in prob.weights})[0])
     naive_loss = float(loss_fn())
-    fns = {"naive": naive, "reverse": ours_step_fn(prob, stages, "reverse"), "ours": ours_step_fn(prob, stages)}
+    fns = {"naive": naive, "reverse": ours_step_fn(prob, stages, "reverse"), "ours": ours_step_fn(prob, stages),
+           "bound": values_only_fn(prob, arch)}
     if compile_:
         fns["compiled"] = ours_step_fn(prob, stages, "compiled")
     res = timeit(fns)
@@ -330,9 +355,9 @@ def tables(res: dict) -> dict[str, str]:
         out["PEAK"] = ("| threads | matmul GFLOP/s (float32, 2048³) |\n|---|---|\n"
                        + "\n".join(f"| {t} | {g:.0f} |" for t, g in sorted(peak.items())) + "\n")
     if res.get("step"):
-        lines = ["| network | threads | allocator | naive ms | reverse | ours | compiled | ours: x naive | "
-                 "GFLOP / it (naive, ours) | ours GFLOP/s (% of peak) | floor ms | cpu/wall (naive, ours) |",
-                 "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        lines = ["| network | threads | allocator | naive ms | reverse | ours | compiled | values-only bound | "
+                 "ours: x naive | GFLOP / it (naive, ours) | ours GFLOP/s (% of peak) | floor ms | cpu/wall (naive, ours) |",
+                 "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for s in res["step"]:
             t = s["times"]
             n, o = t["naive"]["min_ms"], t["ours"]["min_ms"]
@@ -341,7 +366,8 @@ def tables(res: dict) -> dict[str, str]:
             pk = peak.get(s["threads"])
             rate = gf / (o / 1e3)
             lines.append(f"| {s['arch']} | {s['threads']} | {s['allocator']} | {n:.2f} | "
-                         f"{t['reverse']['min_ms']:.2f} | {o:.2f} | {_fmt(comp)} | **{n / o:.2f}** | "
+                         f"{t['reverse']['min_ms']:.2f} | {o:.2f} | {_fmt(comp)} | "
+                         f"{_fmt(t.get('bound', {}).get('min_ms'))} | **{n / o:.2f}** | "
                          f"{s['flops']['naive'] / 1e9:.3f}, {gf:.3f} | {rate:.0f}"
                          + (f" ({100 * rate / pk:.0f} %)" if pk else "") + f" | {_fmt(gf / pk * 1e3 if pk else None)} | "
                          f"{t['naive']['cpu_per_wall']:.2f}, {t['ours']['cpu_per_wall']:.2f} |")

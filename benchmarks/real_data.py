@@ -89,7 +89,7 @@ def main():
 
 
 def write_docs(out: Path, runs, seeds, docs: Path):
-    rows, diag, fd = [], [], []
+    rows, diag, fd, verdicts = [], [], [], []
     for r in runs:
         res = [json.loads((out / r / f"seed{s}" / "result.json").read_text()) for s in seeds
                if (out / r / f"seed{s}" / "result.json").exists()]
@@ -109,15 +109,26 @@ def write_docs(out: Path, runs, seeds, docs: Path):
             params = ", ".join(f"{k} = {v:.4g}" for k, v in (d["augmented"] or d["base"])["params"].items())
             top = ", ".join(f"{c['effect']} {c['explained_fraction']:.2f}" for c in d["candidates"][:3])
             reg = d["unexplained_region"]
-            diag.append(f"| {r} | {top} | {', '.join(d['selected']) or 'nothing'} | {params} | {fmt(hb)} | "
-                        f"{fmt(ha) if ha else '-'} | {d['unexplained_fraction']:.2f} | "
+            diag.append(f"| {r} | {d['base_excess_floor_units']:.2f} | {top} | {', '.join(d['selected']) or 'nothing'} | "
+                        f"{params} | {fmt(hb)} | {fmt(ha) if ha else '-'} | {d['unexplained_fraction']:.2f} | "
                         + "; ".join(f"{reg[q][0]:.1f}–{reg[q][1]:.1f}" for q in ("x", "y", "t")) + " |")
+            verdicts.append(f"- **{r}**: {d['verdict']}")
     text = (docs.read_text() if docs.exists() else "")
     table1 = ("| run | seeds | alpha (1/s) | c | held-out RMSE rho / vx / vy | wall per fit |\n|---|---|---|---|---|---|\n"
               + "\n".join(rows) + "\n")
-    table2 = ("| run | top candidates (explained fraction) | selected | parameters after | held-out RMSE before "
-              "(rho / vx / vy) | after | unexplained | region (x; y; t) |\n|---|---|---|---|---|---|---|---|\n"
-              + "\n".join(diag) + "\n")
+    table2 = ("| run | base residual above the floor (floors) | top candidates (explained fraction) | selected | "
+              "parameters after | held-out RMSE before (rho / vx / vy) | after | unexplained | region (x; y; t) |\n"
+              "|---|---|---|---|---|---|---|---|---|\n" + "\n".join(diag) + "\n\n" + "\n".join(verdicts) + "\n")
+    figs = docs.parent / "figures"
+    figs.mkdir(exist_ok=True)
+    import shutil
+    for r in runs:
+        for src, dst in ((out / r / "seed0" / "fundamental_diagram.png", f"real_{r}_fd.png"),
+                         (out / r / "diagnose" / "residual_base.png", f"real_{r}_residual_base.png"),
+                         (out / r / "diagnose" / "residual_augmented.png", f"real_{r}_residual_augmented.png"),
+                         (out / r / "diagnose" / "candidates.png", f"real_{r}_candidates.png")):
+            if src.exists():
+                shutil.copy(src, figs / dst)
     (out / "tables.md").write_text(table1 + "\n" + table2)
     print(table1 + "\n" + table2)
     if "<!-- TABLE1 -->" in text:

@@ -13,7 +13,7 @@ from .dataset import Dataset, read_dataset
 from .errors import ConfigError
 from .networks import NETWORKS
 from .noise import NOISE
-from .observe import OBSERVATIONS
+from .observe import OBSERVATIONS, observed_share
 from .weighting import WEIGHTINGS
 from .optimizers import build_optimizer
 from .physics import CrowdModel, get_effect
@@ -155,6 +155,7 @@ def build_problem(cfg: dict, data: RunData, seed: int) -> PinnProblem:
     problem = PinnProblem(net, model, train, data.initial, sampler, sc.domain, sc.boundaries,
                           dict(cfg["loss"]["weights"]), init, sc.obstacles, dtype, obs_mask=mask)
     problem.weighting = WEIGHTINGS.build(cfg["loss"])
+    problem.observed_share = observed_share(mask, len(data.train))  # of the full data's field values
     return problem
 
 

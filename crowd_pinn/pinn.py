@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from . import networks
 from .networks import supports_jet
 from .physics import CrowdModel, boundary_residual
 
@@ -113,12 +114,15 @@ class PinnProblem(nn.Module):
         and boundary points with their input derivatives, 2: initial points). Curvature methods use
         this per-point structure; everyone else uses :meth:`residuals`."""
         p = self.physical()
-        r = self.net(self.X_obs) - self.u_obs
-        blocks = [("data", r if self.obs_mask is None else r * self.obs_mask, 0, 0)]
         sides = list(self.X_bc)
         n_col = len(self.X_col)
+        second = self.model.needs("lap_v")
+        if networks.TANGENT_TAPE is None and not second:
+            return self._blocks_fast(p, sides, n_col)
+        r = self.net(self.X_obs) - self.u_obs
+        blocks = [("data", r if self.obs_mask is None else r * self.obs_mask, 0, 0)]
         X = torch.cat([self.X_col] + [self.X_bc[s] for s in sides])
-        u, du, lap = pde_jet(self.net, X, self.model.needs("lap_v"))
+        u, du, lap = pde_jet(self.net, X, second)
         f = self.model.residuals(u[:n_col], du[:n_col], self.X_col[:, 0], self.X_col[:, 1], p,
                                  None if lap is None else lap[:n_col])
         blocks.append(("pde", torch.stack([f["f1"], f["f2x"], f["f2y"]], dim=1), 1, 0))
@@ -130,6 +134,32 @@ class PinnProblem(nn.Module):
                                                    du[start:start + n]), 1, start))
             start += n
         blocks.append(("ic", self.net(self.X_ic) - self.u_ic, 2, 0))
+        return blocks
+
+    def _blocks_fast(self, p, sides, n_col):
+        """The same blocks with the least work (no curvature tape recording, first derivatives
+        only): one values-only pass over observations, initial points and wall points (a wall
+        residual is v_n, no derivative), one tangent pass over collocation and open-side points.
+        The block order, and so the residual vectors, are those of the general path (tested)."""
+        walls = [s for s in sides if self.boundaries[s] == "wall"]
+        opens = [s for s in sides if self.boundaries[s] != "wall"]
+        n_obs, n_ic = len(self.X_obs), len(self.X_ic)
+        uv = self.net(torch.cat([self.X_obs, self.X_ic] + [self.X_bc[s] for s in walls]))
+        u, du = jet(self.net, torch.cat([self.X_col] + [self.X_bc[s] for s in opens]))
+        r = uv[:n_obs] - self.u_obs
+        blocks = [("data", r if self.obs_mask is None else r * self.obs_mask, 0, 0)]
+        f = self.model.residuals(u[:n_col], du[:n_col], self.X_col[:, 0], self.X_col[:, 1], p, None)
+        blocks.append(("pde", torch.stack([f["f1"], f["f2x"], f["f2y"]], dim=1), 1, 0))
+        at = {"wall": n_obs + n_ic, "open": n_col}
+        for s in sides:
+            n, kind = len(self.X_bc[s]), self.boundaries[s]
+            axis = 0 if s.startswith("x") else 1
+            i = at["wall" if kind == "wall" else "open"]
+            src_u, src_du = (uv, None) if kind == "wall" else (u, du)
+            blocks.append(("bc", boundary_residual(kind, axis, src_u[i:i + n],
+                                                   None if src_du is None else src_du[i:i + n]), 1, i))
+            at["wall" if kind == "wall" else "open"] += n
+        blocks.append(("ic", uv[n_obs:n_obs + n_ic] - self.u_ic, 2, 0))
         return blocks
 
     def residuals(self) -> "Residuals":

@@ -115,6 +115,7 @@ def fit_and_log(c: dict, cfg, data, problem, stages, iterations: int, log_every:
         final = {**{f"heldout_rmse_{k}": v for k, v in rmse.items()}, **{f"pde_rms_{k}": v for k, v in pde.items()},
                  "wall_s": wall, "logging_s": buf.seconds, "logging_fraction": buf.seconds / max(wall, 1e-9)}
         result["logging_fraction"] = final["logging_fraction"]
+        result["observed_share"] = float(getattr(problem, "observed_share", 1.0))
         buf.add(final, iterations)
         buf.flush()
         figs = [plots.convergence(hist, truth, out_dir / "convergence.png", tuple(values)),

@@ -98,3 +98,40 @@ def test_max_wall_s_ends_the_fit_with_a_final_history_row():
     assert 3 <= last["iteration"] < 50 and last["wall_s"] >= 0.3
     with pytest.raises(Exception, match="trainer.max_wall_s must be positive"):
         fit(Problem(), [(Slow(), 10)], 10, progress=False, max_wall_s=0)
+
+
+@pytest.mark.parametrize("bounds", [dict(x_min="open", x_max="open", y_min="wall", y_max="wall"),
+                                    dict(x_min="wall", x_max="open", y_min="open", y_max="wall")])
+def test_fast_residual_path_equals_the_general_path(bounds):
+    """The least-work path (values-only pass over observations, initial and wall points) gives the
+    residual vectors of the general path (one pass per point set), in the same order."""
+    from crowd_pinn import networks
+    from crowd_pinn.physics import CrowdModel
+    from crowd_pinn.pinn import PinnProblem
+    from crowd_pinn.samplers import BoxSampler
+
+    rng = np.random.default_rng(0)
+    obs = np.column_stack([rng.uniform(0, 3, 300), rng.uniform(0, 20, 300), rng.uniform(0, 10, 300),
+                           rng.uniform(0, 1, (300, 3))])
+    torch.manual_seed(0)
+    net = NETWORKS.build({"name": "mlp", "depth": 2, "width": 16}, lo=[0, 0, 0], hi=[20, 10, 3]).double()
+    prob = PinnProblem(net, CrowdModel(1.4, (1.0, 0.0)), obs, obs[:40], BoxSampler("uniform", 64, n_boundary=32, seed=1),
+                       {"x": (0, 20), "y": (0, 10), "t": (0, 3)}, bounds, {}, {"alpha": 0.5, "c": 0.5},
+                       dtype=torch.float64)
+    fast = prob.residuals()
+    networks.TANGENT_TAPE = lambda *a: None  # what a curvature tape does: the general path runs
+    try:
+        general = prob.residuals()
+    finally:
+        networks.TANGENT_TAPE = None
+    assert list(fast) == list(general)
+    for k in fast:
+        assert fast[k].shape == general[k].shape and torch.allclose(fast[k], general[k], atol=1e-12), k
+    loss = sum(v.pow(2).mean() for v in fast.values())
+    g1 = torch.autograd.grad(loss, list(net.parameters()))
+    networks.TANGENT_TAPE = lambda *a: None
+    try:
+        g2 = torch.autograd.grad(sum(v.pow(2).mean() for v in prob.residuals().values()), list(net.parameters()))
+    finally:
+        networks.TANGENT_TAPE = None
+    assert all(torch.allclose(a, b, atol=1e-12) for a, b in zip(g1, g2))
