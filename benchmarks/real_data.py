@@ -52,7 +52,12 @@ def _window(overrides):
     from crowd_pinn.train import CONF_DIR
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
         c = OmegaConf.to_container(compose("config", overrides=list(overrides)), resolve=True)
-    f0, f1 = c["data"]["frames"]
+    d = c["data"]
+    if d["frames"] == "steady":
+        from crowd_pinn.trajectories import load, steady_window
+        tr = load(Path(d["root"]) / d["run"], d["unit"], d.get("fps"))
+        d["frames"] = steady_window(tr.data.data, d["box"])
+    f0, f1 = d["frames"]
     span = (f1 - f0) / float(c["data"]["fps"])
     return [0.75 * span, span + 1.0]
 

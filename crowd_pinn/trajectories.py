@@ -96,6 +96,30 @@ def rotation(direction: str) -> np.ndarray:
     return np.array([[dx, dy], [-dy, dx]])
 
 
+def steady_window(df, box, share: float = 0.5, trim: float = 0.1) -> tuple[int, int]:
+    """The steady-state frames (data.frames = steady): the longest run of consecutive frames in
+    which the number of pedestrians inside ``box`` is at least ``share`` of its maximum, less
+    ``trim`` of its length at each end (the filling and emptying transients)."""
+    (x0, x1), (y0, y1) = box["x"], box["y"]
+    inside = (df.x > x0) & (df.x < x1) & (df.y > y0) & (df.y < y1)
+    counts = df[inside].groupby("frame").size()
+    if counts.empty:
+        raise DataError(f"no pedestrian is ever inside data.box = {box}; check data.box (file coordinates, metres)")
+    f0, f1 = int(df["frame"].min()), int(df["frame"].max())
+    n = counts.reindex(range(f0, f1 + 1), fill_value=0).to_numpy()
+    ok = n >= share * n.max()
+    best, start = (0, 0), None
+    for i, v in enumerate(np.append(ok, False)):
+        if v and start is None:
+            start = i
+        elif not v and start is not None:
+            if i - start > best[1] - best[0]:
+                best = (start, i)
+            start = None
+    cut = int(trim * (best[1] - best[0]))
+    return f0 + best[0] + cut, f0 + best[1] - 1 - cut
+
+
 def fields(tr: Trajectories, box: dict, frames, slice_frames: int, grid_size: float, method: str,
            gaussian_width: float, frame_step: int, walkable=None):
     """Per time slice: (t, X, Y, density, vx, vy) on the cell centres of ``box`` (file coordinates);
@@ -111,7 +135,12 @@ def fields(tr: Trajectories, box: dict, frames, slice_frames: int, grid_size: fl
         from shapely.geometry import box as sbox
         area = pedpy.WalkableArea(walkable.intersection(sbox(x0, y0, x1, y1)))
     df = tr.data.data
-    f_lo, f_hi = (int(df["frame"].min()), int(df["frame"].max())) if frames is None else map(int, frames)
+    if frames == "steady":
+        f_lo, f_hi = steady_window(df, box)
+    elif frames is None:
+        f_lo, f_hi = int(df["frame"].min()), int(df["frame"].max())
+    else:
+        f_lo, f_hi = map(int, frames)
     vel = pedpy.compute_individual_speed(traj_data=tr.data, frame_step=int(frame_step), compute_velocity=True,
                                          speed_calculation=pedpy.SpeedCalculation.BORDER_SINGLE_SIDED)
     df = df.merge(vel, on=["id", "frame"])

@@ -123,3 +123,21 @@ def test_random_trajectory_files_never_crash(tmp_path, rows):
         assert "\n" not in str(e) and str(p) in str(e)
         return
     assert len(tr.data.data) >= 2
+
+
+def test_steady_window_finds_the_plateau_of_the_occupancy():
+    """Filling (frames 0-99), a plateau of 20 pedestrians (100-299), emptying (300-399): at least
+    10 pedestrians from frame 50 to 350 (301 frames), less int(0.1 * 301) = 30 at each end, counted
+    from the file's first frame (1000)."""
+    import pandas as pd
+
+    from crowd_pinn.trajectories import steady_window
+    rows = []
+    for f in range(400):
+        n = min(f, 100) // 5 if f < 300 else max(0, (400 - f) // 5)
+        rows += [(i, 1000 + f, 0.5, 0.1 * i - 1.0) for i in range(n)]
+    df = pd.DataFrame(rows, columns=["id", "frame", "x", "y"])
+    lo, hi = steady_window(df, {"x": [0, 1], "y": [-4, 4]})
+    assert (lo, hi) == (1080, 1320)
+    with pytest.raises(DataError, match="no pedestrian is ever inside data.box"):
+        steady_window(df, {"x": [5, 6], "y": [-4, 4]})

@@ -16,7 +16,10 @@ box: {x: [0.0, 1.8], y: [-4.0, 4.0]}   # the corridor, file coordinates (m)
 walkable_area: [[2.8, -6.5], [2.8, -4], [1.8, -4], [1.8, 4], [2.8, 4], [2.8, 8], [-1, 8], [-1, 4], [0, 4], [0, -4], [-1, -4], [-1, -6.5]]
 geometry: null              # or a JuPedSim geometry file in data.root (takes precedence)
 boundaries: null            # derived from the geometry; set {x_min: open, ...} only without one
-frames: [500, 1399]         # the steady-state window PedPy's fundamental-diagram notebook uses for uo-180-180-070
+frames: steady              # the steady-state window, found in the file (trajectories.steady_window): the
+                            # longest run of frames with at least half the maximum count in the box, less
+                            # 10 % at each end; for uo-180-180-070 it gives 486-1417, PedPy's notebook
+                            # uses 500-1399. Or [first, last] frames.
 slice_frames: 8             # frames per time slice (0.5 s)
 grid_size: 0.2              # m
 density_method: gaussian
