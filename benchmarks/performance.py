@@ -320,10 +320,16 @@ def accuracy(budget, threads, optimizers, out: Path, noise_best=True):
 
     def one(name, extra, label):
         d = out / label
-        if not (d / "history.csv").exists():
+        if not (d / "result.json").exists():
             cmd = [exe, f"optimizer={name}", f"trainer.max_wall_s={budget}", f"trainer.threads={threads}",
                    "trainer.progress=false", f"hydra.run.dir={d}", f"tracking.uri={store}", *extra]
-            subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, check=True)
+            p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+            if p.returncode != 0:
+                why = (p.stderr.strip().splitlines() or ["?"])[-1][:200]
+                r = {"label": label, "optimizer": name, "failed": why, "extra": " ".join(extra)}
+                rows.append(r)
+                print(json.dumps(r), flush=True)
+                return r
         hist = list(csv.DictReader(open(d / "history.csv")))
         res = json.loads((d / "result.json").read_text())
         r = {"label": label, "optimizer": name, "iterations": res["iterations"], "wall_s": res["wall_s"],
@@ -336,8 +342,8 @@ def accuracy(budget, threads, optimizers, out: Path, noise_best=True):
     for name in optimizers:
         one(name, [], name)
     if noise_best:
-        clean = [r for r in rows if r["to_01"]] or rows
-        best = min(clean, key=lambda r: (r["to_01"] or (1e9, 1e9))[1])["optimizer"]
+        clean = [r for r in rows if r.get("to_01")] or [r for r in rows if "failed" not in r]
+        best = min(clean, key=lambda r: (r.get("to_01") or (1e9, 1e9))[1])["optimizer"]
         one(best, ["noise=gaussian", "noise.level=0.2"], f"{best}_noise20")
         one("adam", ["noise=gaussian", "noise.level=0.2"], "adam_noise20")
     return rows
@@ -393,6 +399,9 @@ def tables(res: dict) -> dict[str, str]:
                  "|---|---|---|---|---|---|---|"]
         for r in res["accuracy"]:
             f = lambda v: "–" if not v else f"{v[0]} / {v[1]:.0f}"
+            if "failed" in r:
+                lines.append(f"| {r['label']} | failed: {r['failed']} | | | | | |")
+                continue
             lines.append(f"| {r['label']} | {r['iterations']} | {r['wall_s']:.0f} | {r['alpha_err']:.3f} | "
                          f"{r['c_err']:.3f} | {f(r['to_1'])} | {f(r['to_01'])} |")
         out["ACCURACY"] = "\n".join(lines) + "\n"
