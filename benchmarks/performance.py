@@ -75,11 +75,12 @@ def naive_step_fn(prob, arch="3x64"):
     for _ in range(d):
         layers += [nn.Linear(n_in, w), nn.Tanh()]
         n_in = w
-    net = nn.Sequential(*layers, nn.Linear(n_in, 3))
-    lo, hi = torch.tensor(prob.lo, dtype=torch.float32), torch.tensor(prob.hi, dtype=torch.float32)
+    dt = prob.X_obs.dtype
+    net = nn.Sequential(*layers, nn.Linear(n_in, 3)).to(dt)
+    lo, hi = torch.tensor(prob.lo, dtype=dt), torch.tensor(prob.hi, dtype=dt)
     f = lambda X: net(2 * (X - lo) / (hi - lo) - 1)
-    la = nn.Parameter(torch.tensor(float(prob.raw["alpha"])))
-    lc = nn.Parameter(torch.tensor(float(prob.raw["c"])))
+    la = nn.Parameter(torch.tensor(float(prob.raw["alpha"]), dtype=dt))
+    lc = nn.Parameter(torch.tensor(float(prob.raw["c"]), dtype=dt))
     opt = torch.optim.Adam(list(net.parameters()) + [la, lc], lr=1e-3)
     v_max = prob.model.v_max
     Xo, Uo, Xi, Ui = prob.X_obs, prob.u_obs, prob.X_ic, prob.u_ic
@@ -129,9 +130,9 @@ def values_only_fn(prob, arch="3x64"):
     for _ in range(d):
         layers += [nn.Linear(n_in, w), nn.Tanh()]
         n_in = w
-    net = nn.Sequential(*layers, nn.Linear(n_in, 3))
+    net = nn.Sequential(*layers, nn.Linear(n_in, 3)).to(prob.X_obs.dtype)
     n = len(prob.X_obs) + len(prob.X_ic) + 4 * len(prob.X_col) + sum(len(v) for v in prob.X_bc.values())
-    X = torch.rand(n, 3)
+    X = torch.rand(n, 3, dtype=prob.X_obs.dtype)
     opt = torch.optim.Adam(net.parameters(), lr=1e-3)
 
     def step():
