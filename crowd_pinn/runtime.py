@@ -44,7 +44,7 @@ def tune_allocator() -> bool:
 
 
 def configure(threads: int, allocator: str = "tuned") -> dict:
-    """Apply the settings; returns what took effect (logged as tags)."""
+    """Apply the settings; returns what took effect."""
     if allocator not in ("tuned", "default"):
         raise ConfigError(f"trainer.allocator must be 'tuned' or 'default', got '{allocator}'")
     torch.set_num_threads(int(threads))

@@ -116,7 +116,7 @@ def fit_and_log(c: dict, cfg, data, problem, stages, iterations: int, log_every:
                  "wall_s": wall, "logging_s": buf.seconds, "logging_fraction": buf.seconds / max(wall, 1e-9)}
         result["logging_fraction"] = final["logging_fraction"]
         result["observed_share"] = float(getattr(problem, "observed_share", 1.0))
-        buf.add(final, iterations)
+        buf.add(final, result["iterations"])  # the last iteration run (a time-boxed fit stops early)
         buf.flush()
         figs = [plots.convergence(hist, truth, out_dir / "convergence.png", tuple(values)),
                 plots.fundamental_diagram(values, truth, data.dataset.scenario.v_max, out_dir / "fundamental_diagram.png",
