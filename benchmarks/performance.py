@@ -118,6 +118,19 @@ def naive_step_fn(prob, arch="3x64"):
     return step, net, loss_fn
 
 
+def same_weights_losses(prob, net, loss_fn) -> tuple[float, float]:
+    """Copy crowd_pinn's weights into the naive network; return (naive loss, crowd_pinn's loss)."""
+    import torch
+
+    from crowd_pinn.pinn import weighted_loss
+    with torch.no_grad():
+        lin = [m for m in prob.net.modules() if isinstance(m, torch.nn.Linear)]
+        for a, b in zip(lin, [m for m in net if isinstance(m, torch.nn.Linear)]):
+            b.weight.copy_(a.weight)
+            b.bias.copy_(a.bias)
+    return float(loss_fn()), float(weighted_loss(prob.residuals(), {k: 1.0 for k in prob.weights})[0])
+
+
 def values_only_fn(prob, arch="3x64"):
     """A bound for any eager implementation: the same number of network rows (values at the
     observations, initial and boundary points, values + 3 tangents at the collocation points, as
@@ -210,19 +223,12 @@ def _t(f):
 def worker_step(threads, allocator, arch, compile_):
     import torch
 
-    from crowd_pinn.pinn import weighted_loss
     from crowd_pinn.runtime import configure
     configure(threads, allocator)
     c, data, prob, stages = reference_problem(arch)
     naive, net, loss_fn = naive_step_fn(prob, arch)
     # the same numerics: with the same weights the naive loss is crowd_pinn's loss
-    with torch.no_grad():
-        lin = [m for m in prob.net.modules() if isinstance(m, torch.nn.Linear)]
-        for a, b in zip(lin, [m for m in net if isinstance(m, torch.nn.Linear)]):
-            b.weight.copy_(a.weight)
-            b.bias.copy_(a.bias)
-    ours_loss = float(weighted_loss(prob.residuals(), {k: 1.0 for k in prob.weights})[0])
-    naive_loss = float(loss_fn())
+    naive_loss, ours_loss = same_weights_losses(prob, net, loss_fn)
     fns = {"naive": naive, "reverse": ours_step_fn(prob, stages, "reverse"), "ours": ours_step_fn(prob, stages),
            "bound": values_only_fn(prob, arch)}
     if compile_:

@@ -41,18 +41,12 @@ def test_the_benchmark_baseline_computes_the_same_loss():
     perf = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(perf)
     from crowd_pinn.build import build_problem, load_data
-    from crowd_pinn.pinn import weighted_loss
     c = perf.compose(SMALL_DATA)
     data = load_data(c, 0)
     prob = build_problem(c, data, 0)
     step, net, loss_fn = perf.naive_step_fn(prob)
-    with torch.no_grad():
-        ours = [m for m in prob.net.modules() if isinstance(m, torch.nn.Linear)]
-        for a, b in zip(ours, [m for m in net if isinstance(m, torch.nn.Linear)]):
-            b.weight.copy_(a.weight)
-            b.bias.copy_(a.bias)
-    mine = float(weighted_loss(prob.residuals(), {k: 1.0 for k in prob.weights})[0])
-    assert np.isclose(float(loss_fn()), mine, rtol=1e-6)
+    naive, mine = perf.same_weights_losses(prob, net, loss_fn)
+    assert np.isclose(naive, mine, rtol=1e-6)
     step()  # and it trains
     assert float(loss_fn()) != mine
 
