@@ -50,7 +50,8 @@ def compose(overrides=()):
     from hydra import compose as hcompose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from crowd_pinn.train import CONF_DIR
+    from crowd_pinn.cli_entry import config_dir
+    CONF_DIR = config_dir()
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
         return OmegaConf.to_container(hcompose("config", overrides=list(overrides)), resolve=True)
 

@@ -49,7 +49,8 @@ def _window(overrides):
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from crowd_pinn.train import CONF_DIR
+    from crowd_pinn.cli_entry import config_dir
+    CONF_DIR = config_dir()
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
         c = OmegaConf.to_container(compose("config", overrides=list(overrides)), resolve=True)
     d = c["data"]

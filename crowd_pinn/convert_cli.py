@@ -13,7 +13,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from .dataset import write_dataset
 from .errors import ConfigError, run_cli
-from .train import CONF_DIR
+from .cli_entry import CONFIG_PATH, entry
 from .trajectories import to_dataset
 
 log = logging.getLogger("crowd_pinn")
@@ -32,10 +32,12 @@ def run(cfg: DictConfig) -> Path:
     return out
 
 
-@hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="config")
-def main(cfg: DictConfig):
+@hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="config")
+def _main(cfg: DictConfig):
     run_cli(run, cfg)
 
+
+main = entry(_main)
 
 if __name__ == "__main__":
     main()

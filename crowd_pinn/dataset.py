@@ -11,6 +11,7 @@ Optional files written by the simulator: ``heldout.csv`` (never used in training
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -18,6 +19,7 @@ import numpy as np
 import yaml
 
 from .errors import DataError
+from .owned_dir import MANIFEST, OwnedDir, owned_files
 from .physics import BOUNDARY_KINDS
 
 COLUMNS = ("t", "x", "y", "rho", "vx", "vy")
@@ -232,31 +234,44 @@ def write_table(path: Path, a: np.ndarray) -> None:
     np.savetxt(path, a, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.10g")
 
 
-def write_dataset(path, ds: Dataset, replace: bool = True) -> Path:
-    """Write atomically: into a temporary sibling directory, then rename. ``replace=False`` (a
-    cache filled by parallel jobs): when the directory appeared meanwhile, keep it and drop ours,
-    so no reader ever sees a half-removed data set."""
-    d = Path(path)
-    d.parent.mkdir(parents=True, exist_ok=True)
-    tmp = d.parent / f".{d.name}.tmp-{np.random.default_rng().integers(1 << 30)}"
-    tmp.mkdir()
-    write_table(tmp / "observations.csv", ds.observations)
-    if ds.heldout is not None:
-        write_table(tmp / "heldout.csv", ds.heldout)
-    if ds.initial is not None:
-        write_table(tmp / "initial.csv", ds.initial)
-    (tmp / "scenario.yaml").write_text(yaml.safe_dump(ds.scenario.to_dict(), sort_keys=False))
-    import shutil
+def write_dataset(path, ds: Dataset, replace: bool = True, extra: dict | None = None,
+                  command: str = "crowd_pinn", key: str = "+out") -> Path:
+    """Write ``ds`` (and ``extra``: {file name: writer(path)}) to the directory ``path``.
 
-    if d.exists() and not replace:
-        shutil.rmtree(tmp, ignore_errors=True)
-        return d
+    A new directory is built as a temporary sibling and renamed into place, so no reader ever sees
+    half a data set; with ``replace=False`` (a cache filled by parallel jobs) a directory that
+    appeared meanwhile is kept and ours dropped. An existing directory is written only when it is
+    empty or crowd_pinn wrote it (:mod:`crowd_pinn.owned_dir`): then exactly the files it wrote
+    before are replaced, and a directory with anyone else's files is refused before anything is
+    written."""
+    d = Path(path)
+    files = {"observations.csv": lambda p: write_table(p, ds.observations)}
+    if ds.heldout is not None:
+        files["heldout.csv"] = lambda p: write_table(p, ds.heldout)
+    if ds.initial is not None:
+        files["initial.csv"] = lambda p: write_table(p, ds.initial)
+    files["scenario.yaml"] = lambda p: p.write_text(yaml.safe_dump(ds.scenario.to_dict(), sort_keys=False))
+    files.update(extra or {})
     if d.exists():
-        shutil.rmtree(d)
+        if not replace:
+            return d
+        return _write_files(OwnedDir(d, command, key), files)
+    d.parent.mkdir(parents=True, exist_ok=True)
+    tmp = d.parent / f".{d.name}.tmp-{os.getpid()}-{np.random.default_rng().integers(1 << 30)}"
+    _write_files(OwnedDir(tmp, command, key), files)
     try:
-        tmp.rename(d)
-    except OSError:  # another writer renamed its copy into place first
-        if replace or not (d / "scenario.yaml").exists():
-            raise
-        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.rename(d)  # atomic; fails when another writer put a non-empty copy there first
+    except OSError:
+        for name in owned_files(tmp) or []:  # remove our own temporary copy, file by file
+            (tmp / name).unlink(missing_ok=True)
+        (tmp / MANIFEST).unlink(missing_ok=True)
+        tmp.rmdir()
+        if replace:
+            return write_dataset(d, ds, replace, extra, command, key)
     return d
+
+
+def _write_files(owned: OwnedDir, files: dict) -> Path:
+    for name, writer in files.items():
+        owned.write(name, writer)
+    return owned.close()

@@ -40,7 +40,8 @@ from .build import RunData, build_problem, build_stages, declared_model, iterati
 from .errors import ConfigError, run_cli
 from .physics import get_effect
 from .runtime import configure
-from .train import CONF_DIR, _check_paths, _hydra_context, _threads, fit_and_log
+from .cli_entry import CONFIG_PATH, entry
+from .train import _check_paths, _hydra_context, _threads, fit_and_log
 from .tracking import ensure_experiment, flatten
 from .twin import scatter_noise, twin_dataset
 
@@ -328,14 +329,16 @@ def run(cfg: DictConfig) -> dict:
     return report
 
 
-@hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="config")
-def main(cfg: DictConfig) -> float:
+@hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="config")
+def _main(cfg: DictConfig) -> float:
     try:
         return float(run_cli(run, cfg)["unexplained_fraction"])
     except KeyboardInterrupt as e:
         print(f"crowd-pinn: interrupted ({e or 'Ctrl-C'}); the MLflow runs are marked KILLED", file=sys.stderr)
         sys.exit(130)
 
+
+main = entry(_main)
 
 if __name__ == "__main__":
     main()

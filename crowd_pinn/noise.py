@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .config_checks import fraction as in_unit_range
+from .errors import ConfigError
 from .registry import Registry
 
 NOISE = Registry("noise")
@@ -21,8 +23,16 @@ def _sigma(obs):
     return obs[:, FIELDS].std(axis=0)
 
 
+def _level(level: float) -> float:
+    """eta of eq. 15: a fraction of each field's standard deviation, 0 to 1 (0.2 is 20 % noise)."""
+    return in_unit_range(level, "noise.level")
+
+
 @NOISE.register("none")
 def no_noise(level: float = 0.0):
+    if level != 0:
+        raise ConfigError(f"noise=none adds no noise, so noise.level={level!r} would be ignored; "
+                          f"choose noise=gaussian (or outliers, correlated) to add noise of that level")
     def apply(obs, rng):
         return obs.copy()
     return apply
@@ -30,6 +40,8 @@ def no_noise(level: float = 0.0):
 
 @NOISE.register("gaussian")
 def gaussian(level: float = 0.0):
+    level = _level(level)
+
     def apply(obs, rng):
         out = obs.copy()
         out[:, FIELDS] += level * _sigma(obs) * rng.standard_normal((len(obs), 3))
@@ -39,9 +51,13 @@ def gaussian(level: float = 0.0):
 
 @NOISE.register("outliers")
 def outliers(level: float = 0.0, fraction: float = 0.02, scale: float = 5.0):
+    level, share = _level(level), in_unit_range(fraction, "noise.fraction")
+    if scale < 0:
+        raise ConfigError(f"noise.scale must be >= 0, got {scale!r}")
+
     def apply(obs, rng):
         out = gaussian(level)(obs, rng)
-        hit = rng.random(len(obs)) < fraction
+        hit = rng.random(len(obs)) < share
         out[hit, 3:6] += scale * _sigma(obs) * rng.standard_normal((hit.sum(), 3))
         return out
     return apply
@@ -49,6 +65,10 @@ def outliers(level: float = 0.0, fraction: float = 0.02, scale: float = 5.0):
 
 @NOISE.register("correlated")
 def correlated(level: float = 0.0, tau: float = 1.0):
+    level = _level(level)
+    if not tau > 0:
+        raise ConfigError(f"noise.tau must be positive (a correlation time in s), got {tau!r}")
+
     def apply(obs, rng):
         # xi(t) = sum_j a_j cos(w_j t + phi_j): a random smooth process with correlation time ~ tau
         n_modes = 16

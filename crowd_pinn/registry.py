@@ -1,9 +1,13 @@
 """A name-keyed registry: each config carries ``name:`` plus keyword arguments."""
 from __future__ import annotations
 
+import inspect
 from typing import Any, Callable
 
+from .config_checks import check_arguments
 from .errors import ConfigError
+
+__all__ = ["Registry"]
 
 
 class Registry:
@@ -32,7 +36,9 @@ class Registry:
             raise ConfigError(f"the {self.kind} config has no 'name'; valid names: {', '.join(self.names())}")
         name = cfg.pop("name")
         fn = self.get(name)
-        try:
-            return fn(**cfg, **extra)
+        cfg = check_arguments(fn, cfg, self.kind)
+        try:  # only a signature mismatch is the user's: a TypeError inside the constructor is a bug
+            inspect.signature(fn).bind(**cfg, **extra)
         except TypeError as e:
-            raise ConfigError(f"{self.kind} '{name}': {e}; fix the keys under '{self.kind}' in the config") from e
+            raise ConfigError(f"{self.kind} '{name}': {e}; fix the keys under '{self.kind}' in the config") from None
+        return fn(**cfg, **extra)

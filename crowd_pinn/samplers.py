@@ -6,6 +6,8 @@ set every k iterations (0 keeps one set).
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy.stats import qmc
 
@@ -79,7 +81,7 @@ class BoxSampler:
 
 
 for _name in ("uniform", "sobol", "lhs"):
-    SAMPLERS.register(_name)(lambda _m=_name, **kw: BoxSampler(_m, **kw))
+    SAMPLERS.register(_name)(functools.partial(BoxSampler, _name))  # keeps the typed signature
 
 
 class RadSampler(BoxSampler):

@@ -16,8 +16,9 @@ from omegaconf import OmegaConf
 
 log = logging.getLogger(__name__)
 MAX_BATCH = 1000
-if not OmegaConf.has_resolver("cwd"):
-    OmegaConf.register_new_resolver("cwd", lambda: os.getcwd())  # the launch directory, absolute
+from .cli_entry import register_resolvers
+
+register_resolvers()
 
 
 def uri_problem(uri: str) -> str | None:

@@ -19,12 +19,13 @@ from . import checkpoint as ckpt
 from . import plots
 from .runtime import configure, default_threads
 from .build import _positive_int, build_problem, build_stages, iteration_budget, load_data
+from .cli_entry import CONFIG_PATH, entry
 from .errors import ConfigError, CrowdPinnError, run_cli
 from .trainer import fit, rel_errors
 from .tracking import MetricBuffer, ensure_experiment, flatten, uri_problem
 
 log = logging.getLogger("crowd_pinn")
-CONF_DIR = str(Path(__file__).resolve().parent.parent / "conf")
+
 
 
 def _hydra_context():
@@ -194,14 +195,16 @@ def run(cfg: DictConfig) -> float:
     return float(sum(errs.values())) if errs else float(sum(rmse.values()))
 
 
-@hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="config")
-def main(cfg: DictConfig) -> float:
+@hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="config")
+def _main(cfg: DictConfig) -> float:
     try:
         return run_cli(run, cfg)
     except KeyboardInterrupt as e:
         print(f"crowd-pinn: interrupted ({e or 'Ctrl-C'}); the MLflow run is marked KILLED", file=sys.stderr)
         sys.exit(130)
 
+
+main = entry(_main)
 
 if __name__ == "__main__":
     main()

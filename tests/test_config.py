@@ -9,7 +9,8 @@ from conftest import SMALL_DATA
 from crowd_pinn.build import build_problem, build_stages, load_data
 from crowd_pinn.errors import ConfigError
 from crowd_pinn.networks import NETWORKS
-from crowd_pinn.train import CONF_DIR
+from crowd_pinn.cli_entry import config_dir
+CONF_DIR = config_dir()
 
 GROUPS = ["model", "optimizer", "sampler", "noise", "observe", "loss", "trainer", "tracking", "data", "diagnosis"]
 

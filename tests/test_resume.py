@@ -12,7 +12,8 @@ import crowd_pinn.tracking  # noqa: F401  (registers the ${cwd:} resolver)
 from conftest import SMALL_DATA, run_cli, sigterm_once_started
 from crowd_pinn import checkpoint as ckpt
 from crowd_pinn.build import build_problem, build_stages, load_data
-from crowd_pinn.train import CONF_DIR
+from crowd_pinn.cli_entry import config_dir
+CONF_DIR = config_dir()
 from crowd_pinn.trainer import fit
 
 

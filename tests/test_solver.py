@@ -8,7 +8,8 @@ from omegaconf import OmegaConf
 
 from crowd_pinn.physics import CrowdModel, equilibrium_speed
 from crowd_pinn.simulate import generate
-from crowd_pinn.train import CONF_DIR
+from crowd_pinn.cli_entry import config_dir
+CONF_DIR = config_dir()
 from crowd_pinn.solver import FiniteVolumeSolver, Grid, direction_field, walking_distance
 
 WALLS = dict(x_min="wall", x_max="wall", y_min="wall", y_max="wall")
