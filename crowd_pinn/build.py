@@ -3,13 +3,14 @@ optimizer stages. Everything named in the config is looked up in a registry."""
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from .dataset import Dataset, read_dataset
+from .config_checks import non_negative_int, positive_float, positive_int
 from .errors import ConfigError
 from .networks import NETWORKS
 from .noise import NOISE
@@ -33,23 +34,32 @@ class RunData:
     initial: np.ndarray
     source: str
     notes: list
+    warnings: list = field(default_factory=list)
 
 
-def _positive_int(value, key):
-    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-        raise ConfigError(f"{key} must be a positive integer, got {value!r}; set it on the command line, e.g. {key}=100")
-    return value
+def check_trainer(tr: dict) -> dict:
+    """The trainer group with every value checked and in its type (one sentence per bad key)."""
+    out = dict(tr)
+    out["seed"] = non_negative_int(tr.get("seed", 0), "trainer.seed")
+    out["checkpoint_every"] = non_negative_int(tr.get("checkpoint_every") or 0, "trainer.checkpoint_every")
+    if tr.get("threads") is not None:
+        out["threads"] = positive_int(tr["threads"], "trainer.threads")
+    if tr.get("max_wall_s") is not None:
+        out["max_wall_s"] = positive_float(tr["max_wall_s"], "trainer.max_wall_s")
+    if not isinstance(tr.get("progress", True), bool):
+        raise ConfigError(f"trainer.progress must be true or false, got {tr.get('progress')!r}")
+    return out
 
 
 def iteration_budget(c: dict) -> tuple[int, int]:
     """(iterations, log_every): trainer's, or the optimizer's own when it carries them (the
     second-order methods take few, slow steps)."""
-    it = _positive_int(c["trainer"].get("iterations"), "trainer.iterations")
+    it = positive_int(c["trainer"].get("iterations"), "trainer.iterations")
     if c["optimizer"].get("iterations") is not None:
-        it = _positive_int(c["optimizer"]["iterations"], "optimizer.iterations")
-    every = _positive_int(c["trainer"].get("log_every"), "trainer.log_every")
+        it = positive_int(c["optimizer"]["iterations"], "optimizer.iterations")
+    every = positive_int(c["trainer"].get("log_every"), "trainer.log_every")
     if c["optimizer"].get("log_every") is not None:
-        every = _positive_int(c["optimizer"]["log_every"], "optimizer.log_every")
+        every = positive_int(c["optimizer"]["log_every"], "optimizer.log_every")
     return it, every
 
 
@@ -60,7 +70,7 @@ def load_data(cfg: dict, seed: int) -> RunData:
         raise ConfigError(f"data.kind '{kind}' is unknown; valid kinds: {', '.join(DATA_KINDS)}")
     notes = []
     if kind == "synthetic":
-        _positive_int(d.get("n_observations"), "data.n_observations")
+        positive_int(d.get("n_observations"), "data.n_observations")
         ds, where, generated = load_or_generate(d, d.get("cache_dir"))
         source = str(where)
         notes.append(("generated" if generated else "loaded cached") + f" synthetic data set {where}")
@@ -95,14 +105,15 @@ def load_data(cfg: dict, seed: int) -> RunData:
         if not 0 <= frac < 1:
             raise ConfigError(f"data.heldout_fraction must lie in [0, 1), got {frac}")
         perm = rng.permutation(len(obs))
-        n_h = int(round(frac * len(obs)))
+        n_h = max(1, int(round(frac * len(obs)))) if frac > 0 and len(obs) > 1 else 0
         heldout, obs = obs[perm[:n_h]], obs[perm[n_h:]]
         notes.append(f"held out {n_h} of the observations at random (data.heldout_fraction={frac})")
     n = d.get("n_observations")
     if n is not None:
-        n = _positive_int(n, "data.n_observations")
+        n = positive_int(n, "data.n_observations")
         if n < len(obs):
             obs = obs[np.sort(rng.choice(len(obs), n, replace=False))]
+    warnings = thin_data_warnings(len(obs), len(heldout), source)
     initial = ds.initial
     if initial is None:
         t0, t1 = ds.scenario.domain["t"]
@@ -111,7 +122,25 @@ def load_data(cfg: dict, seed: int) -> RunData:
         initial = obs[obs[:, 0] <= max(times[0], t0) + window]
         notes.append(f"no initial.csv: the IC term uses the {len(initial)} observations with t <= "
                      f"{max(times[0], t0) + window:.3g} s")
-    return RunData(ds, obs, heldout, initial, source, notes)
+    return RunData(ds, obs, heldout, initial, source, notes, warnings)
+
+
+MIN_TRAINING_ROWS = 100  # (alpha, c) and a network of thousands of weights: far fewer rows fit nothing
+MIN_HELDOUT_ROWS = 10    # fewer held-out rows give an RMSE that says little
+
+
+def thin_data_warnings(n_train: int, n_heldout: int, source: str) -> list[str]:
+    """What a run should say about a data set too small to trust its numbers."""
+    out = []
+    if n_train < MIN_TRAINING_ROWS:
+        out.append(f"{source}: only {n_train} training observation(s); with fewer than {MIN_TRAINING_ROWS} the "
+                   "identified parameters mean little")
+    if n_heldout == 0:
+        out.append(f"{source}: no observations are held out, so the run reports no held-out RMSE; set "
+                   "data.heldout_fraction (e.g. 0.1) or data.heldout_window")
+    elif n_heldout < MIN_HELDOUT_ROWS:
+        out.append(f"{source}: only {n_heldout} held-out observation(s); the held-out RMSE is a rough estimate")
+    return out
 
 
 def declared_model(ident: dict, sc, effects=None) -> CrowdModel:

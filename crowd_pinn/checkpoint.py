@@ -1,6 +1,6 @@
 """Checkpoints: everything a run needs to continue exactly where it stopped — the weights and the
 unknown parameters, the collocation points and the sampler's draw count, every optimizer's state,
-torch's RNG state, the iteration and the metric history.
+torch's RNG state and the loss weighting's own (loss=ntk draws rows), the iteration and the metric history.
 
 Written atomically (a temporary file, then os.replace), so a crash while saving leaves the previous
 checkpoint intact; read with ``torch.load(weights_only=True)``: tensors and plain containers only,
@@ -27,7 +27,8 @@ def capture(problem, stages, iteration: int, history_rows: list) -> dict:
             "net": problem.net.state_dict(), "raw": {k: v.detach().clone() for k, v in problem.raw.items()},
             "X_col": problem.X_col, "X_bc": dict(problem.X_bc), "draws": int(problem.sampler.draws),
             "optimizers": [opt.state_dict() for opt, _ in stages], "rng": torch.get_rng_state(),
-            "history": [dict(r) for r in history_rows], "loss_weights": dict(problem.weights)}
+            "history": [dict(r) for r in history_rows], "loss_weights": dict(problem.weights),
+            "weighting": problem.weighting.state_dict()}
 
 
 def save(path: Path, state: dict):
@@ -74,5 +75,6 @@ def restore(problem, stages, state: dict):
     problem.weights.update(state.get("loss_weights", {}))  # in place: the optimizers hold this dict
     for (opt, _), s in zip(stages, state["optimizers"]):
         opt.load_state_dict(s)
+    problem.weighting.load_state_dict(state.get("weighting", {}))
     torch.set_rng_state(state["rng"])
     return state["iteration"], state["history"]

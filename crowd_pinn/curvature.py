@@ -51,14 +51,29 @@ class Record:
     zt: torch.Tensor | None = None     # (N, 3, out)
 
 
+def check_network(net: nn.Module, who: str = "the curvature optimizers (natgrad, lm, kfac, ekfac)"):
+    """Refuse, in one sentence, a network with trainable parameters outside its linear layers (the
+    RBF network's centres and widths): the per-point Jacobian rows, K-FAC factors and Gramians
+    here are built from the linear layers' input and output streams, so such parameters would get
+    no curvature at all (natgrad, lm: a zero Jacobian and a step of -g / lambda) or misaligned
+    blocks (kfac, ekfac)."""
+    if not supports_jet(net):
+        raise ConfigError(f"{who} need a network with forward-mode jets "
+                          "(model.activation one of tanh, sin, silu, softplus)")
+    in_linear = {id(p) for m in net.modules() if isinstance(m, nn.Linear) for p in m.parameters()}
+    other = [name for name, p in net.named_parameters() if p.requires_grad and id(p) not in in_linear]
+    if other:
+        raise ConfigError(f"{who} build their curvature from linear layers only, and this network also trains "
+                          f"{', '.join(other)}; use optimizer=adam, lbfgs or adam_lbfgs with it, or model=mlp, "
+                          "fourier or resmlp")
+
+
 class Tape:
     """Context that records every linear layer of ``net``: the value stream through a forward
     hook, the tangent streams through :func:`networks.linear_jet`."""
 
     def __init__(self, net: nn.Module):
-        if not supports_jet(net):
-            raise ConfigError("the curvature optimizers need a network with forward-mode jets "
-                              "(model.activation one of tanh, sin, silu, softplus)")
+        check_network(net)
         self.linears = [m for m in net.modules() if isinstance(m, nn.Linear)]
         self.records: list[Record] = []
 

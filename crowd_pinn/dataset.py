@@ -135,7 +135,7 @@ def parse_scenario(raw, file="scenario.yaml") -> Scenario:
 def read_table(path: Path, scenario: Scenario | None = None, min_rows: int = 1) -> np.ndarray:
     """Read and validate one observation CSV; returns (N, 6) float64 in COLUMNS order."""
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # spreadsheets' "CSV UTF-8" starts with a byte-order mark
     except FileNotFoundError:
         raise DataError(f"{path}: file not found; a data set needs observations.csv and scenario.yaml") from None
     except UnicodeDecodeError:
@@ -143,6 +143,9 @@ def read_table(path: Path, scenario: Scenario | None = None, min_rows: int = 1) 
     lines = [ln for ln in text.splitlines() if ln.strip()]
     if not lines:
         raise DataError(f"{path}: the file is empty; write a header {','.join(COLUMNS)} and one row per observation")
+    if ";" in lines[0] and "," not in lines[0]:
+        raise DataError(f"{path}: the file uses ';' to separate columns; columns must be separated by ',' "
+                        f"(save it as CSV with ',' as the separator and '.' as the decimal mark)")
     header = [h.strip() for h in lines[0].split(",")]
     if all(_is_number(h) for h in header):
         raise DataError(f"{path}: the first line has no header; add the header line {','.join(COLUMNS)}")
@@ -214,7 +217,7 @@ def read_dataset(path, require_dynamics: bool = True) -> Dataset:
     if not sfile.exists():
         raise DataError(f"{sfile}: file not found; a data set needs observations.csv and scenario.yaml")
     try:
-        raw = yaml.safe_load(sfile.read_text(encoding="utf-8"))
+        raw = yaml.safe_load(sfile.read_text(encoding="utf-8-sig"))
     except (yaml.YAMLError, UnicodeDecodeError) as e:
         raise DataError(f"{sfile}: not valid YAML ({str(e).splitlines()[0]}); fix the syntax") from None
     scenario = parse_scenario(raw, str(sfile))

@@ -36,7 +36,7 @@ from scipy.stats import qmc
 
 from . import attribution as A
 from . import diagnosis_plots as dplots
-from .build import RunData, build_problem, build_stages, declared_model, iteration_budget, load_data
+from .build import RunData, build_problem, build_stages, check_trainer, declared_model, iteration_budget, load_data
 from .errors import ConfigError, run_cli
 from .physics import get_effect
 from .runtime import configure
@@ -81,9 +81,12 @@ class _Fits:
             problem.net.load_state_dict(warm.net.state_dict())
         d = self.out / name
         d.mkdir(parents=True, exist_ok=True)
+        key = fit_key(c, data, name)
         if c["diagnosis"].get("reuse") and (d / "net.pt").exists() and (d / "result.json").exists():
             state = torch.load(d / "net.pt", weights_only=True)
-            if set(state["raw"]) == set(problem.raw):
+            if state.get("key") != key:
+                log.info(f"[{name}] the fit in {d} was made from other data or another config; fitting again")
+            elif set(state["raw"]) == set(problem.raw):
                 problem.net.load_state_dict(state["net"])
                 with torch.no_grad():
                     for k, v in state["raw"].items():
@@ -94,8 +97,24 @@ class _Fits:
         log.info(f"[{name}] fitting {', '.join(problem.model.parameter_names)} on {data.source}")
         result = fit_and_log(c, self.cfg, data, problem, stages, iterations, log_every, d, self.client, self.exp,
                              name, {"mlflow.parentRunId": self.parent, "diagnosis.role": name})
-        torch.save({"net": problem.net.state_dict(), "raw": {k: v.detach() for k, v in problem.raw.items()}}, d / "net.pt")
+        torch.save({"net": problem.net.state_dict(), "raw": {k: v.detach() for k, v in problem.raw.items()},
+                    "key": key}, d / "net.pt")
         return problem, result
+
+
+def fit_key(c: dict, data: RunData, name: str) -> str:
+    """A fingerprint of one fit: its config (all but the keys that cannot change the fit) and the
+    bytes of its data (training, held-out and initial rows). diagnosis.reuse loads a saved fit only
+    when this matches, so a rerun on other data into the same directory fits again."""
+    import hashlib
+
+    cfg = {k: v for k, v in c.items() if k not in ("tracking", "hydra")}
+    cfg["trainer"] = {k: v for k, v in cfg["trainer"].items() if k not in ("progress", "threads", "resume")}
+    cfg["diagnosis"] = {k: v for k, v in cfg["diagnosis"].items() if k != "reuse"}
+    h = hashlib.sha256(json.dumps({"name": name, "config": cfg}, sort_keys=True, default=str).encode())
+    for rows in (data.train, data.heldout, data.initial):
+        h.update(np.ascontiguousarray(rows, dtype=np.float64).tobytes() if rows is not None else b"none")
+    return h.hexdigest()
 
 
 def _summary(problem, data: RunData, model, s: A.State, floor=None) -> dict:
@@ -119,7 +138,7 @@ def _floor(f: dict) -> dict:
 
 def diagnose(c: dict, cfg, out_dir: Path, client, exp_id: str, parent_id: str) -> dict:
     dg = c["diagnosis"]
-    seed = int(c["trainer"].get("seed", 0))
+    seed = c["trainer"]["seed"]
     unknown = [k for k in dg["candidates"] if k not in _effect_names()]
     if unknown:
         raise ConfigError(f"diagnosis.candidates: unknown effect '{unknown[0]}'; valid names: {', '.join(_effect_names())}")
@@ -282,6 +301,7 @@ def print_table(r: dict, stream=sys.stdout):
 
 def run(cfg: DictConfig) -> dict:
     c = OmegaConf.to_container(cfg, resolve=True)
+    c["trainer"] = check_trainer(c["trainer"])
     configure(_threads(c["trainer"].get("threads")), c["trainer"].get("allocator", "tuned"))
     out_dir, choices, _ = _hydra_context()
     _check_paths(out_dir.resolve(), c["tracking"]["uri"])

@@ -39,12 +39,28 @@ def first_below(hist_a, hist_c, tol):
     return None
 
 
+def check_keys(runs, keys):
+    """Every --by key must be a param or a tag of at least one run; else one sentence with the
+    closest valid keys."""
+    import difflib
+
+    known = set()
+    for r in runs:
+        known |= set(r.data.params) | {t for t in r.data.tags if not t.startswith("mlflow.")}
+    for k in keys:
+        if k not in known:
+            close = difflib.get_close_matches(k, sorted(known), n=5, cutoff=0.4) or sorted(known)[:8]
+            raise CrowdPinnError(f"--by {k}: no selected run has a param or tag '{k}'; valid keys include "
+                                 f"{', '.join(close)}")
+
+
 def collect(client, exp_ids, filter_string, keys):
-    runs = client.search_runs(exp_ids, filter_string, max_results=50000)
+    runs = [r for r in client.search_runs(exp_ids, filter_string, max_results=50000)
+            if r.data.tags.get("crowd_pinn.role") != "sweep" and r.info.status == "FINISHED"]
+    if runs:
+        check_keys(runs, keys)
     rows = []
     for r in runs:
-        if r.data.tags.get("crowd_pinn.role") == "sweep" or r.info.status != "FINISHED":
-            continue
         m, p = r.data.metrics, r.data.params
         ha, hc = _history(client, r.info.run_id, "rel_error_alpha"), _history(client, r.info.run_id, "rel_error_c")
         wall = dict(_history(client, r.info.run_id, "wall_s"))

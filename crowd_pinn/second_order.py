@@ -24,7 +24,7 @@ import math
 
 import torch
 
-from .curvature import (KroneckerSumInverse, ekfac_diagonal, evaluate, jacobian_rows, kfac_factors,
+from .curvature import (KroneckerSumInverse, check_network, ekfac_diagonal, evaluate, jacobian_rows, kfac_factors,
                         param_block, param_columns)
 from .errors import ConfigError
 from .optimizers import OPTIMIZERS, _floats
@@ -41,6 +41,7 @@ class _SecondOrder:
         if problem.model.needs("lap_v"):  # the tape sees first-order tangents only
             raise ConfigError("the curvature optimizers build their per-point Jacobians from first-order tangents, "
                               "and a declared effect needs lap v (viscosity); use optimizer=adam or optimizer=lbfgs")
+        check_network(problem.net)
         if not float(damping) > 0:
             raise ConfigError(f"optimizer.damping must be positive, got {damping}")
         self.problem, self.weights = problem, weights

@@ -2,7 +2,9 @@
 
 The store and experiment are created once (``ensure_experiment``) before any job starts: Hydra's
 multirun calls :class:`MlflowSetupCallback` in the launching process, so parallel jobs never race
-on creating a fresh SQLite schema.
+on creating a fresh SQLite schema; separate launches started together serialize that step on a lock
+file beside the store (:func:`store_lock`). Commands that log nothing (simulate, convert) never
+open the store.
 """
 from __future__ import annotations
 
@@ -32,25 +34,43 @@ def uri_problem(uri: str) -> str | None:
     return None
 
 
+STORE_LOCK_TIMEOUT_S = 300
+
+
+def store_lock(uri: str):
+    """A lock file beside a SQLite store (``mlflow.db.lock``), held while the store's schema is
+    created or migrated and the experiment looked up or created. Two launches that start together
+    on a fresh store would otherwise both create the tables ("table ... already exists") or both
+    add a column ("duplicate column name"). Other stores (a tracking server) need no lock."""
+    import contextlib
+
+    from filelock import FileLock
+
+    if not uri.startswith("sqlite:///"):
+        return contextlib.nullcontext()
+    db = Path(uri[len("sqlite:///"):])
+    db.parent.mkdir(parents=True, exist_ok=True)
+    return FileLock(str(db) + ".lock", timeout=STORE_LOCK_TIMEOUT_S)
+
+
 def ensure_experiment(uri: str, name: str) -> str:
+    """The experiment's id, creating the store and the experiment where they do not exist yet;
+    safe when several processes start at once (see :func:`store_lock`)."""
     import mlflow
     from mlflow.tracking import MlflowClient
 
-    if uri.startswith("sqlite:///"):
-        Path(uri[len("sqlite:///"):]).parent.mkdir(parents=True, exist_ok=True)
-    mlflow.set_tracking_uri(uri)
-    client = MlflowClient(uri)
-    exp = client.get_experiment_by_name(name)
-    if exp is None:
-        try:
+    with store_lock(uri):
+        mlflow.set_tracking_uri(uri)
+        client = MlflowClient(uri)
+        client.search_experiments(max_results=1)  # opens the store: schema creation and migration
+        exp = client.get_experiment_by_name(name)
+        if exp is None:
             return client.create_experiment(name)
-        except Exception:  # created concurrently by another process
-            exp = client.get_experiment_by_name(name)
     return exp.experiment_id
 
 
 class MlflowSetupCallback(Callback):
-    """Creates the store and experiment in the launching process, before any job starts, and passes
+    """For a multirun: creates the store and experiment in the launching process, before any job starts, and passes
     its id to the jobs (CROWD_PINN_EXPERIMENT_ID). A sweep also gets a parent run
     (CROWD_PINN_PARENT_RUN_ID) that every job's run hangs under; it ends FINISHED when all its
     children did, FAILED otherwise, also when the sweep dies half-way."""
@@ -58,10 +78,6 @@ class MlflowSetupCallback(Callback):
     def __init__(self, tracking_uri: str, experiment: str):
         self.uri, self.experiment = tracking_uri, experiment
         self.parent = None
-
-    def on_run_start(self, config, **kwargs):
-        if uri_problem(self.uri) is None:  # else the run itself stops with the reason, before writing
-            os.environ["CROWD_PINN_EXPERIMENT_ID"] = ensure_experiment(self.uri, self.experiment)
 
     def on_multirun_start(self, config, **kwargs):
         import atexit

@@ -13,12 +13,14 @@ import hydra
 import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from . import checkpoint as ckpt
 from . import plots
 from .runtime import configure, default_threads
-from .build import _positive_int, build_problem, build_stages, iteration_budget, load_data
+from .build import build_problem, build_stages, check_trainer, iteration_budget, load_data
+from .config_checks import positive_int
 from .cli_entry import CONFIG_PATH, entry
 from .errors import ConfigError, CrowdPinnError, run_cli
 from .trainer import fit, rel_errors
@@ -34,6 +36,62 @@ def _hydra_context():
         return Path(hc.runtime.output_dir), dict(hc.runtime.choices), hc.job.override_dirname or "reference"
     except ValueError:  # called outside Hydra (tests, notebooks)
         return Path.cwd(), {}, "reference"
+
+
+def refuse_sweep_without_multirun():
+    """An experiment preset that defines a sweep (hydra.sweeper.params) run without -m would run one
+    default job and look like the study: refuse it in one sentence."""
+    try:
+        hc = HydraConfig.get()
+    except ValueError:
+        return
+    params = hc.sweeper.get("params") if hc.sweeper is not None else None
+    if hc.mode == RunMode.RUN and params:
+        which = ", ".join(f"{k}={v}" for k, v in hc.runtime.choices.items()
+                          if k in ("experiment", "hparams_search") and v is not None) or "this config"
+        raise ConfigError(f"{which} defines a sweep over {', '.join(params)}; run it as a multirun: add -m "
+                          "to the command line")
+
+
+def data_label(data_cfg: dict) -> str | None:
+    """The data set's own name for run names and tags: data.path's or data.run's last part."""
+    for key in ("path", "run"):
+        if data_cfg.get(key):
+            return f"data.{key}={Path(str(data_cfg[key])).name}"
+    return None
+
+
+OBJECTIVES = ("rel_error_sum", "heldout_rmse_sum")
+
+
+def check_objective(name, truth: dict | None, n_heldout: int) -> str | None:
+    """The metric the command returns to a sweeper (optimized_metric), resolved before training:
+    null takes rel_error_sum where the truth is known, else heldout_rmse_sum where rows are held
+    out, else None (nothing to return). A named metric the run cannot compute is refused."""
+    if name is None:
+        return "rel_error_sum" if truth else "heldout_rmse_sum" if n_heldout else None
+    valid = list(OBJECTIVES) + [f"rel_error_{k}" for k in (truth or {})] + [f"heldout_rmse_{k}" for k in ("rho", "vx", "vy")]
+    if name.startswith("rel_error") and not truth:
+        raise ConfigError(f"optimized_metric={name} needs the true parameters, and this data set has none "
+                          "(no truth in scenario.yaml); use optimized_metric=heldout_rmse_sum")
+    if name.startswith("heldout_rmse") and not n_heldout:
+        raise ConfigError(f"optimized_metric={name} needs held-out observations, and none are held out; set "
+                          "data.heldout_fraction or data.heldout_window")
+    if name not in valid:
+        raise ConfigError(f"optimized_metric={name} is unknown; valid: {', '.join(valid)}")
+    return name
+
+
+def objective(name: str | None, result: dict) -> float | None:
+    if name is None:
+        return None
+    if name == "rel_error_sum":
+        return float(sum(result["rel_error"].values()))
+    if name == "heldout_rmse_sum":
+        return float(sum(result["heldout_rmse"].values()))
+    group, key = ("rel_error", name[len("rel_error_"):]) if name.startswith("rel_error_") else \
+        ("heldout_rmse", name[len("heldout_rmse_"):])
+    return float(result[group][key])
 
 
 def heldout_rmse(problem, heldout: np.ndarray) -> dict:
@@ -67,7 +125,7 @@ def _threads(value) -> int:
     """trainer.threads, or when null: one thread per job under a parallel launcher (joblib), else
     up to 2 (torch's intra-op threads beyond the physical cores only slow this small network down)."""
     if value is not None:
-        return _positive_int(value, "trainer.threads")
+        return positive_int(value, "trainer.threads")
     try:
         target = str(HydraConfig.get().launcher.get("_target_", ""))
     except ValueError:  # not under Hydra
@@ -151,11 +209,12 @@ def fit_and_log(c: dict, cfg, data, problem, stages, iterations: int, log_every:
 
 def run(cfg: DictConfig) -> float:
     c = OmegaConf.to_container(cfg, resolve=True)
-    tr = c["trainer"]
+    tr = c["trainer"] = check_trainer(c["trainer"])
+    refuse_sweep_without_multirun()
     iterations, log_every = iteration_budget(c)
     if c["optimizer"].get("iterations") is not None:
         log.info(f"optimizer.iterations={iterations} replaces trainer.iterations (set optimizer.iterations=null to use it)")
-    seed = int(tr.get("seed", 0))
+    seed = tr["seed"]
     configure(_threads(tr.get("threads")), tr.get("allocator", "tuned"))
     out_dir, choices, run_name = _hydra_context()
     _check_paths(out_dir.resolve(), c["tracking"]["uri"])
@@ -164,6 +223,9 @@ def run(cfg: DictConfig) -> float:
     data = load_data(c, seed)
     for n in data.notes:
         log.info(n)
+    for w in data.warnings:
+        log.warning(w)
+    metric = check_objective(c.get("optimized_metric"), data.dataset.scenario.truth, len(data.heldout))
     problem = build_problem(c, data, seed)
     stages = build_stages(c, problem, iterations)
     truth = data.dataset.scenario.truth
@@ -171,9 +233,7 @@ def run(cfg: DictConfig) -> float:
     if tr.get("resume"):
         start = ckpt.restore(problem, stages, ckpt.load(tr["resume"]))
         log.info(f"resuming from {tr['resume']} at iteration {start[0]}")
-    every = int(tr.get("checkpoint_every") or 0)
-    if every < 0:
-        raise CrowdPinnError(f"trainer.checkpoint_every must be >= 0 (0: only on interruption), got {every}")
+    every = tr["checkpoint_every"]
 
     from mlflow.tracking import MlflowClient
 
@@ -181,6 +241,10 @@ def run(cfg: DictConfig) -> float:
     exp_id = os.environ.get("CROWD_PINN_EXPERIMENT_ID") or ensure_experiment(uri, c["tracking"]["experiment"])
     client = MlflowClient(uri)
     tags = {k: str(v) for k, v in choices.items() if not k.startswith("hydra")}
+    label = data_label(c["data"])
+    if label:  # data.path is left out of the override string (it would nest run directories)
+        run_name = f"{run_name},{label}" if run_name != "reference" else label
+        tags["data.name"] = label.split("=", 1)[1]
     if start is not None:
         tags["resumed_from"] = str(Path(tr["resume"]).resolve())
     parent = os.environ.get("CROWD_PINN_PARENT_RUN_ID")
@@ -192,7 +256,10 @@ def run(cfg: DictConfig) -> float:
     summary = ", ".join(f"{k} = {v:.5f}" + (f" ({100 * errs['rel_error_' + k]:.3f} %)" if f"rel_error_{k}" in errs else "")
                         for k, v in values.items())
     log.info(f"done in {wall:.1f} s: {summary}; result: {out_dir / 'result.json'}")
-    return float(sum(errs.values())) if errs else float(sum(rmse.values()))
+    value = objective(metric, result)
+    if value is None:
+        log.warning("this run has no objective for a sweeper (no true parameters and no held-out rows)")
+    return value
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="config")

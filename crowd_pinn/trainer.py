@@ -30,9 +30,12 @@ class History:
 
 
 def rel_errors(values: dict, truth: dict | None) -> dict:
+    """|value - truth| / |truth| per parameter with a known truth; where the truth is 0 no relative
+    error exists, and the absolute error |value| stands in for it."""
     if not truth:
         return {}
-    return {f"rel_error_{k}": abs(values[k] - truth[k]) / abs(truth[k]) for k in values if k in truth}
+    return {f"rel_error_{k}": abs(values[k] - truth[k]) / (abs(truth[k]) if truth[k] != 0 else 1.0)
+            for k in values if k in truth}
 
 
 class _Interrupts:

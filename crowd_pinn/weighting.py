@@ -33,6 +33,13 @@ class Fixed:
     def update(self, problem, iteration: int) -> bool:
         return False
 
+    def state_dict(self) -> dict:
+        """What a checkpoint needs to continue exactly (the weights themselves live in the problem)."""
+        return {}
+
+    def load_state_dict(self, state: dict):
+        pass
+
 
 class Annealing(Fixed):
     def __init__(self, weights: dict, every: int = 10, alpha: float = 0.1, reference: str = "pde"):
@@ -70,8 +77,9 @@ class NTK(Fixed):
         self.gen = torch.Generator().manual_seed(int(seed))
 
     def traces(self, problem) -> dict[str, float]:
-        from .curvature import evaluate, jacobian_rows
+        from .curvature import check_network, evaluate, jacobian_rows
 
+        check_network(problem.net, "loss=ntk's kernel traces")
         ev = evaluate(problem.net, problem.residuals, problem.weights)
         select = {}
         for bi, (term, R, _, _) in enumerate(ev.blocks):
@@ -87,6 +95,13 @@ class NTK(Fixed):
             if m.any():
                 out.setdefault(term, []).append(sq[m])
         return {k: float(torch.cat(v).mean()) for k, v in out.items()}
+
+    def state_dict(self) -> dict:
+        return {"gen": self.gen.get_state()}  # the rows drawn at the next update
+
+    def load_state_dict(self, state: dict):
+        if "gen" in state:
+            self.gen.set_state(state["gen"])
 
     def update(self, problem, iteration: int) -> bool:
         if iteration % self.every:

@@ -32,7 +32,9 @@ OPTS = {"adam": ["optimizer=adam"],
         "lm": ["optimizer=lm", "optimizer.rows=64"],
         "natgrad": ["optimizer=natgrad", "optimizer.rows=64"],
         "kfac": ["optimizer=kfac", "optimizer.update_every=4"],
-        "ekfac": ["optimizer=ekfac", "optimizer.update_every=4"]}
+        "ekfac": ["optimizer=ekfac", "optimizer.update_every=4"],
+        # loss=ntk draws random rows for its kernel traces: its generator is in the checkpoint
+        "adam+ntk": ["optimizer=adam", "loss=ntk", "loss.every=3", "loss.rows=8"]}
 
 
 @pytest.mark.parametrize("name", sorted(OPTS))

@@ -1,9 +1,11 @@
 # @package _global_
 # Hyper-parameter search with Hydra's Optuna sweeper (pip install -e ".[optuna]"): minimizes what
-# crowd-pinn-train returns, eps_alpha + eps_c (or the held-out RMSE when the truth is unknown).
+# crowd-pinn-train returns: optimized_metric.
 #   crowd-pinn-train -m hparams_search=optuna [hydra.sweeper.n_trials=40]
 defaults:
   - override /hydra/sweeper: optuna
+
+optimized_metric: rel_error_sum   # on measured data (no truth): optimized_metric=heldout_rmse_sum
 
 hydra:
   sweeper:
