@@ -54,7 +54,7 @@ def override_problem(args: list[str]) -> str | None:
             parser.parse_overrides([arg])
         except OverrideParseException:
             if _needs_quotes(value):
-                return (f"the value of {key} holds spaces or non-ASCII characters, which Hydra reads only in "
+                return (f"the value of {key} holds characters (spaces with brackets, non-ASCII letters) that Hydra reads only in "
                         f"quotes; write it as \"{key}='{value}'\" (the outer double quotes are for the shell)")
             return None
     return None

@@ -181,7 +181,8 @@ def generate_with_solution(cfg: dict) -> tuple[Dataset, Solution]:
                                "rho_range": [sol.rho_min, sol.rho_max], "steps": sol.steps}}
     if refinement is not None:
         sc.extra["refinement"] = refinement
-    return Dataset(sc, table[:n_obs], table[n_obs:], init, notes), sol
+    heldout = table[n_obs:] if n_held > 0 else None  # no held-out rows: no heldout.csv (an empty one is unreadable)
+    return Dataset(sc, table[:n_obs], heldout, init, notes), sol
 
 
 def cache_key(cfg: dict) -> str:

@@ -102,11 +102,15 @@ def test_composed_noise_none_with_a_level_is_refused():
         NOISE.build(c["noise"])
 
 
-@pytest.mark.parametrize("value", ["/tmp/my data/set", "/tmp/anaïs/set"])
+@pytest.mark.parametrize("value", ["/tmp/my data (copy)/set", "/tmp/anaïs/set", "/tmp/daten für/set"])
 def test_paths_that_need_quoting_get_the_quoting_in_the_error(value):
     msg = override_problem([f"data.path={value}"])
     assert msg is not None and f"\"data.path='{value}'\"" in msg
     assert override_problem([f"data.path='{value}'"]) is None  # quoted, Hydra reads it
+
+
+def test_overrides_hydra_reads_as_they_are_pass():
+    assert override_problem(["data.path=/tmp/plain/set", "model.width=32", "-m", "--config-dir", "/x"]) is None
 
 
 def test_a_quoted_non_ascii_path_with_spaces_reads(tmp_path):
@@ -119,8 +123,8 @@ def test_a_quoted_non_ascii_path_with_spaces_reads(tmp_path):
 
 
 def test_the_command_says_how_to_quote(tmp_path):
-    r = run_cli(["crowd-pinn-train", "data=dataset", "data.path=/tmp/my data"], tmp_path, tmp_path / "cache")
-    assert r.returncode == 2 and "\"data.path='/tmp/my data'\"" in r.stderr and "Traceback" not in r.stderr
+    r = run_cli(["crowd-pinn-train", "data=dataset", "data.path=/tmp/anaïs data"], tmp_path, tmp_path / "cache")
+    assert r.returncode == 2 and "\"data.path='/tmp/anaïs data'\"" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_a_three_row_data_set_holds_one_row_out_and_warns(tmp_path):
