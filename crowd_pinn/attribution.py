@@ -68,7 +68,7 @@ def chi2(f: dict, floor: dict) -> float:
 
 def energy(f: dict, floor: dict) -> np.ndarray:
     """Per-point whitened residual energy sum_c f_c^2 / s_c^2 (mean 3 on the twin)."""
-    return sum((f[k] / floor[k]).pow(2) for k in COMPONENTS).numpy()
+    return sum((f[k] / floor[k]).pow(2) for k in COMPONENTS).cpu().numpy()
 
 
 def fit_parameters(model: CrowdModel, s: State, init: dict, floor: dict, max_points: int = 8192):
@@ -82,7 +82,7 @@ def fit_parameters(model: CrowdModel, s: State, init: dict, floor: dict, max_poi
 
     def vec(theta):
         f = residual(model, sub, dict(zip(names, theta)))
-        return np.concatenate([(f[k] / scale[k]).numpy() for k in COMPONENTS])
+        return np.concatenate([(f[k] / scale[k]).cpu().numpy() for k in COMPONENTS])
 
     x0 = np.array([max(float(init.get(k, 0.1)), 1e-3) for k in names])
     lo = np.array([1e-3 if k in ("alpha", "c") else 0.0 for k in names])

@@ -19,6 +19,7 @@ from .weighting import WEIGHTINGS
 from .optimizers import build_optimizer
 from .physics import CrowdModel, get_effect
 from .pinn import PinnProblem
+from .runtime import resolve_device
 from .samplers import SAMPLERS
 from .simulate import load_or_generate
 
@@ -165,7 +166,8 @@ def build_problem(cfg: dict, data: RunData, seed: int) -> PinnProblem:
     if name not in ("float32", "float64"):
         raise ConfigError(f"dtype '{name}' is unknown; set trainer.dtype (or optimizer.dtype) to float32 or float64")
     dtype = {"float32": torch.float32, "float64": torch.float64}[name]
-    net = net.to(dtype)
+    device = resolve_device(cfg["trainer"].get("device", "auto"))
+    net = net.to(device=device, dtype=dtype)
     sampler = SAMPLERS.build(cfg["sampler"], seed=seed)
     noise = NOISE.build(cfg["noise"])
     train = noise(data.train, np.random.default_rng([seed, 1]))
@@ -182,7 +184,7 @@ def build_problem(cfg: dict, data: RunData, seed: int) -> PinnProblem:
         if not float(init[name]) > 0:
             raise ConfigError(f"identify.init.{name} must be positive (parameters are positive), got {init[name]}")
     problem = PinnProblem(net, model, train, data.initial, sampler, sc.domain, sc.boundaries,
-                          dict(cfg["loss"]["weights"]), init, sc.obstacles, dtype, obs_mask=mask)
+                          dict(cfg["loss"]["weights"]), init, sc.obstacles, dtype, obs_mask=mask, device=device)
     problem.weighting = WEIGHTINGS.build(cfg["loss"])
     problem.observed_share = observed_share(mask, len(data.train))  # of the full data's field values
     return problem

@@ -69,8 +69,9 @@ def restore(problem, stages, state: dict):
     with torch.no_grad():
         for k, v in state["raw"].items():
             problem.raw[k].copy_(v)
-    problem.X_col = state["X_col"].to(problem.dtype)
-    problem.X_bc = {k: v.to(problem.dtype) for k, v in state["X_bc"].items()}
+    # loaded on the CPU (map_location): the points go to the problem's device, whatever the saving run's
+    problem.X_col = state["X_col"].to(device=problem.device, dtype=problem.dtype)
+    problem.X_bc = {k: v.to(device=problem.device, dtype=problem.dtype) for k, v in state["X_bc"].items()}
     problem.sampler.draws = state["draws"]
     problem.weights.update(state.get("loss_weights", {}))  # in place: the optimizers hold this dict
     for (opt, _), s in zip(stages, state["optimizers"]):

@@ -191,7 +191,7 @@ def param_block(ev: Evaluation, cols: torch.Tensor) -> torch.Tensor:
 
 def row_scales(ev: Evaluation) -> torch.Tensor:
     """w_k / N_k for every residual row, in block order."""
-    return torch.cat([torch.full((R.numel(),), ev.scale[t], dtype=R.dtype) for t, R, _, _ in ev.blocks])
+    return torch.cat([torch.full((R.numel(),), ev.scale[t], dtype=R.dtype, device=R.device) for t, R, _, _ in ev.blocks])
 
 
 def layer_slices(net: nn.Module, linears: list[nn.Linear]):
@@ -211,10 +211,10 @@ def jacobian_rows(ev: Evaluation, net: nn.Module, linears, select: dict | None =
     rows, index = [], []
     for bi, term, c, A, G in per_point(ev):
         R = ev.blocks[bi][1]
-        idx = torch.arange(len(R)) if select is None else select.get((bi, c))
+        idx = torch.arange(len(R)) if select is None else select.get((bi, c))  # indices stay on the CPU
         if idx is None or len(idx) == 0:
             continue
-        J = torch.zeros(len(idx), P, dtype=R.dtype)
+        J = torch.zeros(len(idx), P, dtype=R.dtype, device=R.device)
         for (sw, sb), a, g in zip(slices, A, G):
             blk = torch.einsum("nso,nsi->noi", g[idx], a[idx])
             J[:, sw] = blk[:, :, :-1].reshape(len(idx), -1)
@@ -238,10 +238,10 @@ def kfac_factors(ev: Evaluation, n_layers: int) -> dict[str, list[list[torch.Ten
         recs = ev.calls[call]
         A = [input_streams(r, off, len(R)) for r in recs]
         if q not in acc:
-            acc[q] = [[torch.zeros(r.z.shape[1], r.z.shape[1], dtype=R.dtype),
-                       torch.zeros(a.shape[-1], a.shape[-1], dtype=R.dtype)] for r, a in zip(recs, A)]
+            acc[q] = [[torch.zeros(r.z.shape[1], r.z.shape[1], dtype=R.dtype, device=R.device),
+                       torch.zeros(a.shape[-1], a.shape[-1], dtype=R.dtype, device=R.device)] for r, a in zip(recs, A)]
             count[q] = [0] * n_layers
-        active = [torch.zeros(a.shape[1], dtype=torch.bool) for a in A]
+        active = [torch.zeros(a.shape[1], dtype=torch.bool, device=a.device) for a in A]
         for c in range(R.shape[1]):
             for l, g in enumerate(output_grads(R, c, recs, off)):
                 acc[q][l][0] += ev.scale[term] * torch.einsum("nso,nsp->op", g, g)
@@ -262,7 +262,7 @@ def ekfac_diagonal(ev: Evaluation, bases: list[tuple[torch.Tensor, torch.Tensor]
     of the per-row Jacobians (so of the Gramian's diagonal) in the K-FAC eigenbasis (George et al. 2018).
     With ``select`` {(block, component): point indices} and ``weight`` {term: w_k/m_k}, the unbiased
     estimate from that row subsample."""
-    S = [torch.zeros(qg.shape[0], qa.shape[0], dtype=qg.dtype) for qg, qa in bases]
+    S = [torch.zeros(qg.shape[0], qa.shape[0], dtype=qg.dtype, device=qg.device) for qg, qa in bases]
     for bi, term, c, A, G in per_point(ev):
         idx = None if select is None else select.get((bi, c))
         if select is not None and (idx is None or len(idx) == 0):
@@ -280,7 +280,7 @@ def ekfac_diagonal(ev: Evaluation, bases: list[tuple[torch.Tensor, torch.Tensor]
 def _gen_eigh(M: torch.Tensor, B: torch.Tensor):
     """V, lam with V^T B V = I and V^T M V = diag(lam) (M symmetric, B positive definite)."""
     L = torch.linalg.cholesky(B)
-    Li = torch.linalg.solve_triangular(L, torch.eye(len(B), dtype=B.dtype), upper=False)
+    Li = torch.linalg.solve_triangular(L, torch.eye(len(B), dtype=B.dtype, device=B.device), upper=False)
     lam, W = torch.linalg.eigh(Li @ M @ Li.T)
     return Li.T @ W, lam
 
@@ -297,7 +297,7 @@ class KroneckerSumInverse:
         for G, A in pairs:
             pi = torch.sqrt((torch.trace(A) / len(A)).clamp_min(1e-30) / (torch.trace(G) / len(G)).clamp_min(1e-30))
             d = (damping / len(pairs)) ** 0.5
-            dpairs.append((G + d / pi * torch.eye(len(G), dtype=G.dtype), A + d * pi * torch.eye(len(A), dtype=A.dtype)))
+            dpairs.append((G + d / pi * torch.eye(len(G), dtype=G.dtype, device=G.device), A + d * pi * torch.eye(len(A), dtype=A.dtype, device=A.device)))
         if len(dpairs) == 1:
             (G, A), = dpairs
             self.Gi, self.Ai = torch.linalg.inv(G), torch.linalg.inv(A)

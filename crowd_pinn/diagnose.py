@@ -42,7 +42,7 @@ from .physics import get_effect
 from .runtime import configure
 from .cli_entry import CONFIG_PATH, entry
 from .train import _check_paths, _hydra_context, _threads, fit_and_log
-from .tracking import ensure_experiment, flatten
+from .tracking import flatten, job_experiment
 from .twin import scatter_noise, twin_dataset
 
 log = logging.getLogger("crowd_pinn")
@@ -126,8 +126,8 @@ def _summary(problem, data: RunData, model, s: A.State, floor=None) -> dict:
 
 def problem_train(problem) -> np.ndarray:
     """The training observations as the problem holds them (t, x, y, rho, vx, vy; noise included)."""
-    X = problem.X_obs.double().numpy()
-    return np.c_[X[:, 2], X[:, 0], X[:, 1], problem.u_obs.double().numpy()]
+    X = problem.X_obs.double().cpu().numpy()
+    return np.c_[X[:, 2], X[:, 0], X[:, 1], problem.u_obs.double().cpu().numpy()]
 
 
 def _floor(f: dict) -> dict:
@@ -310,11 +310,10 @@ def run(cfg: DictConfig) -> dict:
     from mlflow.tracking import MlflowClient
 
     uri = c["tracking"]["uri"]
-    exp_id = os.environ.get("CROWD_PINN_EXPERIMENT_ID") or ensure_experiment(uri, c["tracking"]["experiment"])
+    exp_id, parent = job_experiment(uri, c["tracking"]["experiment"])
     client = MlflowClient(uri)
     tags = {k: str(v) for k, v in choices.items() if not k.startswith("hydra")}
     tags["diagnosis.role"] = "parent"
-    parent = os.environ.get("CROWD_PINN_PARENT_RUN_ID")
     if parent:
         tags["mlflow.parentRunId"] = parent
     run_id = client.create_run(exp_id, run_name="diagnose", tags=tags).info.run_id

@@ -70,7 +70,7 @@ def reverse_jet(net, X):
 class PinnProblem(nn.Module):
     def __init__(self, net: nn.Module, model: CrowdModel, obs: np.ndarray, initial: np.ndarray,
                  sampler, domain: dict, boundaries: dict, weights: dict, param_init: dict,
-                 obstacles=(), dtype=torch.float32, obs_mask=None):
+                 obstacles=(), dtype=torch.float32, obs_mask=None, device="cpu"):
         super().__init__()
         self.net, self.model, self.sampler = net, model, sampler
         self.boundaries, self.obstacles = dict(boundaries), list(obstacles)
@@ -79,10 +79,11 @@ class PinnProblem(nn.Module):
         self.weighting = Fixed(self.weights)  # build.py sets the configured scheme (weighting.py)
         self.lo = np.array([domain["x"][0], domain["y"][0], domain["t"][0]])
         self.hi = np.array([domain["x"][1], domain["y"][1], domain["t"][1]])
-        self.dtype = dtype
-        self.raw = nn.ParameterDict({k: nn.Parameter(torch.tensor(math.log(float(param_init[k])), dtype=dtype))
+        self.dtype, self.device = dtype, torch.device(device)  # every tensor of the problem lives there
+        self.raw = nn.ParameterDict({k: nn.Parameter(torch.tensor(math.log(float(param_init[k])), dtype=dtype,
+                                                                  device=self.device))
                                      for k in model.parameter_names})
-        t = lambda a: torch.as_tensor(a, dtype=dtype)
+        t = lambda a: torch.as_tensor(a, dtype=dtype, device=self.device)
         self.register_buffer("X_obs", t(obs[:, [1, 2, 0]]))
         self.register_buffer("u_obs", t(obs[:, 3:6]))
         # 1 where a field is observed (observe.py); None: everything is
@@ -101,7 +102,7 @@ class PinnProblem(nn.Module):
 
     # ----------------------------------------------------------------- points
     def resample(self):
-        t = lambda a: torch.as_tensor(a, dtype=self.dtype)
+        t = lambda a: torch.as_tensor(a, dtype=self.dtype, device=self.device)
         first = not hasattr(self, "X_col")
         self.X_col = t(self.sampler.interior(self.lo, self.hi, self.obstacles,
                                              residual=None if first else self.residual_energy))
@@ -173,8 +174,8 @@ class PinnProblem(nn.Module):
 
     def residual_energy(self, P: np.ndarray) -> np.ndarray:
         """f1^2 + f2x^2 + f2y^2 at points P (n, 3 = x, y, t) (for adaptive samplers)."""
-        f = self.pde_at(torch.as_tensor(P, dtype=self.dtype))
-        return sum(v.double().pow(2) for v in f.values()).numpy()
+        f = self.pde_at(torch.as_tensor(P, dtype=self.dtype, device=self.device))
+        return sum(v.double().pow(2) for v in f.values()).cpu().numpy()
 
     def pde_components(self) -> dict[str, float]:
         """RMS of f1, f2x, f2y at the current collocation points (for logging)."""
@@ -192,8 +193,8 @@ class PinnProblem(nn.Module):
     def predict(self, txy: np.ndarray) -> np.ndarray:
         """u at points given as (t, x, y) rows."""
         with torch.no_grad():
-            X = torch.as_tensor(np.asarray(txy)[:, [1, 2, 0]], dtype=self.dtype)
-            return self.net(X).double().numpy()
+            X = torch.as_tensor(np.asarray(txy)[:, [1, 2, 0]], dtype=self.dtype, device=self.device)
+            return self.net(X).double().cpu().numpy()
 
 
 class Residuals(dict):

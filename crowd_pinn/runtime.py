@@ -24,6 +24,26 @@ M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
 _TUNED = False
 
 
+def resolve_device(name) -> torch.device:
+    """trainer.device: auto (a CUDA GPU where torch sees one, else the CPU), cpu, cuda or cuda:N.
+    A GPU that is not there is refused in one sentence, never silently replaced by the CPU."""
+    name = "auto" if name is None else str(name).strip().lower()
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cpu":
+        return torch.device("cpu")
+    if name == "cuda" or (name.startswith("cuda:") and name[5:].isdigit()):
+        if not torch.cuda.is_available():
+            raise ConfigError(f"trainer.device={name}: torch sees no CUDA GPU here (torch {torch.__version__}); "
+                              "use trainer.device=cpu or auto")
+        index = int(name[5:]) if ":" in name else 0
+        if index >= torch.cuda.device_count():
+            raise ConfigError(f"trainer.device={name}: this machine has {torch.cuda.device_count()} CUDA device(s), "
+                              f"numbered from 0; use cuda:0 to cuda:{torch.cuda.device_count() - 1}")
+        return torch.device("cuda", index)
+    raise ConfigError(f"trainer.device={name} is not a device; use auto, cpu, cuda or cuda:N")
+
+
 def default_threads(launcher_target: str = "") -> int:
     return 1 if "Joblib" in launcher_target else max(1, min(2, os.cpu_count() or 1))
 

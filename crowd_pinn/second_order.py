@@ -127,6 +127,17 @@ class _SecondOrder:
         self.gen.set_state(s["gen"])
 
 
+def to_device(obj, device):
+    """Tensors in nested dicts, lists and tuples moved to ``device``; everything else as it is."""
+    if isinstance(obj, torch.Tensor):
+        return obj.to(device)
+    if isinstance(obj, dict):
+        return {k: to_device(v, device) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(to_device(v, device) for v in obj)
+    return obj
+
+
 def _sample_rows(ev, rows: int, gen):
     """{(block, component): point indices} and the weight of each selected row (block order)."""
     per_term = {}
@@ -159,7 +170,7 @@ def sketched_gramian_factor(ev, net, phys, rows: int, gen):
     J, index = jacobian_rows(ev, net, ev.linears, select)
     cols = param_columns(ev, phys)[index]
     term_of_row = torch.cat([torch.full((R.numel(),), i) for i, (_, R, _, _) in enumerate(ev.blocks)])[index]
-    w = torch.tensor([weight[ev.blocks[int(b)][0]] for b in term_of_row], dtype=J.dtype)
+    w = torch.tensor([weight[ev.blocks[int(b)][0]] for b in term_of_row], dtype=J.dtype, device=J.device)
     return torch.sqrt(w)[:, None] * torch.cat([J, cols], dim=1)
 
 
@@ -255,9 +266,10 @@ class _Kronecker(_SecondOrder):
 
     def load_state_dict(self, s):
         super().load_state_dict(s)
-        self.factors, self.Gpp = s["factors"], s["Gpp"]
+        device = self.problem.device  # a checkpoint is read on the CPU; the factors live with the weights
+        self.factors, self.Gpp = to_device(s["factors"], device), to_device(s["Gpp"], device)
         if s["pre"] is not None:
-            self._load_pre(s["pre"])
+            self._load_pre(to_device(s["pre"], device))
 
     def _update_factors(self, ev):
         new = kfac_factors(ev, len(ev.linears))
@@ -295,7 +307,7 @@ class _Kronecker(_SecondOrder):
         for M in parts:
             d += [M[:, :-1].reshape(-1), M[:, -1]]
         if self.phys:
-            P = self.Gpp + self.damping * torch.eye(len(self.Gpp), dtype=g.dtype)
+            P = self.Gpp + self.damping * torch.eye(len(self.Gpp), dtype=g.dtype, device=g.device)
             d.append(torch.linalg.solve(P, g[n_net:]))
         return -torch.cat(d), g
 

@@ -38,11 +38,15 @@ STORE_LOCK_TIMEOUT_S = 300
 
 
 def store_lock(uri: str):
-    """A lock file beside a SQLite store (``mlflow.db.lock``), held while the store's schema is
-    created or migrated and the experiment looked up or created. Two launches that start together
-    on a fresh store would otherwise both create the tables ("table ... already exists") or both
-    add a column ("duplicate column name"). Other stores (a tracking server) need no lock."""
+    """A lock held while a SQLite store's schema is created or migrated and the experiment looked up
+    or created. Two launches that start together on a fresh store would otherwise both create the
+    tables ("table ... already exists") or both add a column ("duplicate column name"). The lock
+    file lives in the system's temporary directory, named after the store's absolute path, so the
+    launch directory gets no extra file (a SQLite store belongs on a local disk anyway). Other
+    stores (a tracking server) need no lock."""
     import contextlib
+    import hashlib
+    import tempfile
 
     from filelock import FileLock
 
@@ -50,7 +54,8 @@ def store_lock(uri: str):
         return contextlib.nullcontext()
     db = Path(uri[len("sqlite:///"):])
     db.parent.mkdir(parents=True, exist_ok=True)
-    return FileLock(str(db) + ".lock", timeout=STORE_LOCK_TIMEOUT_S)
+    tag = hashlib.sha256(str(db.resolve()).encode()).hexdigest()[:16]
+    return FileLock(str(Path(tempfile.gettempdir()) / f"crowd_pinn-store-{tag}.lock"), timeout=STORE_LOCK_TIMEOUT_S)
 
 
 def ensure_experiment(uri: str, name: str) -> str:
@@ -67,6 +72,22 @@ def ensure_experiment(uri: str, name: str) -> str:
         if exp is None:
             return client.create_experiment(name)
     return exp.experiment_id
+
+
+def job_experiment(uri: str, name: str) -> tuple[str, str | None]:
+    """(experiment id, parent run id) for the run of this job: in a multirun, what the launching
+    process created (:class:`MlflowSetupCallback`, passed down in the environment); in a single run
+    the store's own, whatever a parent shell may have left in the environment."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    try:
+        multirun = HydraConfig.get().mode == RunMode.MULTIRUN
+    except ValueError:  # not under Hydra
+        multirun = False
+    exp_id = os.environ.get("CROWD_PINN_EXPERIMENT_ID") if multirun else None
+    parent = os.environ.get("CROWD_PINN_PARENT_RUN_ID") if multirun else None
+    return exp_id or ensure_experiment(uri, name), parent
 
 
 class MlflowSetupCallback(Callback):

@@ -24,7 +24,7 @@ from .config_checks import positive_int
 from .cli_entry import CONFIG_PATH, entry
 from .errors import ConfigError, CrowdPinnError, run_cli
 from .trainer import fit, rel_errors
-from .tracking import MetricBuffer, ensure_experiment, flatten, uri_problem
+from .tracking import MetricBuffer, flatten, job_experiment, uri_problem
 
 log = logging.getLogger("crowd_pinn")
 
@@ -238,7 +238,7 @@ def run(cfg: DictConfig) -> float:
     from mlflow.tracking import MlflowClient
 
     uri = c["tracking"]["uri"]
-    exp_id = os.environ.get("CROWD_PINN_EXPERIMENT_ID") or ensure_experiment(uri, c["tracking"]["experiment"])
+    exp_id, parent = job_experiment(uri, c["tracking"]["experiment"])
     client = MlflowClient(uri)
     tags = {k: str(v) for k, v in choices.items() if not k.startswith("hydra")}
     label = data_label(c["data"])
@@ -247,7 +247,6 @@ def run(cfg: DictConfig) -> float:
         tags["data.name"] = label.split("=", 1)[1]
     if start is not None:
         tags["resumed_from"] = str(Path(tr["resume"]).resolve())
-    parent = os.environ.get("CROWD_PINN_PARENT_RUN_ID")
     if parent:
         tags["mlflow.parentRunId"] = parent
     result = fit_and_log(c, cfg, data, problem, stages, iterations, log_every, out_dir, client, exp_id,

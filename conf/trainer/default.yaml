@@ -2,6 +2,7 @@ iterations: 15000
 seed: 0
 log_every: 100
 threads: null        # null: 1 per job under hydra/launcher=joblib, else up to 2
+device: auto         # auto (a CUDA GPU where torch sees one, else cpu), cpu, cuda or cuda:N
 dtype: float32
 progress: true
 checkpoint_every: 500  # write <run dir>/checkpoint.pt every N iterations (0: only on SIGINT/SIGTERM)

@@ -1,0 +1,72 @@
+"""trainer.device: auto, cpu, cuda, cuda:N. Every tensor of a run lives on the chosen device and
+checkpoints load across devices. The CUDA tests run only where torch sees a GPU."""
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+import crowd_pinn.tracking  # noqa: F401  (registers the ${cwd:} resolver)
+from conftest import SMALL_DATA
+from crowd_pinn import checkpoint as ckpt
+from crowd_pinn.build import build_problem, build_stages, load_data
+from crowd_pinn.cli_entry import config_dir
+from crowd_pinn.errors import ConfigError
+from crowd_pinn.runtime import resolve_device
+from crowd_pinn.trainer import fit
+
+CUDA = pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA GPU")
+
+
+def _build(device, optimizer="adam", iterations=6):
+    with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
+        c = OmegaConf.to_container(compose("config", overrides=[
+            *SMALL_DATA, f"trainer.device={device}", f"optimizer={optimizer}", "sampler.n_collocation=128",
+            "model.width=16"]), resolve=True)
+    problem = build_problem(c, load_data(c, 0), 0)
+    return problem, build_stages(c, problem, iterations)
+
+
+def _devices(problem) -> set:
+    tensors = list(problem.parameters()) + list(problem.buffers()) + [problem.X_col, *problem.X_bc.values()]
+    return {t.device.type for t in tensors if t is not None}
+
+
+def test_auto_is_the_gpu_where_there_is_one_else_the_cpu():
+    assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
+    assert resolve_device(None) == resolve_device("auto") and resolve_device("CPU") == torch.device("cpu")
+
+
+@pytest.mark.parametrize("name,match", [("gpu", "is not a device; use auto, cpu, cuda or cuda:N"),
+                                        ("cuda:x", "is not a device"), ("cuda:99", "CUDA")])
+def test_a_device_that_is_not_there_is_one_sentence(name, match):
+    if name == "cuda:99" and not torch.cuda.is_available():
+        match = "torch sees no CUDA GPU here"
+    with pytest.raises(ConfigError, match=match):
+        resolve_device(name)
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has a GPU")
+def test_cuda_without_a_gpu_is_refused_not_replaced():
+    with pytest.raises(ConfigError, match="trainer.device=cuda: torch sees no CUDA GPU here"):
+        _build("cuda")
+
+
+@pytest.mark.parametrize("optimizer", ["adam", "kfac"])
+def test_a_cpu_run_keeps_everything_on_the_cpu(optimizer):
+    problem, stages = _build("cpu", optimizer)
+    fit(problem, stages, 3, log_every=1, progress=False)
+    assert _devices(problem) == {"cpu"}
+
+
+@CUDA
+@pytest.mark.parametrize("optimizer", ["adam", "natgrad", "kfac", "ekfac"])
+def test_a_cuda_run_trains_there_and_resumes_on_the_cpu(optimizer, tmp_path):
+    problem, stages = _build("cuda", optimizer)
+    path = tmp_path / "checkpoint.pt"
+    fit(problem, stages, 6, log_every=1, progress=False, checkpoint=path, stop_after=3)
+    assert _devices(problem) == {"cuda"}
+    for device in ("cpu", "cuda"):
+        other, other_stages = _build(device, optimizer)
+        start = ckpt.restore(other, other_stages, ckpt.load(path))
+        fit(other, other_stages, 6, log_every=1, progress=False, start=start)
+        assert _devices(other) == {device.split(":")[0]}
