@@ -1,7 +1,11 @@
 """The performance tables of docs/performance.md, measured on this machine.
 
     python benchmarks/performance.py [--sections peak,step,solver,memory,overhead,accuracy]
-                                     [--threads 1 2] [--budget 240] [--docs docs/performance.md]
+                                     [--threads 1 2] [--budget 240] [--device cpu|cuda|auto]
+                                     [--docs docs/performance.md]
+
+``--device`` (default cpu) is where the step and accuracy sections run, both the project and the
+naive baseline; the tables have a device column.
 
 Every time is a ratio against a baseline timed in the same process on the same data (absolute
 seconds on shared machines are noise); CPU time / wall time is printed beside each, so contention
@@ -56,10 +60,15 @@ def compose(overrides=()):
         return OmegaConf.to_container(hcompose("config", overrides=list(overrides)), resolve=True)
 
 
+def bench_device() -> str:
+    """The device of this benchmark (--device, passed to the workers in the environment)."""
+    return os.environ.get("CROWD_PINN_BENCH_DEVICE", "cpu")
+
+
 def reference_problem(arch="3x64"):
     from crowd_pinn.build import build_problem, build_stages, iteration_budget, load_data
     d, w = ARCHS[arch]
-    c = compose([f"model.depth={d}", f"model.width={w}", "trainer.progress=false"])
+    c = compose([f"model.depth={d}", f"model.width={w}", "trainer.progress=false", f"trainer.device={bench_device()}"])
     data = load_data(c, 0)
     prob = build_problem(c, data, 0)
     stages = build_stages(c, prob, iteration_budget(c)[0])
@@ -77,11 +86,12 @@ def naive_step_fn(prob, arch="3x64"):
         layers += [nn.Linear(n_in, w), nn.Tanh()]
         n_in = w
     dt = prob.X_obs.dtype
-    net = nn.Sequential(*layers, nn.Linear(n_in, 3)).to(dt)
-    lo, hi = torch.tensor(prob.lo, dtype=dt), torch.tensor(prob.hi, dtype=dt)
+    dev = prob.device  # the baseline runs where crowd_pinn's step runs
+    net = nn.Sequential(*layers, nn.Linear(n_in, 3)).to(device=dev, dtype=dt)
+    lo, hi = torch.tensor(prob.lo, dtype=dt, device=dev), torch.tensor(prob.hi, dtype=dt, device=dev)
     f = lambda X: net(2 * (X - lo) / (hi - lo) - 1)
-    la = nn.Parameter(torch.tensor(float(prob.raw["alpha"]), dtype=dt))
-    lc = nn.Parameter(torch.tensor(float(prob.raw["c"]), dtype=dt))
+    la = nn.Parameter(torch.tensor(float(prob.raw["alpha"]), dtype=dt, device=dev))
+    lc = nn.Parameter(torch.tensor(float(prob.raw["c"]), dtype=dt, device=dev))
     opt = torch.optim.Adam(list(net.parameters()) + [la, lc], lr=1e-3)
     v_max = prob.model.v_max
     Xo, Uo, Xi, Ui = prob.X_obs, prob.u_obs, prob.X_ic, prob.u_ic
@@ -236,7 +246,8 @@ def worker_step(threads, allocator, arch, compile_):
         fns["compiled"] = ours_step_fn(prob, stages, "compiled")
     res = timeit(fns)
     flops = {k: matmul_flops(fns[k]) for k in ("naive", "ours")}
-    return {"threads": threads, "allocator": allocator, "arch": arch, "times": res, "flops": flops,
+    return {"threads": threads, "allocator": allocator, "arch": arch, "device": str(prob.device), "times": res,
+            "flops": flops,
             "loss_naive": naive_loss, "loss_ours": ours_loss,
             "points": {"obs": len(prob.X_obs), "ic": len(prob.X_ic), "col": len(prob.X_col),
                        "bc": sum(len(v) for v in prob.X_bc.values())}}
@@ -330,6 +341,7 @@ def accuracy(budget, threads, optimizers, out: Path, noise_best=True):
         d = out / label
         if not (d / "result.json").exists():
             cmd = [exe, f"optimizer={name}", f"trainer.max_wall_s={budget}", f"trainer.threads={threads}",
+                   f"trainer.device={bench_device()}",
                    "trainer.progress=false", f"hydra.run.dir={d}", f"tracking.uri={store}", *extra]
             p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
             if p.returncode != 0:
@@ -340,7 +352,8 @@ def accuracy(budget, threads, optimizers, out: Path, noise_best=True):
                 return r
         hist = list(csv.DictReader(open(d / "history.csv")))
         res = json.loads((d / "result.json").read_text())
-        r = {"label": label, "optimizer": name, "iterations": res["iterations"], "wall_s": res["wall_s"],
+        r = {"label": label, "optimizer": name, "device": bench_device(), "iterations": res["iterations"],
+             "wall_s": res["wall_s"],
              "alpha_err": 100 * res["rel_error"]["alpha"], "c_err": 100 * res["rel_error"]["c"],
              "to_1": first_below(hist, 0.01), "to_01": first_below(hist, 0.001), "extra": " ".join(extra)}
         rows.append(r)
@@ -369,9 +382,9 @@ def tables(res: dict) -> dict[str, str]:
         out["PEAK"] = ("| threads | matmul GFLOP/s (float32, 2048³) |\n|---|---|\n"
                        + "\n".join(f"| {t} | {g:.0f} |" for t, g in sorted(peak.items())) + "\n")
     if res.get("step"):
-        lines = ["| network | threads | allocator | naive ms | reverse | ours | compiled | values-only bound | "
+        lines = ["| network | device | threads | allocator | naive ms | reverse | ours | compiled | values-only bound | "
                  "ours: x naive | GFLOP / it (naive, ours) | ours GFLOP/s (% of peak) | floor ms | cpu/wall (naive, ours) |",
-                 "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                 "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for s in res["step"]:
             t = s["times"]
             n, o = t["naive"]["min_ms"], t["ours"]["min_ms"]
@@ -379,7 +392,7 @@ def tables(res: dict) -> dict[str, str]:
             gf = s["flops"]["ours"] / 1e9
             pk = peak.get(s["threads"])
             rate = gf / (o / 1e3)
-            lines.append(f"| {s['arch']} | {s['threads']} | {s['allocator']} | {n:.2f} | "
+            lines.append(f"| {s['arch']} | {s.get('device', 'cpu')} | {s['threads']} | {s['allocator']} | {n:.2f} | "
                          f"{t['reverse']['min_ms']:.2f} | {o:.2f} | {_fmt(comp)} | "
                          f"{_fmt(t.get('bound', {}).get('min_ms'))} | **{n / o:.2f}** | "
                          f"{s['flops']['naive'] / 1e9:.3f}, {gf:.3f} | {rate:.0f}"
@@ -403,14 +416,14 @@ def tables(res: dict) -> dict[str, str]:
         out["OVERHEAD"] = (f"| iterations | bare steps (s) | trainer.fit (s) | overhead |\n|---|---|---|---|\n"
                            f"| {o['iterations']} | {o['bare_s']:.2f} | {o['fit_s']:.2f} | {100 * o['overhead']:.1f} % |\n")
     if res.get("accuracy"):
-        lines = ["| run | iterations in the budget | wall s | alpha err % | c err % | to 1 %: it. / s | to 0.1 %: it. / s |",
-                 "|---|---|---|---|---|---|---|"]
+        lines = ["| run | device | iterations in the budget | wall s | alpha err % | c err % | to 1 %: it. / s | "
+                 "to 0.1 %: it. / s |", "|---|---|---|---|---|---|---|---|"]
         for r in res["accuracy"]:
             f = lambda v: "–" if not v else f"{v[0]} / {v[1]:.0f}"
             if "failed" in r:
-                lines.append(f"| {r['label']} | failed: {r['failed']} | | | | | |")
+                lines.append(f"| {r['label']} | {r.get('device', 'cpu')} | failed: {r['failed']} | | | | | |")
                 continue
-            lines.append(f"| {r['label']} | {r['iterations']} | {r['wall_s']:.0f} | {r['alpha_err']:.3f} | "
+            lines.append(f"| {r['label']} | {r.get('device', 'cpu')} | {r['iterations']} | {r['wall_s']:.0f} | {r['alpha_err']:.3f} | "
                          f"{r['c_err']:.3f} | {f(r['to_1'])} | {f(r['to_01'])} |")
         out["ACCURACY"] = "\n".join(lines) + "\n"
     return out
@@ -438,7 +451,10 @@ def main():
     ap.add_argument("--optimizers", default="adam,lbfgs,adam_lbfgs,natgrad,lm,kfac,ekfac")
     ap.add_argument("--out", type=Path, default=ROOT / "study" / "performance")
     ap.add_argument("--docs", type=Path, default=ROOT / "docs" / "performance.md")
+    ap.add_argument("--device", default=None, help="cpu (default), cuda or auto: where step and accuracy run")
     a = ap.parse_args()
+    if a.device:
+        os.environ["CROWD_PINN_BENCH_DEVICE"] = a.device  # the workers inherit it
     if a.worker:
         print(json.dumps(WORKERS[a.worker](*json.loads(a.args))))
         return

@@ -41,7 +41,8 @@ from .errors import ConfigError, run_cli
 from .physics import get_effect
 from .runtime import configure
 from .cli_entry import CONFIG_PATH, entry
-from .train import _check_paths, _hydra_context, _threads, fit_and_log
+from .owned_dir import claim_run_dir
+from .train import _check_paths, hydra_log, _hydra_context, _threads, fit_and_log
 from .tracking import flatten, job_experiment
 from .twin import scatter_noise, twin_dataset
 
@@ -65,6 +66,11 @@ def _rmse(problem, rows: np.ndarray) -> dict:
         return {}
     err = problem.predict(rows[:, :3]) - rows[:, 3:6]
     return {k: float(np.sqrt(np.mean(err[:, i] ** 2))) for i, k in enumerate(FIELDS)}
+
+
+# what a diagnosis writes into its run directory: one folder per fit, the figures, the report
+DIAGNOSIS_FILES = ["base", "twin", "augmented", "residual_base.png", "candidates.png", "parameters.png",
+                   "residual_augmented.png", "diagnosis.json", "config.yaml"]
 
 
 class _Fits:
@@ -305,7 +311,7 @@ def run(cfg: DictConfig) -> dict:
     configure(_threads(c["trainer"].get("threads")), c["trainer"].get("allocator", "tuned"))
     out_dir, choices, _ = _hydra_context()
     _check_paths(out_dir.resolve(), c["tracking"]["uri"])
-    out_dir.mkdir(parents=True, exist_ok=True)
+    claim_run_dir(out_dir, "crowd-pinn-diagnose", DIAGNOSIS_FILES, hydra_log())
     from mlflow.entities import Param
     from mlflow.tracking import MlflowClient
 

@@ -20,7 +20,7 @@ from typing import Callable
 
 from .errors import ConfigError
 
-__all__ = ["MANIFEST", "OwnedDir", "check_writable", "owned_files"]
+__all__ = ["MANIFEST", "OwnedDir", "check_writable", "claim_run_dir", "owned_files"]
 
 MANIFEST = ".crowd_pinn-manifest.json"
 
@@ -90,3 +90,24 @@ class OwnedDir:
         tmp = self.dir / f".tmp-{os.getpid()}-{MANIFEST}"
         tmp.write_text(json.dumps({"written_by": self.command, "files": unique}, indent=1), encoding="utf-8")
         os.replace(tmp, self.dir / MANIFEST)
+
+
+def claim_run_dir(directory, command: str, files: list[str], hydra_log: str | None = None) -> Path:
+    """Make a run directory (hydra.run.dir) this command's before it writes ``files`` there: it may
+    hold only what Hydra itself put there first (``.hydra/`` and the job's log) and what a crowd_pinn
+    manifest lists; a directory with anyone else's files is refused before anything is written.
+    The manifest then lists ``files`` (a resumed or reused run adds to its own)."""
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    previous = owned_files(d)
+    hydra_own = {".hydra", MANIFEST} | ({hydra_log} if hydra_log else set())
+    foreign = sorted(p.name for p in d.iterdir() if p.name not in hydra_own and p.name not in (previous or []))
+    if previous is None and foreign:
+        raise ConfigError(f"hydra.run.dir={directory}: {d.resolve()} already holds files that crowd_pinn did not "
+                          f"write ({', '.join(foreign[:3])}{', ...' if len(foreign) > 3 else ''}), and a run never "
+                          "replaces those; choose a new directory for hydra.run.dir (nothing was written)")
+    names = list(dict.fromkeys((previous or []) + list(files)))
+    tmp = d / f".tmp-{os.getpid()}-{MANIFEST}"
+    tmp.write_text(json.dumps({"written_by": command, "files": names}, indent=1), encoding="utf-8")
+    os.replace(tmp, d / MANIFEST)
+    return d

@@ -20,6 +20,7 @@ import sys
 from pathlib import Path
 
 from .errors import CrowdPinnError
+from .owned_dir import OwnedDir, check_writable
 
 COLUMNS = ["group", "runs", "alpha_hat", "eps_alpha_pct", "c_hat", "eps_c_pct", "score_pct", "std_eps_alpha_pct",
            "std_eps_c_pct", "wall_s", "iterations", "s_per_iter", "iter_to_1pct", "wall_to_1pct", "iter_to_0.1pct",
@@ -127,14 +128,24 @@ def _fmt(v):
 
 
 def write(rows, trows, out: Path, title: str):
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / "table.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, COLUMNS)
-        w.writeheader()
-        w.writerows(trows)
+    """table.csv, table.md and trajectories.png into ``out``: a new or empty folder, or one an
+    earlier report wrote (owned_dir.py); a folder with anyone else's files is refused."""
+    owned = OwnedDir(out, "crowd-pinn-report", "--out")
+
+    def csv_table(path):
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, COLUMNS)
+            w.writeheader()
+            w.writerows(trows)
     lines = [f"# {title}", "", "| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
     lines += ["| " + " | ".join(_fmt(r[k]) for k in COLUMNS) + " |" for r in trows]
-    (out / "table.md").write_text("\n".join(lines) + "\n")
+    owned.write("table.csv", csv_table)
+    owned.write("table.md", lambda p: p.write_text("\n".join(lines) + "\n"))
+    owned.write("trajectories.png", lambda p: trajectories_figure(rows, title, p))
+    owned.close()
+
+
+def trajectories_figure(rows, title: str, path: Path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -152,7 +163,7 @@ def write(rows, trows, out: Path, title: str):
     axes[1].legend(uniq.values(), uniq.keys(), fontsize=7)
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(out / "trajectories.png", dpi=120)
+    fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
@@ -171,6 +182,7 @@ def main(argv=None):
 
         if a.uri.startswith("sqlite:///") and not Path(a.uri[len("sqlite:///"):]).exists():
             raise CrowdPinnError(f"no MLflow store at {a.uri}: pass --uri sqlite:///ABSOLUTE/PATH/mlflow.db")
+        check_writable(a.out, "--out")  # before reading the store: nothing is written to a refused folder
         client = MlflowClient(a.uri)
         exp = client.get_experiment_by_name(a.experiment)
         if exp is None:

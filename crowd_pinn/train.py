@@ -21,6 +21,7 @@ from . import plots
 from .runtime import configure, default_threads
 from .build import build_problem, build_stages, check_trainer, iteration_budget, load_data
 from .config_checks import positive_int
+from .owned_dir import claim_run_dir
 from .cli_entry import CONFIG_PATH, entry
 from .errors import ConfigError, CrowdPinnError, run_cli
 from .trainer import fit, rel_errors
@@ -28,6 +29,19 @@ from .tracking import MetricBuffer, flatten, job_experiment, uri_problem
 
 log = logging.getLogger("crowd_pinn")
 
+
+
+# what a training run writes into its run directory (fit_and_log, trainer.fit)
+RUN_FILES = ["config.yaml", "result.json", "history.csv", "checkpoint.pt", "checkpoint.pt.tmp", "convergence.png",
+             "fundamental_diagram.png", "initial_density.png", "collocation_points.png"]
+
+
+def hydra_log() -> str | None:
+    """The name of the log file Hydra writes into the run directory (``<job name>.log``)."""
+    try:
+        return f"{HydraConfig.get().job.name}.log"
+    except ValueError:
+        return None
 
 
 def _hydra_context():
@@ -218,7 +232,7 @@ def run(cfg: DictConfig) -> float:
     configure(_threads(tr.get("threads")), tr.get("allocator", "tuned"))
     out_dir, choices, run_name = _hydra_context()
     _check_paths(out_dir.resolve(), c["tracking"]["uri"])
-    out_dir.mkdir(parents=True, exist_ok=True)
+    claim_run_dir(out_dir, "crowd-pinn-train", RUN_FILES, hydra_log())
 
     data = load_data(c, seed)
     for n in data.notes:

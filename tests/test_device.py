@@ -70,3 +70,16 @@ def test_a_cuda_run_trains_there_and_resumes_on_the_cpu(optimizer, tmp_path):
         start = ckpt.restore(other, other_stages, ckpt.load(path))
         fit(other, other_stages, 6, log_every=1, progress=False, start=start)
         assert _devices(other) == {device.split(":")[0]}
+
+
+@pytest.mark.parametrize("env,expected", [({}, "PASSIVE"), ({"OMP_WAIT_POLICY": "ACTIVE"}, "ACTIVE"),
+                                          ({"CROWD_PINN_KEEP_OMP_DEFAULT": "1"}, "None")])
+def test_importing_crowd_pinn_makes_waiting_threads_passive_unless_told_otherwise(env, expected):
+    import os
+    import subprocess
+    import sys
+
+    base = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "CROWD_PINN_KEEP_OMP_DEFAULT")}
+    out = subprocess.run([sys.executable, "-c", "import os, crowd_pinn; print(os.environ.get('OMP_WAIT_POLICY'))"],
+                         env={**base, **env}, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == expected

@@ -129,3 +129,45 @@ def test_simulate_writes_what_the_readme_says_and_can_rewrite_its_own_output(tmp
     snaps = np.load(out / "snapshots.npz")
     assert np.allclose(snaps["t"], [0.0, 0.25, 0.5, 0.75, 1.0]) and snaps["rho"].dtype == np.float32
     assert snaps["rho"].shape == (5, 20, 40)
+
+
+def test_a_run_directory_with_the_users_files_is_refused(tmp_path):
+    box = tmp_path / "box"
+    box.mkdir()
+    (box / "config.yaml").write_text("my own config")  # a name a run writes
+    before = _snapshot(box)
+    r = run_cli(["crowd-pinn-train", *SMALL_DATA, "trainer.iterations=2", f"hydra.run.dir={box}"], tmp_path,
+                tmp_path / "cache")
+    assert r.returncode == 2 and "hydra.run.dir=" in r.stderr and "config.yaml" in r.stderr, r.stderr[-2000:]
+    assert {k: v for k, v in _snapshot(box).items() if not k.startswith(".hydra") and not k.endswith(".log")} == before
+
+
+def test_claim_run_dir_allows_hydras_own_files_and_a_rerun(tmp_path):
+    from crowd_pinn.owned_dir import claim_run_dir
+
+    d = tmp_path / "run"
+    (d / ".hydra").mkdir(parents=True)
+    (d / "train.log").write_text("log")
+    claim_run_dir(d, "crowd-pinn-train", ["result.json"], "train.log")
+    (d / "result.json").write_text("{}")
+    claim_run_dir(d, "crowd-pinn-train", ["history.csv"], "train.log")  # a rerun into its own directory
+    assert set(owned_files(d)) == {"result.json", "history.csv"}
+    (d / "notes.txt").write_text("mine")
+    claim_run_dir(d, "crowd-pinn-train", ["result.json"], "train.log")  # owned: the user's extra file stays
+    assert (d / "notes.txt").read_text() == "mine"
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("mine")
+    with pytest.raises(ConfigError, match="did not write \\(notes.txt\\)"):
+        claim_run_dir(tmp_path / "other", "crowd-pinn-train", ["result.json"], "train.log")
+
+
+def test_report_refuses_an_out_folder_with_the_users_files(tmp_path, capsys):
+    from crowd_pinn import report
+
+    before = _sandbox(tmp_path / "box")
+    (tmp_path / "box" / "table.md").write_text("my table")
+    before = _snapshot(tmp_path / "box")
+    (tmp_path / "mlflow.db").write_bytes(b"")
+    with pytest.raises(SystemExit):
+        report.main(["--uri", f"sqlite:///{tmp_path / 'mlflow.db'}", "--by", "model.depth", "--out", str(tmp_path / "box")])
+    assert "did not write" in capsys.readouterr().err and _snapshot(tmp_path / "box") == before

@@ -10,7 +10,8 @@ min_explained: 0.1      # ... and explain at least this fraction of the base res
 null_factor: 5.0        # ... and at least this multiple of the fraction it explains on the null twin
 max_effects: 2          # forward stepwise stops after this many effects
 warm_start: true        # the augmented fit starts from the base fit's network
-reuse: true             # a fit whose run directory holds net.pt and result.json is loaded, not redone
+reuse: true             # a fit whose run directory holds net.pt and result.json of the same data and
+                        # fit config (a hash of both, in net.pt) is loaded, not redone
 twin:
   cell: 0.1             # m: the twin's solver cell size
   snapshot_dt: 0.02     # s: the twin's snapshot spacing (observations interpolate linearly in time)
