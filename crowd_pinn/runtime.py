@@ -44,8 +44,38 @@ def resolve_device(name) -> torch.device:
     raise ConfigError(f"trainer.device={name} is not a device; use auto, cpu, cuda or cuda:N")
 
 
-def default_threads(launcher_target: str = "") -> int:
-    return 1 if "Joblib" in launcher_target else max(1, min(2, os.cpu_count() or 1))
+def busy_cores(window_s: float = 0.25) -> float | None:
+    """How many cores other processes keep busy now: the non-idle share of all CPUs over
+    ``window_s`` seconds (/proc/stat, Linux), while this process sleeps; None elsewhere."""
+    import time
+
+    def sample():
+        with open("/proc/stat") as f:
+            ticks = [int(v) for v in f.readline().split()[1:]]
+        return sum(ticks), ticks[3] + (ticks[4] if len(ticks) > 4 else 0)  # total, idle + iowait
+    try:
+        total0, idle0 = sample()
+        time.sleep(window_s)
+        total1, idle1 = sample()
+    except (OSError, ValueError, IndexError):
+        return None
+    if total1 <= total0:
+        return None
+    return (1 - (idle1 - idle0) / (total1 - total0)) * (os.cpu_count() or 1)
+
+
+def default_threads(launcher_target: str = "", busy: float | None = None) -> int:
+    """1 per job under a parallel launcher (joblib); else up to 2, less the cores other processes
+    hold now (``busy``: :func:`busy_cores`): a 2-thread step beside one busy process on 2 cores ran
+    75 ms against 57 ms at 1 thread (docs/performance.md)."""
+    if "Joblib" in launcher_target:
+        return 1
+    cores = os.cpu_count() or 1
+    wanted = max(1, min(2, cores))
+    if busy is None:
+        return wanted
+    free = cores - int(busy + 0.5)
+    return max(1, min(wanted, free))
 
 
 def tune_allocator() -> bool:

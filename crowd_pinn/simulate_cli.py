@@ -1,7 +1,7 @@
 """crowd-pinn-simulate: run the forward solver on a scenario config and write, to ``+out`` (default
 ``simulation/``), the data set (observations.csv, heldout.csv, initial.csv, scenario.yaml), the
 solution on the cell centres every ``+snapshot_every`` seconds (snapshots.npz: t, x, y, rho, vx, vy
-in float32, solid, outflow; 0.1 s by default, about 7 MB for the reference scenario) and a PNG of
+in float32, solid, outflow; 0.1 s by default, 3.9 MB for the reference scenario) and a PNG of
 density snapshots. ``crowd-pinn-simulate data=illustration`` draws the paper's Fig. 1.
 
     crowd-pinn-simulate data=synthetic +out=DIR [+plot_times=[0,1,2,3]] [+snapshot_every=0.5]
@@ -23,7 +23,7 @@ from .dataset import write_dataset
 from .errors import ConfigError, run_cli
 from .owned_dir import check_writable
 from .plots import density_snapshots
-from .runtime import configure, default_threads
+from .runtime import busy_cores, configure, default_threads
 from .simulate import generate_with_solution
 from .cli_entry import CONFIG_PATH, entry
 
@@ -50,7 +50,7 @@ def run(cfg: DictConfig) -> Path:
         raise ConfigError("crowd-pinn-simulate needs a scenario config: use data=synthetic or data=illustration")
     out = check_writable(cfg.get("out") or "simulation")  # refused before the (long) solve, not after
     every = positive_float(cfg.get("snapshot_every", 0.1), "+snapshot_every")
-    configure(default_threads(), "tuned")
+    configure(default_threads(busy=busy_cores()), "tuned")
     sim_cfg = {k: v for k, v in d.items() if k not in ("kind", "cache_dir", "heldout_fraction", "heldout_window")}
     ds, sol = generate_with_solution(sim_cfg)
     for n in ds.notes:

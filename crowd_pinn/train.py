@@ -18,7 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from . import checkpoint as ckpt
 from . import plots
-from .runtime import configure, default_threads
+from .runtime import busy_cores, configure, default_threads
 from .build import build_problem, build_stages, check_trainer, iteration_budget, load_data
 from .config_checks import positive_int
 from .owned_dir import claim_run_dir
@@ -137,14 +137,22 @@ def _flush_quietly(buf):
 
 def _threads(value) -> int:
     """trainer.threads, or when null: one thread per job under a parallel launcher (joblib), else
-    up to 2 (torch's intra-op threads beyond the physical cores only slow this small network down)."""
+    up to 2 (torch's intra-op threads beyond the physical cores only slow this small network down),
+    less the cores that other processes keep busy at the start (said in the log)."""
     if value is not None:
         return positive_int(value, "trainer.threads")
     try:
         target = str(HydraConfig.get().launcher.get("_target_", ""))
     except ValueError:  # not under Hydra
         target = ""
-    return default_threads(target)
+    if "Joblib" in target:
+        return default_threads(target)
+    busy = busy_cores()
+    threads, alone = default_threads(target, busy), default_threads(target)
+    if threads < alone:
+        log.info(f"other processes keep {busy:.1f} of {os.cpu_count()} cores busy: {threads} torch thread "
+                 f"(trainer.threads={alone} to use {alone} anyway)")
+    return threads
 
 
 def fit_and_log(c: dict, cfg, data, problem, stages, iterations: int, log_every: int, out_dir: Path, client,

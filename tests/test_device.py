@@ -72,14 +72,31 @@ def test_a_cuda_run_trains_there_and_resumes_on_the_cpu(optimizer, tmp_path):
         assert _devices(other) == {device.split(":")[0]}
 
 
-@pytest.mark.parametrize("env,expected", [({}, "PASSIVE"), ({"OMP_WAIT_POLICY": "ACTIVE"}, "ACTIVE"),
+@pytest.mark.parametrize("env,expected", [({}, "PASSIVE"), ({"GOMP_SPINCOUNT": "50"}, "None"),
+                                          ({"OMP_WAIT_POLICY": "ACTIVE"}, "ACTIVE"),
                                           ({"CROWD_PINN_KEEP_OMP_DEFAULT": "1"}, "None")])
-def test_importing_crowd_pinn_makes_waiting_threads_passive_unless_told_otherwise(env, expected):
+def test_importing_crowd_pinn_makes_idle_threads_wait_passively_unless_told_otherwise(env, expected):
     import os
     import subprocess
     import sys
 
-    base = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "CROWD_PINN_KEEP_OMP_DEFAULT")}
+    base = {k: v for k, v in os.environ.items()
+            if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "CROWD_PINN_KEEP_OMP_DEFAULT")}
     out = subprocess.run([sys.executable, "-c", "import os, crowd_pinn; print(os.environ.get('OMP_WAIT_POLICY'))"],
                          env={**base, **env}, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == expected
+
+
+def test_default_threads_leave_the_cores_other_processes_hold():
+    import os
+
+    from crowd_pinn.runtime import busy_cores, default_threads
+
+    cores = os.cpu_count() or 1
+    alone = max(1, min(2, cores))
+    assert default_threads() == alone and default_threads(busy=0.2) == alone
+    assert default_threads(busy=float(cores)) == 1 and default_threads("JoblibLauncher", busy=0.0) == 1
+    if cores == 2:
+        assert default_threads(busy=0.9) == 1
+    busy = busy_cores(0.05)
+    assert busy is None or 0.0 <= busy <= cores + 1e-9

@@ -167,7 +167,7 @@ def test_effects_switch_on_in_training_and_in_the_simulator(workdir):
     res = json.loads((out / "result.json").read_text())
     assert set(res["params"]) == {"alpha", "c", "kappa", "mu"} and "kappa" in res["rel_error"]
     r = _run(["crowd-pinn-train", "identify.effects=[telepathy]", "trainer.iterations=5", *SMALL_DATA,
-              f"hydra.run.dir={workdir / 'bad'}"], workdir, workdir / "cache")
+              f"hydra.run.dir={workdir / 'bad_effect'}"], workdir, workdir / "cache")
     assert r.returncode == 2 and "unknown effect 'telepathy'; valid names: anticipation" in r.stderr
     assert "Traceback" not in r.stderr
     sim = workdir / "sim"
