@@ -29,8 +29,6 @@ from .tracking import MetricBuffer, flatten, job_experiment, uri_problem
 
 log = logging.getLogger("crowd_pinn")
 
-
-
 # what a training run writes into its run directory (fit_and_log, trainer.fit)
 RUN_FILES = ["config.yaml", "result.json", "history.csv", "checkpoint.pt", "checkpoint.pt.tmp", "convergence.png",
              "fundamental_diagram.png", "initial_density.png", "collocation_points.png"]
