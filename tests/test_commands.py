@@ -38,11 +38,14 @@ def test_a_users_config_directory_joins_the_search_path(tmp_path):
     mine = tmp_path / "myconf" / "model"
     mine.mkdir(parents=True)
     (mine / "tiny.yaml").write_text("name: mlp\ndepth: 1\nwidth: 7\nactivation: tanh\n")
-    out = tmp_path / "run"
-    r = run_cli(["crowd-pinn-train", "--config-dir", str(tmp_path / "myconf"), "model=tiny", *SMALL_DATA,
-                 "trainer.iterations=2", "trainer.checkpoint_every=0", f"hydra.run.dir={out}"], tmp_path, tmp_path / "cache")
+    r = run_cli(["crowd-pinn-train", "--config-dir", str(tmp_path / "myconf"), "model=tiny", "--cfg", "job"],
+                tmp_path, tmp_path / "cache")  # the composed config, without training
     assert r.returncode == 0, r.stderr[-2000:]
-    assert "width: 7" in (out / "config.yaml").read_text()
+    import yaml
+
+    composed = yaml.safe_load(r.stdout)
+    assert composed["model"] == {"name": "mlp", "depth": 1, "width": 7, "activation": "tanh"}
+    assert composed["optimizer"]["name"] == "adam"  # the shipped groups are still there
 
 
 def test_four_launches_at_once_on_a_fresh_store_all_finish(tmp_path):
