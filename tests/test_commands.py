@@ -22,15 +22,19 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_every_config_file_is_shipped_as_package_data():
-    """pyproject.toml's package-data globs cover every YAML file under conf/ (what a wheel holds)."""
+    """pyproject.toml lists every folder under conf/ as a package of crowd_pinn.conf with its YAML
+    files as package data (what a wheel holds): a new group folder left out fails here."""
     import fnmatch
 
     meta = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
-    assert meta["package-dir"]["crowd_pinn.conf"] == "conf" and "crowd_pinn.conf" in meta["packages"]
-    globs = meta["package-data"]["crowd_pinn.conf"]
-    files = [str(p.relative_to(ROOT / "conf")) for p in (ROOT / "conf").rglob("*.yaml")]
-    depth_ok = lambda f: any(fnmatch.fnmatch(f, g) and f.count("/") == g.count("/") for g in globs)
-    assert files and all(depth_ok(f) for f in files), [f for f in files if not depth_ok(f)]
+    assert meta["package-dir"]["crowd_pinn.conf"] == "conf"
+    folders = [ROOT / "conf"] + sorted(p for p in (ROOT / "conf").rglob("*") if p.is_dir() and p.name != "__pycache__")
+    for folder in folders:
+        package = ".".join(["crowd_pinn.conf", *folder.relative_to(ROOT / "conf").parts])
+        assert package in meta["packages"], f"{package} is missing from [tool.setuptools] packages"
+        globs = meta["package-data"].get(package, [])
+        files = [p.name for p in folder.glob("*.yaml")]
+        assert all(any(fnmatch.fnmatch(f, g) for g in globs) for f in files), (package, files, globs)
     assert Path(config_dir(), "config.yaml").is_file()
 
 
