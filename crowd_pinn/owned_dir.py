@@ -20,7 +20,7 @@ from typing import Callable
 
 from .errors import ConfigError
 
-__all__ = ["MANIFEST", "OwnedDir", "check_writable", "claim_run_dir", "owned_files"]
+__all__ = ["MANIFEST", "OwnedDir", "check_writable", "claim_run_dir", "owned_files", "write_manifest"]
 
 MANIFEST = ".crowd_pinn-manifest.json"
 
@@ -86,10 +86,7 @@ class OwnedDir:
         return self.dir
 
     def _write_manifest(self, names: list[str]):
-        unique = list(dict.fromkeys(names))
-        tmp = self.dir / f".tmp-{os.getpid()}-{MANIFEST}"
-        tmp.write_text(json.dumps({"written_by": self.command, "files": unique}, indent=1), encoding="utf-8")
-        os.replace(tmp, self.dir / MANIFEST)
+        write_manifest(self.dir, self.command, names)
 
 
 def claim_run_dir(directory, command: str, files: list[str], hydra_log: str | None = None) -> Path:
@@ -106,8 +103,13 @@ def claim_run_dir(directory, command: str, files: list[str], hydra_log: str | No
         raise ConfigError(f"hydra.run.dir={directory}: {d.resolve()} already holds files that crowd_pinn did not "
                           f"write ({', '.join(foreign[:3])}{', ...' if len(foreign) > 3 else ''}), and a run never "
                           "replaces those; choose a new directory for hydra.run.dir (nothing was written)")
-    names = list(dict.fromkeys((previous or []) + list(files)))
-    tmp = d / f".tmp-{os.getpid()}-{MANIFEST}"
-    tmp.write_text(json.dumps({"written_by": command, "files": names}, indent=1), encoding="utf-8")
-    os.replace(tmp, d / MANIFEST)
+    write_manifest(d, command, (previous or []) + list(files))
     return d
+
+
+def write_manifest(directory: Path, command: str, names: list[str]):
+    """The manifest of ``directory``, atomically: who wrote it and the files it may replace."""
+    tmp = directory / f".tmp-{os.getpid()}-{MANIFEST}"
+    tmp.write_text(json.dumps({"written_by": command, "files": list(dict.fromkeys(names))}, indent=1),
+                   encoding="utf-8")
+    os.replace(tmp, directory / MANIFEST)
