@@ -8,6 +8,7 @@ or ``hydra.searchpath=[file:///ABS/DIR]``; its groups then sit beside the shippe
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 __all__ = ["CONFIG_PATH", "config_dir", "entry", "override_problem", "register_resolvers"]
 
@@ -60,11 +61,27 @@ def override_problem(args: list[str]) -> str | None:
     return None
 
 
+def run_dir_problem(args: list[str]) -> str | None:
+    """A hydra.run.dir that holds a user's files, refused before Hydra writes .hydra/ and its log there."""
+    from .owned_dir import MANIFEST, owned_files
+
+    for arg in args:
+        if arg.startswith("hydra.run.dir="):
+            d = Path(arg.split("=", 1)[1].strip("'\""))
+            if d.is_dir() and owned_files(d) is None:
+                foreign = sorted(p.name for p in d.iterdir() if p.name not in (".hydra", MANIFEST) and p.suffix != ".log")
+                if foreign:
+                    return (f"hydra.run.dir={d}: {d.resolve()} already holds files that crowd_pinn did not write "
+                            f"({', '.join(foreign[:3])}{', ...' if len(foreign) > 3 else ''}), and a run never replaces "
+                            "those; choose a new directory for hydra.run.dir (nothing was written)")
+    return None
+
+
 def entry(hydra_main):
     """The console-script entry point around a ``@hydra.main`` function: overrides that need
     quoting get one sentence and exit code 2 before Hydra starts."""
     def main():
-        problem = override_problem(sys.argv[1:])
+        problem = override_problem(sys.argv[1:]) or run_dir_problem(sys.argv[1:])
         if problem:
             print(f"crowd-pinn: error: {problem}", file=sys.stderr)
             sys.exit(2)

@@ -139,7 +139,7 @@ def test_a_run_directory_with_the_users_files_is_refused(tmp_path):
     r = run_cli(["crowd-pinn-train", *SMALL_DATA, "trainer.iterations=2", f"hydra.run.dir={box}"], tmp_path,
                 tmp_path / "cache")
     assert r.returncode == 2 and "hydra.run.dir=" in r.stderr and "config.yaml" in r.stderr, r.stderr[-2000:]
-    assert {k: v for k, v in _snapshot(box).items() if not k.startswith(".hydra") and not k.endswith(".log")} == before
+    assert _snapshot(box) == before and not (box / ".hydra").exists()  # refused before Hydra writes there
 
 
 def test_claim_run_dir_allows_hydras_own_files_and_a_rerun(tmp_path):
