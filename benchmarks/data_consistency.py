@@ -4,7 +4,7 @@ v_t + (v . grad) v and f1 = rho_t + div(rho v); a nonlinear least-squares fit of
 v_t + (v . grad) v = alpha (v_e(rho; c) v0 - v) over all interior cells then recovers (alpha, c).
 A fit far from the truth would mean the data (not the PINN) carry a bias; its error is the floor
 below which no optimizer of the PINN can be trusted to go. The source term is the one of
-crowd_pinn.physics.CrowdModel (physics written once).
+crowd_pinn.model.physics.CrowdModel (physics written once).
 
     python benchmarks/data_consistency.py [--grid 200 100] [--snapshot-dt 0.05]
 """
@@ -18,8 +18,8 @@ import torch
 from omegaconf import OmegaConf
 from scipy.optimize import least_squares
 
-from crowd_pinn.physics import CrowdModel
-from crowd_pinn.simulate import simulate
+from crowd_pinn.model.physics import CrowdModel
+from crowd_pinn.data.synthetic import simulate
 
 CONF = Path(__file__).resolve().parents[1] / "conf" / "data" / "synthetic.yaml"
 

@@ -87,7 +87,7 @@ def main():
     a.out.mkdir(parents=True, exist_ok=True)
     if not a.table_only:
         # create the store once, before parallel jobs (they would race creating it)
-        from crowd_pinn.tracking import ensure_experiment
+        from crowd_pinn.tracking.store import ensure_experiment
         os.environ["CROWD_PINN_EXPERIMENT_ID"] = ensure_experiment(f"sqlite:///{a.out.resolve()}/mlflow.db", "crowd_pinn")
         threads = 1 if a.jobs > 1 else 2
         with ThreadPoolExecutor(a.jobs) as ex:

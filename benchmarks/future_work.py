@@ -154,7 +154,7 @@ def main():
     a = ap.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
     store = f"sqlite:///{a.out.resolve()}/mlflow.db"
-    from crowd_pinn.tracking import ensure_experiment
+    from crowd_pinn.tracking.store import ensure_experiment
     os.environ["CROWD_PINN_EXPERIMENT_ID"] = ensure_experiment(store, "crowd_pinn_future")
     names = [n for n in OPTIONS if not a.only or n in a.only.split(",")]
     jobs = [(n, s) for n in names for s in a.seeds]

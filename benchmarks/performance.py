@@ -54,7 +54,7 @@ def compose(overrides=()):
     from hydra import compose as hcompose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from crowd_pinn.cli_entry import config_dir
+    from crowd_pinn.cli.entry import config_dir
     CONF_DIR = config_dir()
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
         return OmegaConf.to_container(hcompose("config", overrides=list(overrides)), resolve=True)
@@ -66,7 +66,7 @@ def bench_device() -> str:
 
 
 def reference_problem(arch="3x64"):
-    from crowd_pinn.build import build_problem, build_stages, iteration_budget, load_data
+    from crowd_pinn.cli.build import build_problem, build_stages, iteration_budget, load_data
     d, w = ARCHS[arch]
     c = compose([f"model.depth={d}", f"model.width={w}", "trainer.progress=false", f"trainer.device={bench_device()}"])
     data = load_data(c, 0)
@@ -133,7 +133,7 @@ def same_weights_losses(prob, net, loss_fn) -> tuple[float, float]:
     """Copy crowd_pinn's weights into the naive network; return (naive loss, crowd_pinn's loss)."""
     import torch
 
-    from crowd_pinn.pinn import weighted_loss
+    from crowd_pinn.pinn.problem import weighted_loss
     with torch.no_grad():
         lin = [m for m in prob.net.modules() if isinstance(m, torch.nn.Linear)]
         for a, b in zip(lin, [m for m in net if isinstance(m, torch.nn.Linear)]):
@@ -169,7 +169,7 @@ def values_only_fn(prob, arch="3x64"):
 def ours_step_fn(prob, stages, variant="ours"):
     import torch
 
-    import crowd_pinn.pinn as pinn
+    import crowd_pinn.pinn.problem as pinn
     opt = stages[0][0]
     closure = prob.residuals
     if variant == "reverse":
@@ -234,7 +234,7 @@ def _t(f):
 def worker_step(threads, allocator, arch, compile_):
     import torch
 
-    from crowd_pinn.runtime import configure
+    from crowd_pinn.core.runtime import configure
     configure(threads, allocator)
     c, data, prob, stages = reference_problem(arch)
     naive, net, loss_fn = naive_step_fn(prob, arch)
@@ -254,7 +254,7 @@ def worker_step(threads, allocator, arch, compile_):
 
 
 def worker_memory(variant, threads):
-    from crowd_pinn.runtime import configure
+    from crowd_pinn.core.runtime import configure
     configure(threads, "tuned")
     c, data, prob, stages = reference_problem()
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -269,9 +269,9 @@ def worker_overhead(threads, iterations=1000):
     """trainer.fit with progress bar, resampling, history and MLflow logging vs the bare steps."""
     from mlflow.tracking import MlflowClient
 
-    from crowd_pinn.runtime import configure
-    from crowd_pinn.tracking import MetricBuffer, ensure_experiment
-    from crowd_pinn.trainer import fit
+    from crowd_pinn.core.runtime import configure
+    from crowd_pinn.tracking.store import MetricBuffer, ensure_experiment
+    from crowd_pinn.training.loop import fit
     configure(threads, "tuned")
     c, data, prob, stages = reference_problem()
     opt = stages[0][0]
@@ -298,7 +298,7 @@ def worker_overhead(threads, iterations=1000):
 
 
 def worker_solver(threads):
-    from crowd_pinn.simulate import simulate
+    from crowd_pinn.data.synthetic import simulate
     c = compose()["data"]
     nx, ny = c["grid"]
     out = []

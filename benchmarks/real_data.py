@@ -49,13 +49,13 @@ def _window(overrides):
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from crowd_pinn.cli_entry import config_dir
+    from crowd_pinn.cli.entry import config_dir
     CONF_DIR = config_dir()
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
         c = OmegaConf.to_container(compose("config", overrides=list(overrides)), resolve=True)
     d = c["data"]
     if d["frames"] == "steady":
-        from crowd_pinn.trajectories import load, steady_window
+        from crowd_pinn.data.trajectories import load, steady_window
         tr = load(Path(d["root"]) / d["run"], d["unit"], d.get("fps"))
         d["frames"] = steady_window(tr.data.data, d["box"])
     f0, f1 = d["frames"]
@@ -74,7 +74,7 @@ def main():
     a = ap.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
     store = f"sqlite:///{a.out.resolve()}/mlflow.db"
-    from crowd_pinn.tracking import ensure_experiment
+    from crowd_pinn.tracking.store import ensure_experiment
     os.environ["CROWD_PINN_EXPERIMENT_ID"] = ensure_experiment(store, "crowd_pinn_real")
     runs = [r for r in RUNS if r in a.runs.split(",")]
     jobs = []

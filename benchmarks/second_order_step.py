@@ -13,8 +13,8 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-import crowd_pinn.tracking  # noqa: F401  (the ${cwd:} resolver)
-from crowd_pinn.build import build_problem, build_stages, load_data
+import crowd_pinn.tracking.store  # noqa: F401  (the ${cwd:} resolver)
+from crowd_pinn.cli.build import build_problem, build_stages, load_data
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
 

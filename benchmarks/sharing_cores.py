@@ -33,7 +33,7 @@ def worker(steps: int, threads: str):
     import torch
 
     from performance import reference_problem
-    from crowd_pinn.runtime import busy_cores, configure, default_threads
+    from crowd_pinn.core.runtime import busy_cores, configure, default_threads
 
     configure(default_threads(busy=busy_cores()) if threads == "auto" else int(threads), "tuned")
     _, _, problem, stages = reference_problem()

@@ -62,6 +62,6 @@ hydra:
         exclude_keys: [hydra.run.dir, data.path, data.cache_dir, trainer.progress, trainer.threads]
   callbacks:
     mlflow_setup:
-      _target_: crowd_pinn.tracking.MlflowSetupCallback
+      _target_: crowd_pinn.tracking.store.MlflowSetupCallback
       tracking_uri: ${tracking.uri}
       experiment: ${tracking.experiment}

@@ -11,12 +11,12 @@ import pytest
 from mlflow.tracking import MlflowClient
 
 from conftest import SMALL_DATA, run_cli, BIN
-from crowd_pinn.build import RunData
-from crowd_pinn.cli_entry import config_dir
-from crowd_pinn.dataset import Dataset, parse_scenario
-from crowd_pinn.diagnose import fit_key
-from crowd_pinn.errors import ConfigError
-from crowd_pinn.train import check_objective, data_label, objective
+from crowd_pinn.cli.build import RunData
+from crowd_pinn.cli.entry import config_dir
+from crowd_pinn.data.dataset import Dataset, parse_scenario
+from crowd_pinn.cli.diagnose import fit_key
+from crowd_pinn.core.errors import ConfigError
+from crowd_pinn.cli.train import check_objective, data_label, objective
 
 ROOT = Path(__file__).resolve().parents[1]
 

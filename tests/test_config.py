@@ -6,10 +6,10 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from conftest import SMALL_DATA
-from crowd_pinn.build import build_problem, build_stages, load_data
-from crowd_pinn.errors import ConfigError
-from crowd_pinn.networks import NETWORKS
-from crowd_pinn.cli_entry import config_dir
+from crowd_pinn.cli.build import build_problem, build_stages, load_data
+from crowd_pinn.core.errors import ConfigError
+from crowd_pinn.pinn.networks import NETWORKS
+from crowd_pinn.cli.entry import config_dir
 CONF_DIR = config_dir()
 
 GROUPS = ["model", "optimizer", "sampler", "noise", "observe", "loss", "trainer", "tracking", "data", "diagnosis"]

@@ -5,14 +5,14 @@ import torch
 from torch import nn
 from torch.func import functional_call, jacrev
 
-from crowd_pinn.curvature import (KroneckerSumInverse, ekfac_diagonal, evaluate, jacobian_rows, kfac_factors,
+from crowd_pinn.optim.curvature import (KroneckerSumInverse, ekfac_diagonal, evaluate, jacobian_rows, kfac_factors,
                                   layer_slices, param_block, param_columns, row_scales)
-from crowd_pinn.networks import MLP
-from crowd_pinn.optimizers import OPTIMIZERS
-from crowd_pinn.physics import CrowdModel
-from crowd_pinn.pinn import PinnProblem, weighted_loss
-from crowd_pinn.samplers import BoxSampler
-from crowd_pinn.second_order import sketched_gramian_factor
+from crowd_pinn.pinn.networks import MLP
+from crowd_pinn.optim.base import OPTIMIZERS
+from crowd_pinn.model.physics import CrowdModel
+from crowd_pinn.pinn.problem import PinnProblem, weighted_loss
+from crowd_pinn.pinn.samplers import BoxSampler
+from crowd_pinn.optim.second_order import sketched_gramian_factor
 
 DOM = {"x": [0.0, 2.0], "y": [0.0, 1.0], "t": [0.0, 1.0]}
 SIDES = {"x_min": "open", "x_max": "open", "y_min": "wall", "y_max": "wall"}
@@ -208,7 +208,7 @@ def test_each_method_decreases_the_loss_on_a_small_identification(name):
 
 
 def test_ekfac_subsampled_diagonal_is_unbiased():
-    from crowd_pinn.second_order import _sample_rows
+    from crowd_pinn.optim.second_order import _sample_rows
 
     pb = tiny(n_obs=6, n_col=4)
     ev = evaluate(pb.net, pb.residuals, pb.weights)

@@ -5,8 +5,8 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from crowd_pinn.dataset import COLUMNS, Dataset, parse_scenario, read_dataset, read_table, write_dataset
-from crowd_pinn.errors import DataError
+from crowd_pinn.data.dataset import COLUMNS, Dataset, parse_scenario, read_dataset, read_table, write_dataset
+from crowd_pinn.core.errors import DataError
 
 SCENARIO = {"name": "s", "domain": {"x": [0.0, 10.0], "y": [0.0, 5.0], "t": [0.0, 2.0]}, "v_max": 1.4,
             "v0": [1.0, 0.0], "boundaries": {"x_min": "open", "x_max": "open", "y_min": "wall", "y_max": "wall"}}

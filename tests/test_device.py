@@ -5,14 +5,14 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-import crowd_pinn.tracking  # noqa: F401  (registers the ${cwd:} resolver)
+import crowd_pinn.tracking.store  # noqa: F401  (registers the ${cwd:} resolver)
 from conftest import SMALL_DATA
-from crowd_pinn import checkpoint as ckpt
-from crowd_pinn.build import build_problem, build_stages, load_data
-from crowd_pinn.cli_entry import config_dir
-from crowd_pinn.errors import ConfigError
-from crowd_pinn.runtime import resolve_device
-from crowd_pinn.trainer import fit
+from crowd_pinn.training import checkpoint as ckpt
+from crowd_pinn.cli.build import build_problem, build_stages, load_data
+from crowd_pinn.cli.entry import config_dir
+from crowd_pinn.core.errors import ConfigError
+from crowd_pinn.core.runtime import resolve_device
+from crowd_pinn.training.loop import fit
 
 CUDA = pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA GPU")
 
@@ -90,7 +90,7 @@ def test_importing_crowd_pinn_makes_idle_threads_wait_passively_unless_told_othe
 def test_default_threads_leave_the_cores_other_processes_hold():
     import os
 
-    from crowd_pinn.runtime import busy_cores, default_threads
+    from crowd_pinn.core.runtime import busy_cores, default_threads
 
     cores = os.cpu_count() or 1
     alone = max(1, min(2, cores))

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import torch
 
-from crowd_pinn import attribution as A
-from crowd_pinn.dataset import Scenario
-from crowd_pinn.physics import CrowdModel
-from crowd_pinn.simulate import simulate
-from crowd_pinn.twin import scatter_noise, twin_dataset
+from crowd_pinn.diagnosis import attribution as A
+from crowd_pinn.data.dataset import Scenario
+from crowd_pinn.model.physics import CrowdModel
+from crowd_pinn.data.synthetic import simulate
+from crowd_pinn.diagnosis.twin import scatter_noise, twin_dataset
 
 from conftest import SMALL_DATA, run_cli
 

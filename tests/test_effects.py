@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-from crowd_pinn.physics import EFFECTS, CrowdModel
-from crowd_pinn.pinn import pde_jet
-from crowd_pinn.solver import FiniteVolumeSolver, Grid
+from crowd_pinn.model.physics import EFFECTS, CrowdModel
+from crowd_pinn.pinn.problem import pde_jet
+from crowd_pinn.solver.finite_volume import FiniteVolumeSolver, Grid
 from test_physics import _field  # the manufactured field (rho, vx, vy)(x, y, t)
 
 torch.set_default_dtype(torch.float64)

@@ -4,12 +4,12 @@ import pytest
 import torch
 from torch import nn
 
-from crowd_pinn.networks import NETWORKS
-from crowd_pinn.observe import OBSERVATIONS
-from crowd_pinn.physics import CrowdModel
-from crowd_pinn.pinn import PinnProblem, reverse_jet, weighted_loss
-from crowd_pinn.samplers import SAMPLERS
-from crowd_pinn.weighting import WEIGHTINGS
+from crowd_pinn.pinn.networks import NETWORKS
+from crowd_pinn.data.observe import OBSERVATIONS
+from crowd_pinn.model.physics import CrowdModel
+from crowd_pinn.pinn.problem import PinnProblem, reverse_jet, weighted_loss
+from crowd_pinn.pinn.samplers import SAMPLERS
+from crowd_pinn.optim.weighting import WEIGHTINGS
 
 DOMAIN = {"x": (0.0, 20.0), "y": (0.0, 10.0), "t": (0.0, 3.0)}
 SIDES = dict(x_min="open", x_max="open", y_min="wall", y_max="wall")

@@ -4,9 +4,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from crowd_pinn.errors import DataError
-from crowd_pinn.geometry import box_layout, read_jupedsim_geometry, rotate_layout, walkable_area
-from crowd_pinn.trajectories import rotation
+from crowd_pinn.core.errors import DataError
+from crowd_pinn.data.geometry import box_layout, read_jupedsim_geometry, rotate_layout, walkable_area
+from crowd_pinn.data.trajectories import rotation
 
 HERE = Path(__file__).parent / "data" / "hermes"
 CORRIDOR = [[2.8, -6.5], [2.8, -4], [1.8, -4], [1.8, 4], [2.8, 4], [2.8, 8], [-1, 8], [-1, 4], [0, 4], [0, -4],

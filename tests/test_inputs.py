@@ -7,19 +7,19 @@ import yaml
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-import crowd_pinn.tracking  # noqa: F401  (registers the ${cwd:} resolver)
+import crowd_pinn.tracking.store  # noqa: F401  (registers the ${cwd:} resolver)
 from conftest import SMALL_DATA, run_cli
-from crowd_pinn.build import check_trainer, load_data
-from crowd_pinn.cli_entry import config_dir, override_problem
-from crowd_pinn.config_checks import integer
-from crowd_pinn.dataset import read_dataset, read_table
-from crowd_pinn.errors import ConfigError, DataError
-from crowd_pinn.networks import NETWORKS
-from crowd_pinn.noise import NOISE
-from crowd_pinn.optimizers import OPTIMIZERS
-from crowd_pinn.registry import Registry
-from crowd_pinn.samplers import SAMPLERS
-from crowd_pinn.trainer import rel_errors
+from crowd_pinn.cli.build import check_trainer, load_data
+from crowd_pinn.cli.entry import config_dir, override_problem
+from crowd_pinn.core.config_checks import integer
+from crowd_pinn.data.dataset import read_dataset, read_table
+from crowd_pinn.core.errors import ConfigError, DataError
+from crowd_pinn.pinn.networks import NETWORKS
+from crowd_pinn.data.noise import NOISE
+from crowd_pinn.optim.base import OPTIMIZERS
+from crowd_pinn.core.registry import Registry
+from crowd_pinn.pinn.samplers import SAMPLERS
+from crowd_pinn.training.loop import rel_errors
 
 SCENARIO = {"name": "s", "domain": {"x": [0.0, 10.0], "y": [0.0, 5.0], "t": [0.0, 2.0]}, "v_max": 1.4,
             "v0": [1.0, 0.0], "boundaries": {"x_min": "open", "x_max": "open", "y_min": "wall", "y_max": "wall"}}
@@ -159,8 +159,8 @@ def test_registry_build_keeps_a_bug_inside_a_constructor_a_bug():
 def test_report_refuses_a_key_no_run_has(tmp_path, capsys):
     from mlflow.tracking import MlflowClient
 
-    from crowd_pinn import report
-    from crowd_pinn.tracking import ensure_experiment
+    from crowd_pinn.cli import report
+    from crowd_pinn.tracking.store import ensure_experiment
 
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     client = MlflowClient(uri)

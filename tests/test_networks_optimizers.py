@@ -7,12 +7,12 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-import crowd_pinn.tracking  # noqa: F401  (registers the ${cwd:} resolver)
+import crowd_pinn.tracking.store  # noqa: F401  (registers the ${cwd:} resolver)
 from conftest import SMALL_DATA
-from crowd_pinn.build import build_problem, build_stages, load_data
-from crowd_pinn.cli_entry import config_dir
-from crowd_pinn.errors import ConfigError
-from crowd_pinn.trainer import fit
+from crowd_pinn.cli.build import build_problem, build_stages, load_data
+from crowd_pinn.cli.entry import config_dir
+from crowd_pinn.core.errors import ConfigError
+from crowd_pinn.training.loop import fit
 
 NETWORKS = ["mlp", "fourier", "resmlp", "rbf"]
 OPTIMIZERS = {"adam": [], "lbfgs": [], "adam_lbfgs": ["optimizer.stages.0.iterations=2"],
@@ -51,7 +51,7 @@ def test_network_with_optimizer(net, opt):
 
 def test_ntk_weighting_refuses_the_rbf_network():
     problem, _ = _build("rbf", "adam")
-    from crowd_pinn.weighting import NTK
+    from crowd_pinn.optim.weighting import NTK
 
     with pytest.raises(ConfigError, match="loss=ntk's kernel traces build their curvature from linear layers only"):
         NTK(dict(problem.weights), every=1).update(problem, 0)

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from conftest import SMALL_DATA, run_cli
-from crowd_pinn.dataset import Dataset, parse_scenario, read_dataset, write_dataset
-from crowd_pinn.errors import ConfigError
-from crowd_pinn.owned_dir import MANIFEST, owned_files
+from crowd_pinn.data.dataset import Dataset, parse_scenario, read_dataset, write_dataset
+from crowd_pinn.core.errors import ConfigError
+from crowd_pinn.core.owned_dir import MANIFEST, owned_files
 
 SCENARIO = {"name": "s", "domain": {"x": [0.0, 10.0], "y": [0.0, 5.0], "t": [0.0, 2.0]}, "v_max": 1.4,
             "v0": [1.0, 0.0], "boundaries": {"x_min": "open", "x_max": "open", "y_min": "wall", "y_max": "wall"}}
@@ -143,7 +143,7 @@ def test_a_run_directory_with_the_users_files_is_refused(tmp_path):
 
 
 def test_claim_run_dir_allows_hydras_own_files_and_a_rerun(tmp_path):
-    from crowd_pinn.owned_dir import claim_run_dir
+    from crowd_pinn.core.owned_dir import claim_run_dir
 
     d = tmp_path / "run"
     (d / ".hydra").mkdir(parents=True)
@@ -162,7 +162,7 @@ def test_claim_run_dir_allows_hydras_own_files_and_a_rerun(tmp_path):
 
 
 def test_report_refuses_an_out_folder_with_the_users_files(tmp_path, capsys):
-    from crowd_pinn import report
+    from crowd_pinn.cli import report
 
     before = _sandbox(tmp_path / "box")
     (tmp_path / "box" / "table.md").write_text("my table")

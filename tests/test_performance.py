@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from crowd_pinn.networks import NETWORKS
-from crowd_pinn.pinn import reverse_jet
+from crowd_pinn.pinn.networks import NETWORKS
+from crowd_pinn.pinn.problem import reverse_jet
 
 from conftest import SMALL_DATA
 
@@ -40,7 +40,7 @@ def test_the_benchmark_baseline_computes_the_same_loss():
     spec = importlib.util.spec_from_file_location("perf", Path(__file__).parents[1] / "benchmarks" / "performance.py")
     perf = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(perf)
-    from crowd_pinn.build import build_problem, load_data
+    from crowd_pinn.cli.build import build_problem, load_data
     c = perf.compose(SMALL_DATA)
     data = load_data(c, 0)
     prob = build_problem(c, data, 0)
@@ -52,8 +52,8 @@ def test_the_benchmark_baseline_computes_the_same_loss():
 
 
 def test_allocator_setting_and_bad_value():
-    from crowd_pinn.errors import ConfigError
-    from crowd_pinn.runtime import configure, tune_allocator
+    from crowd_pinn.core.errors import ConfigError
+    from crowd_pinn.core.runtime import configure, tune_allocator
 
     assert tune_allocator() in (True, False)
     tags = configure(1, "tuned")
@@ -63,7 +63,7 @@ def test_allocator_setting_and_bad_value():
 
 
 def test_max_wall_s_ends_the_fit_with_a_final_history_row():
-    from crowd_pinn.trainer import fit
+    from crowd_pinn.training.loop import fit
 
     class Slow:
         resample_ok = False
@@ -99,10 +99,10 @@ def test_max_wall_s_ends_the_fit_with_a_final_history_row():
 def test_fast_residual_path_equals_the_general_path(bounds):
     """The least-work path (values-only pass over observations, initial and wall points) gives the
     residual vectors of the general path (one pass per point set), in the same order."""
-    from crowd_pinn import networks
-    from crowd_pinn.physics import CrowdModel
-    from crowd_pinn.pinn import PinnProblem
-    from crowd_pinn.samplers import BoxSampler
+    from crowd_pinn.pinn import networks
+    from crowd_pinn.model.physics import CrowdModel
+    from crowd_pinn.pinn.problem import PinnProblem
+    from crowd_pinn.pinn.samplers import BoxSampler
 
     rng = np.random.default_rng(0)
     obs = np.column_stack([rng.uniform(0, 3, 300), rng.uniform(0, 20, 300), rng.uniform(0, 10, 300),

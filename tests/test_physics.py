@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from crowd_pinn.physics import CrowdModel, boundary_residual, equilibrium_speed, get_effect
-from crowd_pinn.pinn import jet
+from crowd_pinn.model.physics import CrowdModel, boundary_residual, equilibrium_speed, get_effect
+from crowd_pinn.pinn.problem import jet
 
 torch.set_default_dtype(torch.float64)
 
@@ -94,8 +94,8 @@ def test_effects_registry_lists_valid_names():
 @pytest.mark.parametrize("name,act", [("mlp", "tanh"), ("mlp", "sin"), ("mlp", "silu"), ("mlp", "softplus"),
                                       ("resmlp", "tanh"), ("fourier", "tanh")])
 def test_forward_mode_jet_equals_nested_reverse_mode(name, act):
-    from crowd_pinn.networks import NETWORKS, supports_jet
-    from crowd_pinn.pinn import reverse_jet
+    from crowd_pinn.pinn.networks import NETWORKS, supports_jet
+    from crowd_pinn.pinn.problem import reverse_jet
 
     torch.manual_seed(0)
     net = NETWORKS.build({"name": name, "depth": 3, "width": 16, "activation": act}, lo=[0, 0, 0], hi=[20, 10, 3]).double()
@@ -113,7 +113,7 @@ def test_forward_mode_jet_equals_nested_reverse_mode(name, act):
 
 
 def test_gelu_falls_back_to_reverse_mode():
-    from crowd_pinn.networks import NETWORKS, supports_jet
+    from crowd_pinn.pinn.networks import NETWORKS, supports_jet
 
     net = NETWORKS.build({"name": "mlp", "depth": 2, "width": 8, "activation": "gelu"}, lo=[0, 0, 0], hi=[1, 1, 1])
     assert not supports_jet(net)

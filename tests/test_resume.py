@@ -8,13 +8,13 @@ from hydra import compose, initialize_config_dir
 from mlflow.tracking import MlflowClient
 from omegaconf import OmegaConf
 
-import crowd_pinn.tracking  # noqa: F401  (registers the ${cwd:} resolver)
+import crowd_pinn.tracking.store  # noqa: F401  (registers the ${cwd:} resolver)
 from conftest import SMALL_DATA, run_cli, sigterm_once_started
-from crowd_pinn import checkpoint as ckpt
-from crowd_pinn.build import build_problem, build_stages, load_data
-from crowd_pinn.cli_entry import config_dir
+from crowd_pinn.training import checkpoint as ckpt
+from crowd_pinn.cli.build import build_problem, build_stages, load_data
+from crowd_pinn.cli.entry import config_dir
 CONF_DIR = config_dir()
-from crowd_pinn.trainer import fit
+from crowd_pinn.training.loop import fit
 
 
 

@@ -167,7 +167,7 @@ def test_four_parallel_jobs_on_a_fresh_store_lose_nothing(tmp_path):
 def test_a_dying_sweep_marks_its_parent_failed_and_orphans_killed(tmp_path, monkeypatch):
     from omegaconf import OmegaConf
 
-    from crowd_pinn.tracking import MlflowSetupCallback
+    from crowd_pinn.tracking.store import MlflowSetupCallback
 
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     monkeypatch.delenv("CROWD_PINN_PARENT_RUN_ID", raising=False)  # restored at teardown

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from conftest import run_cli
-from crowd_pinn.dataset import read_dataset
-from crowd_pinn.errors import DataError
-from crowd_pinn.trajectories import fields, load, rotation, to_dataset
+from crowd_pinn.data.dataset import read_dataset
+from crowd_pinn.core.errors import DataError
+from crowd_pinn.data.trajectories import fields, load, rotation, to_dataset
 
 SLICE = Path(__file__).parent / "data" / "hermes" / "uo-180-180-070-frames-800-831.txt"
 BASE = {"name": "t", "run": SLICE.name, "unit": "cm", "fps": 16, "walking_direction": "-y",
@@ -131,7 +131,7 @@ def test_steady_window_finds_the_plateau_of_the_occupancy():
     from the file's first frame (1000)."""
     import pandas as pd
 
-    from crowd_pinn.trajectories import steady_window
+    from crowd_pinn.data.trajectories import steady_window
     rows = []
     for f in range(400):
         n = min(f, 100) // 5 if f < 300 else max(0, (400 - f) // 5)

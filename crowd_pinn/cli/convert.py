@@ -1,0 +1,43 @@
+"""crowd-pinn-convert: measured trajectories (a data=hermes_* config) to a data-set directory
+(observations.csv, initial.csv, scenario.yaml), ready for ``crowd-pinn-train data=dataset``.
+
+    crowd-pinn-convert data=hermes_corridor data.run=uo-300-300-200.txt data.box.x=[0,3.0] +out=DIR
+"""
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from crowd_pinn.data.dataset import write_dataset
+from crowd_pinn.core.errors import ConfigError, run_cli
+from crowd_pinn.cli.entry import CONFIG_PATH, entry
+from crowd_pinn.data.trajectories import to_dataset
+
+log = logging.getLogger("crowd_pinn")
+
+
+def run(cfg: DictConfig) -> Path:
+    d = OmegaConf.to_container(cfg.data, resolve=True)
+    if d.get("kind") != "trajectories":
+        raise ConfigError("crowd-pinn-convert needs a trajectory config: use data=hermes_corridor")
+    out = Path(cfg.get("out") or "converted")
+    ds = to_dataset(d)
+    write_dataset(out, ds)
+    for n in ds.notes:
+        log.info(n)
+    log.info(f"wrote the data set to {out}")
+    return out
+
+
+@hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="config")
+def _main(cfg: DictConfig):
+    run_cli(run, cfg)
+
+
+main = entry(_main)
+
+if __name__ == "__main__":
+    main()

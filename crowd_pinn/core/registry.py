@@ -1,0 +1,44 @@
+"""A name-keyed registry: each config carries ``name:`` plus keyword arguments."""
+from __future__ import annotations
+
+import inspect
+from typing import Any, Callable
+
+from crowd_pinn.core.config_checks import check_arguments
+from crowd_pinn.core.errors import ConfigError
+
+__all__ = ["Registry"]
+
+
+class Registry:
+    def __init__(self, kind: str):
+        self.kind = kind
+        self._items: dict[str, Callable] = {}
+
+    def register(self, name: str):
+        def deco(fn):
+            self._items[name] = fn
+            return fn
+        return deco
+
+    def names(self) -> list[str]:
+        return sorted(self._items)
+
+    def get(self, name: str) -> Callable:
+        if name not in self._items:
+            raise ConfigError(f"unknown {self.kind} '{name}'; valid names: {', '.join(self.names())}")
+        return self._items[name]
+
+    def build(self, cfg: dict, **extra: Any):
+        """Build from a config mapping {name: ..., **kwargs}."""
+        cfg = dict(cfg)
+        if "name" not in cfg:
+            raise ConfigError(f"the {self.kind} config has no 'name'; valid names: {', '.join(self.names())}")
+        name = cfg.pop("name")
+        fn = self.get(name)
+        cfg = check_arguments(fn, cfg, self.kind)
+        try:  # only a signature mismatch is the user's: a TypeError inside the constructor is a bug
+            inspect.signature(fn).bind(**cfg, **extra)
+        except TypeError as e:
+            raise ConfigError(f"{self.kind} '{name}': {e}; fix the keys under '{self.kind}' in the config") from None
+        return fn(**cfg, **extra)

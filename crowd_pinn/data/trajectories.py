@@ -1,0 +1,227 @@
+"""Measured pedestrian trajectories to the data-set format, with PedPy (the Jülich group's analysis
+library) for loading, the walkable area, individual velocities and the density and velocity
+profiles on a grid.
+
+For each time slice of ``slice_frames`` frames inside ``frames`` (the analysed window), on square
+cells of ``grid_size`` metres over the measurement box:
+
+    rho(x, y, t)  = density profile / rho_max          (PedPy, classic or Gaussian)
+    v(x, y, t)    = velocity profile, each component    (PedPy's speed profile of v_x and of v_y)
+
+then rotated so that the walking direction becomes +x: p' = (d . p, d_perp . p) with d the unit
+walking direction in file coordinates and d_perp = (-d_y, d_x); velocities rotate alike. Cells that
+no pedestrian reaches within the kernel (velocity undefined) give no observation. The first slice
+is also written as the initial state.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from crowd_pinn.data.dataset import Dataset, Scenario
+from crowd_pinn.core.errors import DataError
+
+DIRECTIONS = {"+x": (1.0, 0.0), "-x": (-1.0, 0.0), "+y": (0.0, 1.0), "-y": (0.0, -1.0)}
+UNITS = ("cm", "m")
+
+
+@dataclass
+class Trajectories:
+    """PedPy trajectory data with where they came from."""
+    data: object        # pedpy.TrajectoryData
+    path: Path
+    fps: float
+
+
+def _fail(path, msg):
+    raise DataError(f"{path}: {msg}")
+
+
+def load(path, unit: str, fps: float | None) -> Trajectories:
+    """Read an ``id frame x y z`` text file (comments '#') with PedPy; check units and frame rate
+    through the walking speeds they imply."""
+    import pedpy
+    from pedpy import TrajectoryUnit
+
+    path = Path(path)
+    if unit not in UNITS:
+        raise DataError(f"data.unit = '{unit}' is not a unit; use one of {', '.join(UNITS)}")
+    if not path.is_file():
+        _fail(path, "no such trajectory file; set data.root and data.run to an existing file")
+    if path.stat().st_size == 0:
+        _fail(path, "the file is empty; pass a trajectory file with rows 'id frame x y z'")
+    try:
+        traj = pedpy.load_trajectory_from_txt(
+            trajectory_file=path, default_frame_rate=float(fps) if fps else None,
+            default_unit=TrajectoryUnit.CENTIMETER if unit == "cm" else TrajectoryUnit.METER)
+    except Exception as e:  # PedPy's own messages are long; keep its reason
+        reason = str(e).strip().splitlines()[0][:200] if str(e).strip() else type(e).__name__
+        _fail(path, f"not a trajectory file with columns 'id frame x y z' ({reason}); check the columns and "
+                    "the comment lines")
+    df = traj.data
+    if len(df) < 2 or df["frame"].nunique() < 2:
+        _fail(path, "holds fewer than two frames; the dynamics need a time series")
+    if df.duplicated(["id", "frame"]).any():
+        row = int(np.flatnonzero(df.duplicated(["id", "frame"]).to_numpy())[0])
+        _fail(path, f"pedestrian {int(df['id'].iloc[row])} appears twice in frame {int(df['frame'].iloc[row])}; "
+                    "remove the repeated rows")
+    if not np.isfinite(df[["x", "y"]].to_numpy()).all():
+        _fail(path, "has NaN or infinite coordinates; remove those rows")
+    speed = _median_speed(df, traj.frame_rate)
+    if speed > 4.0:
+        _fail(path, f"implies a median walking speed of {speed:.3g} m/s, implausible for pedestrians; "
+                    f"check data.unit (now '{unit}'; 'cm' divides by 100) and data.fps (now {traj.frame_rate:g})")
+    if speed < 0.02:
+        _fail(path, f"implies a median walking speed of {speed:.3g} m/s; check data.unit (now '{unit}') "
+                    f"and data.fps (now {traj.frame_rate:g})")
+    return Trajectories(traj, path, float(traj.frame_rate))
+
+
+def _median_speed(df, fps):
+    d = df.sort_values(["id", "frame"])
+    same = d["id"].to_numpy()[1:] == d["id"].to_numpy()[:-1]
+    step = np.diff(d["frame"].to_numpy())[same]
+    dist = np.hypot(np.diff(d["x"].to_numpy()), np.diff(d["y"].to_numpy()))[same]
+    ok = step > 0
+    return float(np.median(dist[ok] / step[ok] * fps)) if ok.any() else 0.0
+
+
+def rotation(direction: str) -> np.ndarray:
+    """R with R @ d = (1, 0): rows d and d_perp."""
+    if direction not in DIRECTIONS:
+        raise DataError(f"data.walking_direction = '{direction}' is not one of {', '.join(DIRECTIONS)}")
+    dx, dy = DIRECTIONS[direction]
+    return np.array([[dx, dy], [-dy, dx]])
+
+
+def steady_window(df, box, share: float = 0.5, trim: float = 0.1) -> tuple[int, int]:
+    """The steady-state frames (data.frames = steady): the longest run of consecutive frames in
+    which the number of pedestrians inside ``box`` is at least ``share`` of its maximum, less
+    ``trim`` of its length at each end (the filling and emptying transients)."""
+    (x0, x1), (y0, y1) = box["x"], box["y"]
+    inside = (df.x > x0) & (df.x < x1) & (df.y > y0) & (df.y < y1)
+    counts = df[inside].groupby("frame").size()
+    if counts.empty:
+        raise DataError(f"no pedestrian is ever inside data.box = {box}; check data.box (file coordinates, metres)")
+    f0, f1 = int(df["frame"].min()), int(df["frame"].max())
+    n = counts.reindex(range(f0, f1 + 1), fill_value=0).to_numpy()
+    ok = n >= share * n.max()
+    best, start = (0, 0), None
+    for i, v in enumerate(np.append(ok, False)):
+        if v and start is None:
+            start = i
+        elif not v and start is not None:
+            if i - start > best[1] - best[0]:
+                best = (start, i)
+            start = None
+    cut = int(trim * (best[1] - best[0]))
+    return f0 + best[0] + cut, f0 + best[1] - 1 - cut
+
+
+def fields(tr: Trajectories, box: dict, frames, slice_frames: int, grid_size: float, method: str,
+           gaussian_width: float, frame_step: int, walkable=None):
+    """Per time slice: (t, X, Y, density, vx, vy) on the cell centres of ``box`` (file coordinates);
+    ``walkable`` (a shapely polygon) cuts the walls out of the box."""
+    import pedpy
+
+    (x0, x1), (y0, y1) = box["x"], box["y"]
+    if not (x1 > x0 and y1 > y0):
+        raise DataError(f"data.box = {box} has zero or negative extent; give x: [x0, x1] and y: [y0, y1] with x1 > x0")
+    if walkable is None:
+        area = pedpy.WalkableArea([(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
+    else:
+        from shapely.geometry import box as sbox
+        area = pedpy.WalkableArea(walkable.intersection(sbox(x0, y0, x1, y1)))
+    df = tr.data.data
+    if frames == "steady":
+        f_lo, f_hi = steady_window(df, box)
+    elif frames is None:
+        f_lo, f_hi = int(df["frame"].min()), int(df["frame"].max())
+    else:
+        f_lo, f_hi = map(int, frames)
+    vel = pedpy.compute_individual_speed(traj_data=tr.data, frame_step=int(frame_step), compute_velocity=True,
+                                         speed_calculation=pedpy.SpeedCalculation.BORDER_SINGLE_SIDED)
+    df = df.merge(vel, on=["id", "frame"])
+    inside = (df.x > x0) & (df.x < x1) & (df.y > y0) & (df.y < y1) & (df.frame >= f_lo) & (df.frame <= f_hi)
+    df = df[inside]
+    if df.empty:
+        raise DataError(f"{tr.path}: no pedestrian inside data.box = {box} in frames [{f_lo}, {f_hi}]; "
+                        "check data.box (file coordinates, metres) and data.frames")
+    if (f_hi - f_lo + 1) // slice_frames < 2:
+        raise DataError(f"{tr.path}: frames [{f_lo}, {f_hi}] give fewer than two time slices of data.slice_frames = "
+                        f"{slice_frames} frames; widen data.frames or lower data.slice_frames")
+    dmethod = {"classic": pedpy.DensityMethod.CLASSIC, "gaussian": pedpy.DensityMethod.GAUSSIAN}.get(method)
+    if dmethod is None:
+        raise DataError(f"data.density_method = '{method}' is not one of classic, gaussian")
+    nx = int(round((x1 - x0) / grid_size))
+    ny = int(round((y1 - y0) / grid_size))
+    xc = x0 + (np.arange(nx) + 0.5) * grid_size
+    yc = y1 - (np.arange(ny) + 0.5) * grid_size  # PedPy's rows run from the top (max y) down
+    X, Y = np.meshgrid(xc, yc)
+    out = []
+    for s in range(f_lo, f_hi + 1 - slice_frames + 1, slice_frames):
+        part = df[(df.frame >= s) & (df.frame < s + slice_frames)]
+        if part.empty:
+            out.append(((s + 0.5 * slice_frames) / tr.fps, X, Y, np.zeros_like(X), np.full_like(X, np.nan),
+                        np.full_like(X, np.nan)))
+            continue
+        kw = dict(walkable_area=area, grid_size=grid_size)
+        dens = np.mean(pedpy.compute_density_profile(data=part, density_method=dmethod,
+                                                     gaussian_width=gaussian_width, **kw), axis=0)
+        comp = []
+        for col in ("v_x", "v_y"):
+            prof = pedpy.compute_speed_profile(data=part.assign(speed=part[col]), speed_method=pedpy.SpeedMethod.GAUSSIAN,
+                                               gaussian_width=gaussian_width, **kw)
+            comp.append(np.nanmean(np.stack(prof), axis=0) if len(prof) else np.full_like(X, np.nan))
+        out.append(((s + 0.5 * slice_frames - 0.5) / tr.fps, X, Y, dens[:ny, :nx], comp[0][:ny, :nx], comp[1][:ny, :nx]))
+    return out
+
+
+def to_dataset(cfg: dict, root: Path | None = None) -> Dataset:
+    """The data-set for ``cfg`` (a data=hermes_* config): observations, initial state, scenario."""
+    root = Path(root or cfg["root"])
+    tr = load(root / cfg["run"], cfg["unit"], cfg.get("fps"))
+    R = rotation(cfg["walking_direction"])
+    rho_max = float(cfg["rho_max"])
+    if not rho_max > 0:
+        raise DataError(f"data.rho_max must be positive (persons/m^2 at rho = 1), got {rho_max}")
+    from crowd_pinn.data.geometry import box_layout, rotate_layout, walkable_area
+
+    walk = walkable_area(cfg, root)
+    boundaries, obstacles, notes = dict(cfg.get("boundaries") or {}), [], []
+    if walk is not None:  # walls and open ends from the geometry, then rotated with the data
+        sides, rects = box_layout(walk, cfg["box"])
+        boundaries, obstacles = rotate_layout(sides, rects, R)
+        notes.append(f"geometry: sides {boundaries}, {len(obstacles)} wall block(s) inside the box")
+    elif not boundaries:
+        raise DataError("the trajectory data need data.boundaries, data.geometry (a JuPedSim file) or "
+                        "data.walkable_area (a polygon) to know which sides are walls")
+    slices = fields(tr, cfg["box"], cfg.get("frames"), int(cfg["slice_frames"]), float(cfg["grid_size"]),
+                    cfg.get("density_method", "gaussian"), float(cfg.get("gaussian_width", 0.5)),
+                    int(cfg.get("frame_step", 4)), walk)
+    t0 = slices[0][0]
+    rows = []
+    for t, X, Y, dens, vx, vy in slices:
+        P = R @ np.stack([X.ravel(), Y.ravel()])
+        V = R @ np.stack([vx.ravel(), vy.ravel()])
+        keep = np.isfinite(V).all(axis=0)
+        rows.append(np.column_stack([np.full(keep.sum(), t - t0), P[0, keep], P[1, keep], dens.ravel()[keep] / rho_max,
+                                     V[0, keep], V[1, keep]]))
+    table = np.concatenate(rows)
+    if (table[:, 3] > 1).any():
+        raise DataError(f"{tr.path}: the density reaches {table[:, 3].max() * rho_max:.3g} persons/m^2, above "
+                        f"data.rho_max = {rho_max:g}; raise data.rho_max")
+    corners = R @ np.array([[cfg["box"]["x"][0], cfg["box"]["x"][1]], [cfg["box"]["y"][0], cfg["box"]["y"][1]]])
+    domain = {"x": [float(corners[0].min()), float(corners[0].max())],
+              "y": [float(corners[1].min()), float(corners[1].max())],
+              "t": [0.0, float(slices[-1][0] - t0)]}
+    sc = Scenario(str(cfg["name"]), domain, float(cfg["v_max"]), (1.0, 0.0), boundaries, rho_max,
+                  [tuple(map(tuple, r)) for r in obstacles],
+                  None, {"source": str(tr.path), "frames": cfg.get("frames"), "grid_size": cfg["grid_size"],
+                         "slice_frames": cfg["slice_frames"], "density_method": cfg.get("density_method", "gaussian"),
+                         "gaussian_width": cfg.get("gaussian_width", 0.5), "walking_direction": cfg["walking_direction"]})
+    initial = table[table[:, 0] == 0.0]
+    return Dataset(sc, table, None, initial, [f"converted {tr.path.name}: {len(slices)} time slices, "
+                                               f"{len(table)} observations"] + notes)

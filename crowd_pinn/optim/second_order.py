@@ -1,0 +1,370 @@
+"""Second-order optimizers for L = sum_k w_k/N_k ||r_k||^2, all on the Gauss–Newton Gramian
+G = sum_k w_k/N_k J_k^T J_k (see :mod:`crowd_pinn.curvature`), with g = grad L / 2:
+
+natgrad: energy natural gradient (Müller & Zeinhofer 2023): d = -(G_S + lam I)^-1 g, a step size
+         from a backtracking (Armijo) line search, lam on a decaying schedule.
+lm:      Levenberg–Marquardt: the same linear system, lam adapted by the gain ratio of the actual
+         to the predicted decrease (Nielsen's rule), steps accepted only when the loss decreases.
+kfac:    d = -(K + lam)^-1 g with K block-diagonal: per linear layer the K-FAC Kronecker sum of the
+         value and derivative groups, exactly inverted; the physical parameters' exact block.
+ekfac:   K-FAC's eigenbasis with the exact second moments of the per-row Jacobians on the diagonal.
+
+G_S is the Gramian of a random subsample of ``rows`` residual rows (split evenly over the terms,
+each row weighted w_k/m_k so that G_S is an unbiased estimate of G), fresh every step; the gradient
+is always the full one, so fixed points are the true stationary points. The system is solved in
+the kernel (Woodbury) form (G_S + lam I)^-1 g = (g - B^T (B B^T + lam I)^-1 B g) / lam with
+B = diag(sqrt(w_k/m_k)) J_S, one m x m eigendecomposition per step: O(m^2 P) for P weights, versus
+O(N P^2) for the full Gramian of all N rows. ``rows: 0`` takes every row (exact; small problems).
+
+With lam -> infinity every method tends to the scaled gradient step -g / lam.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+
+from crowd_pinn.optim.curvature import (KroneckerSumInverse, check_network, ekfac_diagonal, evaluate, jacobian_rows, kfac_factors,
+                        param_block, param_columns)
+from crowd_pinn.core.errors import ConfigError
+from crowd_pinn.optim.base import OPTIMIZERS, _floats
+from crowd_pinn.pinn.problem import weighted_loss
+
+
+class _SecondOrder:
+    resample_ok = False  # the line search and the curvature estimates need one fixed loss
+
+    def __init__(self, params, weights, iterations, physical_params=(), problem=None, damping=1e-3,
+                 damping_min=1e-12, seed=0, armijo=1e-4, max_backtracks=12):
+        if problem is None:
+            raise ConfigError("this optimizer needs the PINN problem (build it with build_optimizer)")
+        if problem.model.needs("lap_v"):  # the tape sees first-order tangents only
+            raise ConfigError("the curvature optimizers build their per-point Jacobians from first-order tangents, "
+                              "and a declared effect needs lap v (viscosity); use optimizer=adam or optimizer=lbfgs")
+        check_network(problem.net)
+        if not float(damping) > 0:
+            raise ConfigError(f"optimizer.damping must be positive, got {damping}")
+        self.problem, self.weights = problem, weights
+        self.net_params, self.phys = list(params), list(physical_params)
+        self.params = self.net_params + self.phys
+        self.damping, self.damping_min = float(damping), float(damping_min)
+        self.armijo, self.max_backtracks = float(armijo), int(max_backtracks)
+        self.gen = torch.Generator().manual_seed(int(seed))
+        self.t = 0
+        self.eta = 0.5  # the last accepted line-search step
+        self.linears = None
+
+    # ------------------------------------------------------------------ helpers
+    def _evaluate(self, closure):
+        ev = evaluate(self.problem.net, closure, self.weights)
+        self.linears = ev.linears
+        return ev
+
+    def _grad(self, ev) -> torch.Tensor:
+        gs = torch.autograd.grad(ev.loss, self.params, retain_graph=True, allow_unused=True)
+        return torch.cat([(torch.zeros_like(p) if g is None else g).reshape(-1) for p, g in zip(self.params, gs)]) / 2
+
+    def _add(self, d: torch.Tensor, scale: float = 1.0):
+        with torch.no_grad():
+            s = 0
+            for p in self.params:
+                p.add_(d[s:s + p.numel()].view_as(p), alpha=scale)
+                s += p.numel()
+
+    def _snapshot(self):
+        return [p.detach().clone() for p in self.params]
+
+    def _restore(self, saved):
+        """Back to the saved point exactly (adding and subtracting a step would leave round-off)."""
+        with torch.no_grad():
+            for p, v in zip(self.params, saved):
+                p.copy_(v)
+
+    def _loss(self, closure):
+        with torch.no_grad():
+            loss, terms = weighted_loss(closure(), self.weights)
+        return float(loss), _floats(terms)
+
+    def _line_search(self, closure, d, g, L0):
+        """Backtracking (halving) until L(theta + eta d) <= L0 + c eta grad L . d, from twice the
+        last accepted step (at most 1)."""
+        slope = 2 * float(g @ d)
+        if not slope < 0:
+            return None
+        eta = min(1.0, 2 * self.eta)  # start just above the last accepted step: fewer evaluations
+        start = self._snapshot()
+        for _ in range(self.max_backtracks + 1):
+            self._add(d, eta)
+            L, terms = self._loss(closure)
+            if math.isfinite(L) and L <= L0 + self.armijo * eta * slope:
+                self.eta = eta
+                return L, terms
+            self._restore(start)
+            eta /= 2
+        return None
+
+    def step(self, closure):
+        """A line-searched step along ``direction``, then the damping schedule (natgrad, kfac, ekfac)."""
+        ev = self._evaluate(closure)
+        d, g = self.direction(ev)
+        out = self._damped_step(closure, ev, d, g)
+        self.damping = max(self.damping * self.decay, self.damping_min)
+        self.t += 1
+        return out
+
+    def _damped_step(self, closure, ev, d, g):
+        out = self._line_search(closure, d, g, float(ev.loss.detach()))
+        if out is None:  # no decrease along d: stay, and damp harder next time
+            self.damping *= 10
+            return float(ev.loss.detach()), _floats(ev.terms)
+        return out
+
+    def state_dict(self):
+        return {"damping": self.damping, "t": self.t, "eta": self.eta, "gen": self.gen.get_state()}
+
+    def load_state_dict(self, s):
+        self.damping, self.t, self.eta = s["damping"], s["t"], s["eta"]
+        self.gen.set_state(s["gen"])
+
+
+def to_device(obj, device):
+    """Tensors in nested dicts, lists and tuples moved to ``device``; everything else as it is."""
+    if isinstance(obj, torch.Tensor):
+        return obj.to(device)
+    if isinstance(obj, dict):
+        return {k: to_device(v, device) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(to_device(v, device) for v in obj)
+    return obj
+
+
+def _sample_rows(ev, rows: int, gen):
+    """{(block, component): point indices} and the weight of each selected row (block order)."""
+    per_term = {}
+    for bi, (term, R, _, _) in enumerate(ev.blocks):
+        per_term.setdefault(term, []).append(bi)
+    total = sum(R.numel() for _, R, _, _ in ev.blocks)
+    select, weight = {}, {}
+    m_each = None if rows <= 0 or rows >= total else max(rows // len(per_term), 1)
+    for term, bis in per_term.items():
+        sizes = [ev.blocks[b][1].numel() for b in bis]
+        N = sum(sizes)
+        m = N if m_each is None else min(m_each, N)
+        flat = torch.arange(N) if m == N else torch.randperm(N, generator=gen)[:m]
+        weight[term] = ev.scale[term] * N / m  # = w_k / m_k
+        start = 0
+        for b, n in zip(bis, sizes):
+            C = ev.blocks[b][1].shape[1]
+            mine = flat[(flat >= start) & (flat < start + n)] - start
+            for c in range(C):
+                idx = mine[mine % C == c] // C
+                if len(idx):
+                    select[(b, c)] = torch.sort(idx).values
+            start += n
+    return select, weight
+
+
+def sketched_gramian_factor(ev, net, phys, rows: int, gen):
+    """B = diag(sqrt(w_k / m_k)) [J_net J_phys] on a subsample of rows, so that B^T B estimates G."""
+    select, weight = _sample_rows(ev, rows, gen)
+    J, index = jacobian_rows(ev, net, ev.linears, select)
+    cols = param_columns(ev, phys)[index]
+    term_of_row = torch.cat([torch.full((R.numel(),), i) for i, (_, R, _, _) in enumerate(ev.blocks)])[index]
+    w = torch.tensor([weight[ev.blocks[int(b)][0]] for b in term_of_row], dtype=J.dtype, device=J.device)
+    return torch.sqrt(w)[:, None] * torch.cat([J, cols], dim=1)
+
+
+class _Kernel:
+    """Solves (B^T B + lam I) d = -g for many lam from one eigendecomposition of B B^T (or B^T B)."""
+
+    def __init__(self, B, g):
+        self.B, self.g = B, g
+        self.wide = B.shape[0] < B.shape[1]
+        K = B @ B.T if self.wide else B.T @ B
+        self.e, self.Q = torch.linalg.eigh(K)
+        self.e = self.e.clamp_min(0)
+        self.Bg = B @ g
+
+    def solve(self, lam):
+        if self.wide:
+            y = self.Q @ ((self.Q.T @ self.Bg) / (self.e + lam))
+            return -(self.g - self.B.T @ y) / lam
+        return -(self.Q @ ((self.Q.T @ self.g) / (self.e + lam)))
+
+
+@OPTIMIZERS.register("natgrad")
+class NaturalGradient(_SecondOrder):
+    def __init__(self, params, weights, iterations, rows=1024, damping_decay=1.0, **kw):
+        super().__init__(params, weights, iterations, **kw)
+        self.rows, self.decay = int(rows), float(damping_decay)
+
+    def direction(self, ev):
+        g = self._grad(ev)
+        B = sketched_gramian_factor(ev, self.problem.net, self.phys, self.rows, self.gen)
+        return _Kernel(B.detach(), g.detach()).solve(self.damping), g.detach()
+
+
+
+@OPTIMIZERS.register("lm")
+class LevenbergMarquardt(_SecondOrder):
+    def __init__(self, params, weights, iterations, rows=1024, damping_max=1e12, max_tries=12, **kw):
+        super().__init__(params, weights, iterations, **kw)
+        self.rows, self.damping_max, self.max_tries = int(rows), float(damping_max), int(max_tries)
+        self.nu = 2.0
+
+    def direction(self, ev):
+        g = self._grad(ev)
+        B = sketched_gramian_factor(ev, self.problem.net, self.phys, self.rows, self.gen)
+        self._kernel = _Kernel(B.detach(), g.detach())
+        return self._kernel.solve(self.damping), g.detach()
+
+    def step(self, closure):
+        ev = self._evaluate(closure)
+        L0 = float(ev.loss.detach())
+        d, g = self.direction(ev)
+        start = self._snapshot()
+        for _ in range(self.max_tries):
+            # predicted decrease of the Gauss–Newton model L + 2 g.d + |B d|^2
+            pred = -(2 * float(g @ d) + float((self._kernel.B @ d).pow(2).sum()))
+            self._add(d)
+            L, terms = self._loss(closure)
+            gain = (L0 - L) / pred if pred > 0 and math.isfinite(L) else -1.0
+            if gain > 0:
+                self.damping = max(self.damping * max(1 / 3, 1 - (2 * gain - 1) ** 3), self.damping_min)
+                self.nu = 2.0
+                self.t += 1
+                return L, terms
+            self._restore(start)
+            self.damping = min(self.damping * self.nu, self.damping_max)
+            self.nu *= 2
+            d = self._kernel.solve(self.damping)
+        self.t += 1
+        return L0, _floats(ev.terms)
+
+    def state_dict(self):
+        return {**super().state_dict(), "nu": self.nu}
+
+    def load_state_dict(self, s):
+        super().load_state_dict(s)
+        self.nu = s["nu"]
+
+
+class _Kronecker(_SecondOrder):
+    """Shared by K-FAC and EK-FAC: factors with an exponential moving average, refreshed every
+    ``update_every`` steps, the physical parameters' exact block, a decaying damping schedule."""
+
+    def __init__(self, params, weights, iterations, ema=0.95, update_every=5, damping_decay=1.0, **kw):
+        super().__init__(params, weights, iterations, **kw)
+        self.ema, self.update_every, self.decay = float(ema), int(update_every), float(damping_decay)
+        self.factors = None
+        self.Gpp = None
+        if not 0 <= self.ema < 1:
+            raise ConfigError(f"optimizer.ema must lie in [0, 1), got {ema}")
+
+    def state_dict(self):
+        return {**super().state_dict(), "factors": self.factors, "Gpp": self.Gpp, "pre": self._pre_state()}
+
+    def load_state_dict(self, s):
+        super().load_state_dict(s)
+        device = self.problem.device  # a checkpoint is read on the CPU; the factors live with the weights
+        self.factors, self.Gpp = to_device(s["factors"], device), to_device(s["Gpp"], device)
+        if s["pre"] is not None:
+            self._load_pre(to_device(s["pre"], device))
+
+    def _update_factors(self, ev):
+        new = kfac_factors(ev, len(ev.linears))
+        Gpp = param_block(ev, param_columns(ev, self.phys)) if self.phys else None
+        if self.factors is None:
+            self.factors, self.Gpp = new, Gpp
+        else:
+            b = self.ema
+            for q, layers in new.items():
+                for old, cur in zip(self.factors[q], layers):
+                    old[0].mul_(b).add_(cur[0], alpha=1 - b)
+                    old[1].mul_(b).add_(cur[1], alpha=1 - b)
+            if Gpp is not None:
+                self.Gpp = b * self.Gpp + (1 - b) * Gpp
+
+    def _layer_grads(self, g):
+        """Split g (net part) into per-layer (out, in+1) matrices [dW db]."""
+        mats, s = [], 0
+        for m in self.linears:
+            nw, nb = m.weight.numel(), m.bias.numel()
+            gw = g[s:s + nw].view_as(m.weight)
+            gb = g[s + nw:s + nw + nb]
+            mats.append(torch.cat([gw, gb[:, None]], dim=1))
+            s += nw + nb
+        return mats
+
+    def direction(self, ev):
+        g = self._grad(ev).detach()
+        if self.t % self.update_every == 0 or self.factors is None:
+            self._update_factors(ev)
+            self._refresh(ev)
+        n_net = sum(p.numel() for p in self.net_params)
+        parts = [self._precondition(l, M).reshape(M.shape) for l, M in enumerate(self._layer_grads(g[:n_net]))]
+        d = []
+        for M in parts:
+            d += [M[:, :-1].reshape(-1), M[:, -1]]
+        if self.phys:
+            P = self.Gpp + self.damping * torch.eye(len(self.Gpp), dtype=g.dtype, device=g.device)
+            d.append(torch.linalg.solve(P, g[n_net:]))
+        return -torch.cat(d), g
+
+
+
+@OPTIMIZERS.register("kfac")
+class KFAC(_Kronecker):
+    def _refresh(self, ev):
+        self.inverses = []
+        for l in range(len(self.linears)):
+            pairs = [tuple(self.factors[q][l]) for q in ("value", "derivative") if q in self.factors]
+            self.inverses.append(KroneckerSumInverse(pairs, self.damping))
+
+    def _precondition(self, l, M):
+        return self.inverses[l](M)
+
+    def _pre_state(self):
+        return [dict(vars(inv)) for inv in self.inverses] if self.factors is not None else None
+
+    def _load_pre(self, pre):
+        self.inverses = []
+        for d in pre:
+            inv = KroneckerSumInverse.__new__(KroneckerSumInverse)
+            inv.__dict__.update(d)
+            self.inverses.append(inv)
+
+
+@OPTIMIZERS.register("ekfac")
+class EKFAC(_Kronecker):
+    """``rows``: the residual rows (a fresh random subsample at each refresh, 0: all) whose
+    projected second moments estimate the diagonal."""
+
+    def __init__(self, params, weights, iterations, rows=4096, **kw):
+        super().__init__(params, weights, iterations, **kw)
+        self.rows = int(rows)
+
+    def _refresh(self, ev):
+        self.bases = []
+        for l in range(len(self.linears)):
+            qs = [q for q in ("value", "derivative") if q in self.factors]
+            trs = torch.stack([torch.trace(self.factors[q][l][0]) for q in qs])
+            w = trs / trs.sum().clamp_min(1e-300)
+            G = sum(self.factors[q][l][0] for q in qs)
+            A = sum(wi * self.factors[q][l][1] for wi, q in zip(w, qs))
+            self.bases.append((torch.linalg.eigh(G)[1], torch.linalg.eigh(A)[1]))
+        select, weight = _sample_rows(ev, self.rows, self.gen) if self.rows > 0 else (None, None)
+        self.diag = ekfac_diagonal(ev, self.bases, select, weight)
+
+    def _precondition(self, l, M):
+        qg, qa = self.bases[l]
+        return qg @ ((qg.T @ M @ qa) / (self.diag[l] + self.damping)) @ qa.T
+
+    def _pre_state(self):
+        return {"bases": [list(b) for b in self.bases], "diag": self.diag} if self.factors is not None else None
+
+    def _load_pre(self, pre):
+        self.bases, self.diag = [tuple(b) for b in pre["bases"]], pre["diag"]
+
+
+__all__ = ["NaturalGradient", "LevenbergMarquardt", "KFAC", "EKFAC"]

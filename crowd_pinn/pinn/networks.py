@@ -1,0 +1,235 @@
+"""Networks mapping (x, y, t) to (rho, vx, vy), from a name-keyed registry.
+
+Every network normalizes its input to [-1, 1]^3 over the domain box first, so derivatives taken
+with respect to the physical input are the physical derivatives.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from crowd_pinn.core.errors import ConfigError
+from crowd_pinn.core.registry import Registry
+
+NETWORKS = Registry("model")
+ACTIVATIONS = {"tanh": nn.Tanh, "sin": None, "gelu": nn.GELU, "silu": nn.SiLU, "softplus": nn.Softplus}
+
+
+class Sin(nn.Module):
+    def forward(self, x):
+        return torch.sin(x)
+
+
+def _act_with_slope(act: nn.Module, a: torch.Tensor):
+    """(act(a), act'(a)) in closed form for the activations that have one, else None."""
+    if isinstance(act, nn.Tanh):
+        h = torch.tanh(a)
+        return h, 1 - h * h
+    if isinstance(act, Sin):
+        return torch.sin(a), torch.cos(a)
+    if isinstance(act, nn.SiLU):
+        s = torch.sigmoid(a)
+        return a * s, s * (1 + a * (1 - s))
+    if isinstance(act, nn.Softplus):
+        return nn.functional.softplus(a), torch.sigmoid(a)
+    return None
+
+
+TANGENT_TAPE = None  # set by curvature.Tape: called with (layer, T_in, T_out) at each jet step
+
+
+def linear_jet(layer: nn.Linear, h, T):
+    """Values and tangents through y = W h + b: (W h + b, W T)."""
+    z, Tz = layer(h), T @ layer.weight.T
+    if TANGENT_TAPE is not None:
+        TANGENT_TAPE(layer, T, Tz)
+    return z, Tz
+
+
+def act_jet(act: nn.Module, a, T):
+    """Values and tangents through an elementwise activation: (s(a), s'(a) T)."""
+    hs = _act_with_slope(act, a)
+    if hs is None:
+        raise NotImplementedError
+    return hs[0], hs[1].unsqueeze(1) * T
+
+
+def _activation(name: str) -> nn.Module:
+    if name not in ACTIVATIONS:
+        raise ConfigError(f"unknown activation '{name}'; valid names: {', '.join(sorted(ACTIVATIONS))}")
+    return Sin() if name == "sin" else ACTIVATIONS[name]()
+
+
+def _check_size(depth, width):
+    if int(depth) < 1 or int(width) < 1:
+        raise ConfigError(f"model.depth and model.width must be positive integers, got {depth} and {width}")
+
+
+class Normalize(nn.Module):
+    """z = 2 (X - lo) / (hi - lo) - 1 for X = (x, y, t)."""
+
+    def __init__(self, lo, hi):
+        super().__init__()
+        lo, hi = torch.as_tensor(lo, dtype=torch.get_default_dtype()), torch.as_tensor(hi, dtype=torch.get_default_dtype())
+        self.register_buffer("scale", 2.0 / (hi - lo))
+        self.register_buffer("shift", -1.0 - 2.0 * lo / (hi - lo))
+
+    def forward(self, X):
+        return X * self.scale + self.shift
+
+
+def _init_linear(layer: nn.Linear):
+    nn.init.xavier_normal_(layer.weight)
+    nn.init.zeros_(layer.bias)
+    return layer
+
+
+def _body(n_in: int, depth, width, activation) -> nn.Sequential:
+    """depth x (Linear, activation) of width units, then a Linear layer to the 3 outputs."""
+    _check_size(depth, width)
+    layers = []
+    for _ in range(int(depth)):
+        layers += [_init_linear(nn.Linear(n_in, int(width))), _activation(activation)]
+        n_in = int(width)
+    layers.append(_init_linear(nn.Linear(n_in, 3)))
+    return nn.Sequential(*layers)
+
+
+class MLP(nn.Module):
+    """Fully connected: depth hidden layers of width units, then a linear layer to 3 outputs."""
+
+    def __init__(self, lo, hi, depth=3, width=64, activation="tanh"):
+        super().__init__()
+        self.normalize = Normalize(lo, hi)
+        self.body = _body(3, depth, width, activation)
+
+    def forward(self, X):
+        return self.body(self.normalize(X))
+
+    def forward_jet(self, X):
+        """u (N, 3) and du/dX (N, 3, 3) in one forward pass, propagating the three input tangents
+        through each layer (forward mode); the graph for the parameter gradient is first order."""
+        h = self.normalize(X)
+        T = torch.diag_embed(self.normalize.scale.expand_as(X))  # (N, 3 tangents, 3)
+        return _sequential_jet(self.body, h, T)
+
+
+def _sequential_jet(body, h, T):
+    for layer in body:
+        if isinstance(layer, nn.Linear):
+            h, T = linear_jet(layer, h, T)
+        else:
+            h, T = act_jet(layer, h, T)
+    return h, T.transpose(1, 2)  # du[:, i, j] = d u_i / d X_j
+
+
+def supports_jet(net) -> bool:
+    """True when every activation of ``net`` has a closed-form slope (forward-mode jets apply)."""
+    if not hasattr(net, "forward_jet"):
+        return False
+    acts = [m for m in net.modules() if not isinstance(m, (nn.Linear, nn.Sequential, nn.ModuleList, Normalize))
+            and m is not net]
+    return all(_act_with_slope(a, torch.zeros(1)) is not None for a in acts)
+
+
+class FourierMLP(nn.Module):
+    """Random Fourier features [sin(2 pi B z), cos(2 pi B z)], B ~ N(0, sigma^2), then an MLP
+    (Tancik et al. 2020): counters the spectral bias of plain MLPs towards low frequencies."""
+
+    def __init__(self, lo, hi, depth=3, width=64, activation="tanh", n_features=32, sigma=1.0, seed=0):
+        super().__init__()
+        self.normalize = Normalize(lo, hi)
+        g = torch.Generator().manual_seed(int(seed))
+        self.register_buffer("B", torch.randn(3, int(n_features), generator=g) * float(sigma))
+        self.body = _body(2 * int(n_features), depth, width, activation)
+
+    def forward(self, X):
+        p = 2 * math.pi * self.normalize(X) @ self.B
+        return self.body(torch.cat([torch.sin(p), torch.cos(p)], dim=-1))
+
+    def forward_jet(self, X):
+        z = self.normalize(X)
+        T = torch.diag_embed(self.normalize.scale.expand_as(X))
+        p, Tp = 2 * math.pi * z @ self.B, 2 * math.pi * T @ self.B
+        sp, cp = torch.sin(p), torch.cos(p)
+        h = torch.cat([sp, cp], dim=-1)
+        Th = torch.cat([cp.unsqueeze(1) * Tp, -sp.unsqueeze(1) * Tp], dim=-1)
+        return _sequential_jet(self.body, h, Th)
+
+
+class ResMLP(nn.Module):
+    """Residual MLP: h_{k+1} = h_k + act(W_k h_k + b_k), after a lifting layer to width units."""
+
+    def __init__(self, lo, hi, depth=3, width=64, activation="tanh"):
+        super().__init__()
+        _check_size(depth, width)
+        self.normalize = Normalize(lo, hi)
+        self.lift = _init_linear(nn.Linear(3, int(width)))
+        self.blocks = nn.ModuleList(_init_linear(nn.Linear(int(width), int(width))) for _ in range(int(depth) - 1))
+        self.act = _activation(activation)
+        self.head = _init_linear(nn.Linear(int(width), 3))
+
+    def forward(self, X):
+        h = self.act(self.lift(self.normalize(X)))
+        for blk in self.blocks:
+            h = h + self.act(blk(h))
+        return self.head(h)
+
+    def forward_jet(self, X):
+        T = torch.diag_embed(self.normalize.scale.expand_as(X))
+        h, T = act_jet(self.act, *linear_jet(self.lift, self.normalize(X), T))
+        for blk in self.blocks:
+            a, Ta = act_jet(self.act, *linear_jet(blk, h, T))
+            h, T = h + a, T + Ta
+        u, Tu = linear_jet(self.head, h, T)
+        return u, Tu.transpose(1, 2)
+
+
+class RBFNet(nn.Module):
+    """A first layer of Gaussian radial basis units, then an MLP:
+        phi_j(z) = exp(-|z - c_j|^2 / (2 s_j^2)),  z the input normalized to [-1, 1]^3,
+    with trainable centres c_j and widths s_j (kept positive as exp(log s_j)). The centres start on
+    a scrambled Sobol' set over the normalized domain (even cover of space and time), every width
+    at the mean distance from a centre to its nearest neighbour (neighbouring units overlap).
+    """
+
+    def __init__(self, lo, hi, depth=2, width=64, activation="tanh", n_centres=128, seed=0):
+        super().__init__()
+        from scipy.stats import qmc
+
+        self.normalize = Normalize(lo, hi)
+        m = int(n_centres)
+        if m < 2:
+            raise ConfigError(f"model.n_centres must be at least 2, got {n_centres}")
+        c = 2 * qmc.Sobol(3, scramble=True, seed=int(seed)).random(m) - 1
+        d = ((c[:, None] - c[None]) ** 2).sum(-1) ** 0.5
+        d[range(m), range(m)] = float("inf")
+        s = float(d.min(1).mean())
+        self.centres = nn.Parameter(torch.as_tensor(c, dtype=torch.get_default_dtype()))
+        self.log_width = nn.Parameter(torch.full((m,), math.log(s), dtype=torch.get_default_dtype()))
+        self.body = _body(m, depth, width, activation)
+
+    def features(self, z):
+        diff = z[:, None, :] - self.centres[None]  # (N, m, 3)
+        s2 = torch.exp(2 * self.log_width)
+        return torch.exp(-0.5 * (diff ** 2).sum(-1) / s2), diff, s2
+
+    def forward(self, X):
+        return self.body(self.features(self.normalize(X))[0])
+
+    def forward_jet(self, X):
+        z = self.normalize(X)
+        T = torch.diag_embed(self.normalize.scale.expand_as(X))  # (N, 3 tangents, 3)
+        phi, diff, s2 = self.features(z)
+        # d phi_j / d z = -phi_j (z - c_j) / s_j^2  ->  tangent k: sum_i T[k, i] d phi_j / d z_i
+        grad = -(phi / s2)[:, :, None] * diff  # (N, m, 3)
+        Tphi = torch.einsum("nki,nmi->nkm", T, grad)
+        return _sequential_jet(self.body, phi, Tphi)
+
+
+NETWORKS.register("mlp")(MLP)
+NETWORKS.register("rbf")(RBFNet)
+NETWORKS.register("fourier")(FourierMLP)
+NETWORKS.register("resmlp")(ResMLP)

@@ -1,0 +1,219 @@
+"""The PINN identification problem: network + unknown parameters + the per-term residual vectors.
+
+    L = sum_k w_k / N_k ||r_k||^2,   k in {data, pde, ic, bc}
+    r_data = m * (u(X_obs) - u_obs)                (m = 1 where a field is observed, observe.py)
+    r_pde  = (f1, f2x, f2y) at the collocation points
+    r_ic   = u(x, y, t0) - u0(x, y)
+    r_bc   = boundary operator of each side (physics.boundary_residual)
+
+The unknown parameters are kept positive by theta = exp(s); s is trained.
+``residuals()`` is the closure every optimizer consumes.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from torch import nn
+
+from crowd_pinn.pinn import networks
+from crowd_pinn.pinn.networks import supports_jet
+from crowd_pinn.model.physics import CrowdModel, boundary_residual
+
+TERMS = ("data", "pde", "ic", "bc")
+
+
+def jet(net: nn.Module, X: torch.Tensor, mode: str = "auto"):
+    """Values (N, 3) and input Jacobian (N, 3 outputs, 3 inputs), graph kept for training.
+
+    mode "forward": the network's own forward-mode tangent pass (``forward_jet``): one pass for
+    values and the three tangents, first-order graph. mode "reverse": nested reverse mode
+    (autograd.grad with create_graph), for any network. "auto" picks forward where available.
+    """
+    if mode == "forward" or (mode == "auto" and supports_jet(net)):
+        return net.forward_jet(X)
+    return reverse_jet(net, X)
+
+
+def laplacian_v(X: torch.Tensor, du: torch.Tensor) -> torch.Tensor:
+    """(lap vx, lap vy) (N, 2) by differentiating the jet's first derivatives once more (reverse
+    mode, graph kept); X must have required grad before the jet was taken."""
+    out = []
+    for i in (1, 2):
+        lap = 0.0
+        for j in (0, 1):
+            g = torch.autograd.grad(du[:, i, j].sum(), X, create_graph=True)[0]
+            lap = lap + g[:, j]
+        out.append(lap)
+    return torch.stack(out, dim=1)
+
+
+def pde_jet(net: nn.Module, X: torch.Tensor, second: bool):
+    """(u, du, lap) at X; lap is None unless ``second`` (an effect reads lap v)."""
+    if not second:
+        u, du = jet(net, X)
+        return u, du, None
+    X = X.detach().requires_grad_(True)
+    u, du = jet(net, X)
+    return u, du, laplacian_v(X, du)
+
+
+def reverse_jet(net, X):
+    if not X.requires_grad:
+        X = X.detach().requires_grad_(True)
+    u = net(X)
+    rows = [torch.autograd.grad(u[:, i].sum(), X, create_graph=True)[0] for i in range(3)]
+    return u, torch.stack(rows, dim=1)
+
+
+class PinnProblem(nn.Module):
+    def __init__(self, net: nn.Module, model: CrowdModel, obs: np.ndarray, initial: np.ndarray,
+                 sampler, domain: dict, boundaries: dict, weights: dict, param_init: dict,
+                 obstacles=(), dtype=torch.float32, obs_mask=None, device="cpu"):
+        super().__init__()
+        self.net, self.model, self.sampler = net, model, sampler
+        self.boundaries, self.obstacles = dict(boundaries), list(obstacles)
+        self.weights = {k: float(weights.get(k, 1.0)) for k in TERMS}
+        from crowd_pinn.optim.weighting import Fixed
+        self.weighting = Fixed(self.weights)  # build.py sets the configured scheme (weighting.py)
+        self.lo = np.array([domain["x"][0], domain["y"][0], domain["t"][0]])
+        self.hi = np.array([domain["x"][1], domain["y"][1], domain["t"][1]])
+        self.dtype, self.device = dtype, torch.device(device)  # every tensor of the problem lives there
+        self.raw = nn.ParameterDict({k: nn.Parameter(torch.tensor(math.log(float(param_init[k])), dtype=dtype,
+                                                                  device=self.device))
+                                     for k in model.parameter_names})
+        t = lambda a: torch.as_tensor(a, dtype=dtype, device=self.device)
+        self.register_buffer("X_obs", t(obs[:, [1, 2, 0]]))
+        self.register_buffer("u_obs", t(obs[:, 3:6]))
+        # 1 where a field is observed (observe.py); None: everything is
+        full = obs_mask is None or bool(np.all(np.asarray(obs_mask) == 1))
+        self.register_buffer("obs_mask", None if full else t(obs_mask))
+        self.register_buffer("X_ic", t(initial[:, [1, 2, 0]]))
+        self.register_buffer("u_ic", t(initial[:, 3:6]))
+        self.resample()
+
+    # ----------------------------------------------------------------- parameters
+    def physical(self) -> dict[str, torch.Tensor]:
+        return {k: torch.exp(v) for k, v in self.raw.items()}
+
+    def values(self) -> dict[str, float]:
+        return {k: float(torch.exp(v.detach())) for k, v in self.raw.items()}
+
+    # ----------------------------------------------------------------- points
+    def resample(self):
+        t = lambda a: torch.as_tensor(a, dtype=self.dtype, device=self.device)
+        first = not hasattr(self, "X_col")
+        self.X_col = t(self.sampler.interior(self.lo, self.hi, self.obstacles,
+                                             residual=None if first else self.residual_energy))
+        self.X_bc = {s: t(self.sampler.boundary(self.lo, self.hi, s)) for s in ("x_min", "x_max", "y_min", "y_max")}
+
+    # ----------------------------------------------------------------- residuals
+    def residual_blocks(self) -> list[tuple[str, torch.Tensor, int, int]]:
+        """The residuals as blocks (term, R, call, offset): R is (n, C) and row i of R depends only
+        on point ``offset + i`` of the ``call``-th network evaluation (0: observations, 1: collocation
+        and boundary points with their input derivatives, 2: initial points). Curvature methods use
+        this per-point structure; everyone else uses :meth:`residuals`."""
+        p = self.physical()
+        sides = list(self.X_bc)
+        n_col = len(self.X_col)
+        second = self.model.needs("lap_v")
+        if networks.TANGENT_TAPE is None and not second:
+            return self._blocks_fast(p, sides, n_col)
+        r = self.net(self.X_obs) - self.u_obs
+        blocks = [("data", r if self.obs_mask is None else r * self.obs_mask, 0, 0)]
+        X = torch.cat([self.X_col] + [self.X_bc[s] for s in sides])
+        u, du, lap = pde_jet(self.net, X, second)
+        f = self.model.residuals(u[:n_col], du[:n_col], self.X_col[:, 0], self.X_col[:, 1], p,
+                                 None if lap is None else lap[:n_col])
+        blocks.append(("pde", torch.stack([f["f1"], f["f2x"], f["f2y"]], dim=1), 1, 0))
+        start = n_col
+        for s in sides:
+            n = len(self.X_bc[s])
+            axis = 0 if s.startswith("x") else 1
+            blocks.append(("bc", boundary_residual(self.boundaries[s], axis, u[start:start + n],
+                                                   du[start:start + n]), 1, start))
+            start += n
+        blocks.append(("ic", self.net(self.X_ic) - self.u_ic, 2, 0))
+        return blocks
+
+    def _blocks_fast(self, p, sides, n_col):
+        """The same blocks with the least work (no curvature tape recording, first derivatives
+        only): one values-only pass over observations, initial points and wall points (a wall
+        residual is v_n, no derivative), one tangent pass over collocation and open-side points.
+        The block order, and so the residual vectors, are those of the general path (tested)."""
+        walls = [s for s in sides if self.boundaries[s] == "wall"]
+        opens = [s for s in sides if self.boundaries[s] != "wall"]
+        n_obs, n_ic = len(self.X_obs), len(self.X_ic)
+        uv = self.net(torch.cat([self.X_obs, self.X_ic] + [self.X_bc[s] for s in walls]))
+        u, du = jet(self.net, torch.cat([self.X_col] + [self.X_bc[s] for s in opens]))
+        r = uv[:n_obs] - self.u_obs
+        blocks = [("data", r if self.obs_mask is None else r * self.obs_mask, 0, 0)]
+        f = self.model.residuals(u[:n_col], du[:n_col], self.X_col[:, 0], self.X_col[:, 1], p, None)
+        blocks.append(("pde", torch.stack([f["f1"], f["f2x"], f["f2y"]], dim=1), 1, 0))
+        at = {"wall": n_obs + n_ic, "open": n_col}
+        for s in sides:
+            n, kind = len(self.X_bc[s]), self.boundaries[s]
+            axis = 0 if s.startswith("x") else 1
+            i = at["wall" if kind == "wall" else "open"]
+            src_u, src_du = (uv, None) if kind == "wall" else (u, du)
+            blocks.append(("bc", boundary_residual(kind, axis, src_u[i:i + n],
+                                                   None if src_du is None else src_du[i:i + n]), 1, i))
+            at["wall" if kind == "wall" else "open"] += n
+        blocks.append(("ic", uv[n_obs:n_obs + n_ic] - self.u_ic, 2, 0))
+        return blocks
+
+    def residuals(self) -> "Residuals":
+        """Per-term residual vectors {data, pde, ic, bc} (the closure every optimizer uses), with
+        their per-point blocks attached as ``.blocks``."""
+        return stack_blocks(self.residual_blocks())
+
+    def forward(self) -> torch.Tensor:
+        """All residual rows as one vector, in block order (for torch.func transforms in tests)."""
+        return torch.cat([R.reshape(-1) for _, R, _, _ in self.residual_blocks()])
+
+    def residual_energy(self, P: np.ndarray) -> np.ndarray:
+        """f1^2 + f2x^2 + f2y^2 at points P (n, 3 = x, y, t) (for adaptive samplers)."""
+        f = self.pde_at(torch.as_tensor(P, dtype=self.dtype, device=self.device))
+        return sum(v.double().pow(2) for v in f.values()).cpu().numpy()
+
+    def pde_components(self) -> dict[str, float]:
+        """RMS of f1, f2x, f2y at the current collocation points (for logging)."""
+        return {k: float(v.detach().pow(2).mean().sqrt()) for k, v in self.pde_at(self.X_col).items()}
+
+    def pde_at(self, X: torch.Tensor, model=None, params=None) -> dict[str, torch.Tensor]:
+        """f1, f2x, f2y of ``model`` (default: the declared one) with ``params`` (default: the
+        current values) on the fitted state at the points X (N, 3 = x, y, t)."""
+        model = model or self.model
+        p = params if params is not None else {**self.physical()}
+        u, du, lap = pde_jet(self.net, X, model.needs("lap_v"))
+        f = model.residuals(u, du, X[:, 0], X[:, 1], p, lap)
+        return {k: v.detach() for k, v in f.items()}
+
+    def predict(self, txy: np.ndarray) -> np.ndarray:
+        """u at points given as (t, x, y) rows."""
+        with torch.no_grad():
+            X = torch.as_tensor(np.asarray(txy)[:, [1, 2, 0]], dtype=self.dtype, device=self.device)
+            return self.net(X).double().cpu().numpy()
+
+
+class Residuals(dict):
+    """{term: residual vector}; ``.blocks`` keeps the per-point blocks they were stacked from."""
+    blocks: list
+
+
+def stack_blocks(blocks) -> Residuals:
+    """{term: all rows of its blocks as one vector}, in block order (row i*C + c of a block R is R[i, c])."""
+    out: dict[str, list] = {}
+    for term, R, _, _ in blocks:
+        out.setdefault(term, []).append(R.reshape(-1))
+    res = Residuals({k: torch.cat(v) for k, v in out.items()})
+    res.blocks = blocks
+    return res
+
+
+def weighted_loss(res: dict[str, torch.Tensor], weights: dict[str, float]) -> tuple[torch.Tensor, dict]:
+    """L = sum_k w_k mean(r_k^2); also returns the unweighted term means."""
+    terms = {k: r.pow(2).mean() for k, r in res.items()}
+    total = sum(weights[k] * v for k, v in terms.items())
+    return total, terms

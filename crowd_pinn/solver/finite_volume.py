@@ -1,0 +1,410 @@
+"""Finite-volume forward solver for the conservative form of the crowd model.
+
+    U = (rho, rho vx, rho vy),   U_t + F(U)_x + G(U)_y = (0, rho S)
+
+with S the velocity source of :class:`crowd_pinn.model.physics.CrowdModel` (relaxation and effects, the
+same code the PINN residual uses; the effects read grad rho and lap v from central differences
+over the ghost-padded grid). A declared pressure law p(rho) enters the momentum fluxes instead,
+F = (rho vx, rho vx^2 + p, rho vx vy). Space: MUSCL reconstruction of the primitive variables
+(rho, vx, vy) with a slope limiter, Rusanov (local Lax–Friedrichs) fluxes with the wave speed
+|v_n| + sqrt(p'(rho)) (|v_n| without pressure).
+Time: the three-stage SSP Runge–Kutta scheme of Shu and Osher with a CFL-adaptive step.
+Boundaries: ``wall`` (mirror ghost cells: zero normal flux, reflecting), ``open`` (zero-gradient
+ghost cells: transmissive). Obstacles are cells masked as walls; next to them the effects see a
+zero gradient. A diffusive effect (viscosity mu lap v) bounds the explicit step by dx^2 / mu.
+"""
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from crowd_pinn.model.physics import CrowdModel, get_effect
+
+SIDES = ("x_min", "x_max", "y_min", "y_max")
+RHO_TINY = 1e-10
+
+
+@dataclass
+class Grid:
+    """Cell-centred grid on [x0, x1] x [y0, y1] with nx x ny cells; arrays are (ny, nx)."""
+
+    x: tuple[float, float]
+    y: tuple[float, float]
+    nx: int
+    ny: int
+
+    @property
+    def dx(self) -> float:
+        return (self.x[1] - self.x[0]) / self.nx
+
+    @property
+    def dy(self) -> float:
+        return (self.y[1] - self.y[0]) / self.ny
+
+    def centres(self):
+        xc = self.x[0] + (np.arange(self.nx) + 0.5) * self.dx
+        yc = self.y[0] + (np.arange(self.ny) + 0.5) * self.dy
+        X, Y = np.meshgrid(xc, yc)  # (ny, nx)
+        return X, Y
+
+    def solid_mask(self, obstacles) -> np.ndarray:
+        X, Y = self.centres()
+        mask = np.zeros_like(X, dtype=bool)
+        for (xa, xb), (ya, yb) in obstacles or []:
+            mask |= (X >= xa) & (X <= xb) & (Y >= ya) & (Y <= yb)
+        return mask
+
+
+@dataclass
+class Solution:
+    """Snapshots of (rho, vx, vy) at ``times``: array (n_times, 3, ny, nx), float64."""
+
+    grid: Grid
+    times: np.ndarray
+    states: np.ndarray
+    solid: np.ndarray
+    rho_min: float
+    rho_max: float
+    steps: int
+    outflow: np.ndarray  # cumulative mass that left through the domain sides, at each snapshot
+    warnings: list[str] = field(default_factory=list)
+
+    def mass(self) -> np.ndarray:
+        return (self.states[:, 0] * ~self.solid).sum(axis=(1, 2)) * self.grid.dx * self.grid.dy
+
+    def sample(self, t, x, y) -> np.ndarray:
+        """(rho, vx, vy) at scattered points: bilinear in space, linear in time. Returns (N, 3)."""
+        g = self.grid
+        t = np.asarray(t, float)
+        fi = np.clip((x - g.x[0]) / g.dx - 0.5, 0, g.nx - 1)
+        fj = np.clip((y - g.y[0]) / g.dy - 0.5, 0, g.ny - 1)
+        i0 = np.minimum(np.floor(fi).astype(int), g.nx - 2)
+        j0 = np.minimum(np.floor(fj).astype(int), g.ny - 2)
+        wx, wy = fi - i0, fj - j0
+        k = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.times) - 2)
+        wt = np.clip((t - self.times[k]) / (self.times[k + 1] - self.times[k]), 0, 1)
+        out = 0.0
+        for dk, at in ((0, 1 - wt), (1, wt)):
+            S = lambda j, i: self.states[k + dk, :, j, i]  # (N, 3)
+            v = ((1 - wx) * (1 - wy))[:, None] * S(j0, i0) + (wx * (1 - wy))[:, None] * S(j0, i0 + 1) \
+                + ((1 - wx) * wy)[:, None] * S(j0 + 1, i0) + (wx * wy)[:, None] * S(j0 + 1, i0 + 1)
+            out = out + at[:, None] * v
+        return out
+
+
+def _limited_slope(d_minus, d_plus, limiter: str):
+    if limiter == "minmod":
+        return torch.where(d_minus * d_plus > 0, torch.sign(d_minus) * torch.minimum(d_minus.abs(), d_plus.abs()),
+                           torch.zeros_like(d_minus))
+    if limiter == "vanleer":
+        prod = d_minus * d_plus
+        return torch.where(prod > 0, 2 * prod / (d_minus + d_plus + 1e-300), torch.zeros_like(d_minus))
+    if limiter == "none":  # unlimited central slope: second order for smooth data, oscillates at jumps
+        return 0.5 * (d_minus + d_plus)
+    raise ValueError(f"unknown limiter '{limiter}'; valid limiters: minmod, vanleer, none")
+
+
+class FiniteVolumeSolver:
+    """Second-order MUSCL / Rusanov / SSP-RK3 solver on a :class:`Grid`.
+
+    ``params`` maps parameter names (alpha, c, effect parameters) to floats.
+    """
+
+    def __init__(self, model: CrowdModel, grid: Grid, params: dict, boundaries: dict,
+                 obstacles=None, cfl: float = 0.4, limiter: str = "vanleer"):
+        for side in SIDES:
+            if boundaries.get(side) not in ("open", "wall"):
+                raise ValueError(f"boundary '{side}' must be 'open' or 'wall', got {boundaries.get(side)!r}")
+        self.model, self.grid, self.boundaries = model, grid, dict(boundaries)
+        self.params = {k: torch.tensor(float(v), dtype=torch.float64) for k, v in params.items()}
+        missing = [k for k in model.parameter_names if k not in self.params]
+        if missing:
+            raise ValueError(f"the solver needs a value for {', '.join(missing)} (the declared effects' parameters)")
+        self.cfl, self.limiter = float(cfl), limiter
+        self.diffusivity = sum(get_effect(e).diffusivity({**model.fixed(), **params}) for e in model.effects
+                               if get_effect(e).diffusivity is not None)
+        self.solid_np = grid.solid_mask(obstacles)
+        self.solid = torch.from_numpy(self.solid_np)
+        X, Y = grid.centres()
+        self.X, self.Y = torch.from_numpy(X), torch.from_numpy(Y)
+        # faces touching a solid cell (interior obstacles): first-order, mirrored states
+        s = torch.nn.functional.pad(self.solid[None, None].double(), (1, 1, 1, 1), value=0.0)[0, 0] > 0
+        self.near_solid = (s[1:-1, :-2] | s[1:-1, 2:] | s[:-2, 1:-1] | s[2:, 1:-1]) & ~self.solid
+        self.has_obstacles = bool(self.solid_np.any())
+
+    # ------------------------------------------------------------ ghost cells
+    def _pad(self, W: torch.Tensor) -> torch.Tensor:
+        """Primitive W (3, ny, nx) -> (3, ny+4, nx+4) with two ghost layers per side."""
+        b = self.boundaries
+        # x direction
+        left = W[:, :, :2].flip(-1) if b["x_min"] == "wall" else W[:, :, :1].expand(-1, -1, 2)
+        right = W[:, :, -2:].flip(-1) if b["x_max"] == "wall" else W[:, :, -1:].expand(-1, -1, 2)
+        if b["x_min"] == "wall":
+            left = left * torch.tensor([1.0, -1.0, 1.0], dtype=W.dtype)[:, None, None]
+        if b["x_max"] == "wall":
+            right = right * torch.tensor([1.0, -1.0, 1.0], dtype=W.dtype)[:, None, None]
+        W = torch.cat([left, W, right], dim=2)
+        bot = W[:, :2, :].flip(-2) if b["y_min"] == "wall" else W[:, :1, :].expand(-1, 2, -1)
+        top = W[:, -2:, :].flip(-2) if b["y_max"] == "wall" else W[:, -1:, :].expand(-1, 2, -1)
+        if b["y_min"] == "wall":
+            bot = bot * torch.tensor([1.0, 1.0, -1.0], dtype=W.dtype)[:, None, None]
+        if b["y_max"] == "wall":
+            top = top * torch.tensor([1.0, 1.0, -1.0], dtype=W.dtype)[:, None, None]
+        return torch.cat([bot, W, top], dim=1)
+
+    @staticmethod
+    def primitive(U):
+        rho = U[0]
+        safe = rho.clamp_min(RHO_TINY)
+        return torch.stack([rho, U[1] / safe, U[2] / safe])
+
+    @staticmethod
+    def conservative(W):
+        return torch.stack([W[0], W[0] * W[1], W[0] * W[2]])
+
+    # ------------------------------------------------------------ fluxes
+    def _face_flux(self, WL, WR, axis: int):
+        """Rusanov flux across faces normal to ``axis`` from left/right primitive states."""
+        n = 1 + axis
+        UL, UR = self.conservative(WL), self.conservative(WR)
+        FL = UL * WL[n]
+        FR = UR * WR[n]
+        law = self.model.pressure(WL[0], self.params) if self.model.effects else None
+        if law is None:
+            s = torch.maximum(WL[n].abs(), WR[n].abs())
+        else:
+            pl, al = law
+            pr, ar = self.model.pressure(WR[0], self.params)
+            FL = FL.clone(); FR = FR.clone()
+            FL[n] = FL[n] + pl
+            FR[n] = FR[n] + pr
+            s = torch.maximum(WL[n].abs() + al.clamp_min(0).sqrt(), WR[n].abs() + ar.clamp_min(0).sqrt())
+        return 0.5 * (FL + FR) - 0.5 * s * (UR - UL)
+
+    def _directional(self, Wp, axis: int):
+        """-(F_{i+1/2} - F_{i-1/2}) / h along one axis. Wp is padded (3, ny+4, nx+4).
+
+        Along the axis there are N real cells (padded indices 2..N+1). Limited slopes are needed on
+        cells 1..N+2 (``centre``); face f lies between centre cells f and f+1, f = 0..N.
+        """
+        Wa, dim = (Wp[:, 2:-2, :], 2) if axis == 0 else (Wp[:, :, 2:-2], 1)
+        N = Wa.shape[dim] - 4
+        d = torch.diff(Wa, dim=dim)
+        slope = _limited_slope(d.narrow(dim, 0, N + 2), d.narrow(dim, 1, N + 2), self.limiter)
+        if self.has_obstacles:
+            padw = (2, 2, 0, 0) if axis == 0 else (0, 0, 2, 2)
+            first_order = torch.nn.functional.pad(self.near_solid[None].double(), padw)[0] > 0
+            slope = torch.where(first_order.narrow(dim - 1, 1, N + 2)[None], torch.zeros_like(slope), slope)
+        centre = Wa.narrow(dim, 1, N + 2)
+        WL = (centre + 0.5 * slope).narrow(dim, 0, N + 1)
+        WR = (centre - 0.5 * slope).narrow(dim, 1, N + 1)
+        F = self._face_flux(WL, WR, axis)
+        if self.has_obstacles:
+            F = self._solid_faces(F, centre, axis, dim)
+        h = self.grid.dx if axis == 0 else self.grid.dy
+        face = self.grid.dy if axis == 0 else self.grid.dx  # length of a face normal to this axis
+        # net mass outflow rate through the two domain sides normal to this axis
+        self._outflow = self._outflow + face * float(F[0].narrow(dim - 1, N, 1).sum() - F[0].narrow(dim - 1, 0, 1).sum())
+        return -(F.narrow(dim, 1, N) - F.narrow(dim, 0, N)) / h
+
+    def _solid_faces(self, F, centre, axis, dim):
+        """Replace fluxes on faces touching solid cells with reflecting-wall (mirror) fluxes."""
+        n = 1 + axis
+        solid = self.solid
+        padw = (1, 1, 0, 0) if axis == 0 else (0, 0, 1, 1)
+        sp = torch.nn.functional.pad(solid[None].double(), padw)[0] > 0  # one extra cell per side
+        m = sp.shape[dim - 1]
+        sL, sR = sp.narrow(dim - 1, 0, m - 1), sp.narrow(dim - 1, 1, m - 1)  # faces along axis incl. domain edges
+        Wc = centre.narrow(dim, 1, centre.shape[dim] - 2)  # real cells (3, ..)
+        Wpad = torch.cat([Wc.narrow(dim, 0, 1), Wc, Wc.narrow(dim, Wc.shape[dim] - 1, 1)], dim=dim)
+        WLc, WRc = Wpad.narrow(dim, 0, m - 1), Wpad.narrow(dim, 1, m - 1)
+        flip = torch.ones(3, dtype=F.dtype)
+        flip[n] = -1.0
+        flip = flip.view(3, *([1] * (F.dim() - 1)))
+        F_leftsolid = self._face_flux(WRc * flip, WRc, axis)
+        F_rightsolid = self._face_flux(WLc, WLc * flip, axis)
+        Fw = torch.where((sL & ~sR)[None], F_leftsolid, F)
+        Fw = torch.where((sR & ~sL)[None], F_rightsolid, Fw)
+        Fw = torch.where((sL & sR)[None], torch.zeros_like(Fw), Fw)
+        return Fw
+
+    def rhs(self, U: torch.Tensor) -> torch.Tensor:
+        self._outflow = 0.0
+        W = self.primitive(U)
+        Wp = self._pad(W)
+        dU = self._directional(Wp, 0) + self._directional(Wp, 1)
+        sx, sy = self.model.source(self.fields(W, Wp), self.params, skip_pressure=True)
+        src = torch.stack([torch.zeros_like(sx), W[0] * sx, W[0] * sy])
+        out = dU + src
+        return torch.where(self.solid[None], torch.zeros_like(out), out)
+
+    def fields(self, W, Wp):
+        """The effects' view of the grid state: central differences over the ghost-padded state,
+        with solid neighbours replaced by the cell itself (zero gradient next to obstacles)."""
+        m = self.model
+        c = Wp[:, 1:-1, 1:-1]  # one ghost layer around the real cells
+        E, Wn, N, S = c[:, 1:-1, 2:], c[:, 1:-1, :-2], c[:, 2:, 1:-1], c[:, :-2, 1:-1]
+        if self.has_obstacles:  # a solid neighbour reads as the cell itself
+            solid = torch.nn.functional.pad(self.solid[None, None].double(), (1, 1, 1, 1))[0, 0] > 0
+            E = torch.where(solid[1:-1, 2:][None], W, E)
+            Wn = torch.where(solid[1:-1, :-2][None], W, Wn)
+            N = torch.where(solid[2:, 1:-1][None], W, N)
+            S = torch.where(solid[:-2, 1:-1][None], W, S)
+        g = self.grid
+        kw = {}
+        if m.needs("grad_rho"):
+            kw["rho_x"] = (E[0] - Wn[0]) / (2 * g.dx)
+            kw["rho_y"] = (N[0] - S[0]) / (2 * g.dy)
+        if m.needs("lap_v"):
+            lap = (E[1:] - 2 * W[1:] + Wn[1:]) / g.dx ** 2 + (N[1:] - 2 * W[1:] + S[1:]) / g.dy ** 2
+            kw["lap_vx"], kw["lap_vy"] = lap[0], lap[1]
+        return m.fields(W[0], W[1], W[2], self.X, self.Y, self.params, **kw)
+
+    def stable_dt(self, U) -> float:
+        W = self.primitive(U)
+        vx, vy = W[1].abs(), W[2].abs()
+        law = self.model.pressure(W[0], self.params) if self.model.effects else None
+        if law is not None:
+            a = law[1].clamp_min(0).sqrt()
+            vx, vy = vx + a, vy + a
+        speed = (vx / self.grid.dx + vy / self.grid.dy).max().item()
+        dt = self.cfl / max(speed, 1e-8)
+        rate = float(self.params["alpha"]) + 1e-12
+        dt = min(dt, 0.25 * self.cfl / rate)  # resolves the relaxation exp(-alpha t) (0.1/alpha at cfl 0.4)
+        if self.diffusivity > 0:
+            dt = min(dt, self.cfl * 0.25 / (self.diffusivity * (1 / self.grid.dx ** 2 + 1 / self.grid.dy ** 2)))
+        return dt
+
+    def step(self, U, dt):
+        """Shu–Osher SSP-RK3. Also accumulates the mass that left through the domain sides,
+        with the scheme's own stage weights (1/6, 1/6, 2/3), so mass balances to round-off."""
+        U1 = U + dt * self.rhs(U)
+        b0 = self._outflow
+        U2 = 0.75 * U + 0.25 * (U1 + dt * self.rhs(U1))
+        b1 = self._outflow
+        out = U / 3.0 + 2.0 / 3.0 * (U2 + dt * self.rhs(U2))
+        self.mass_out += dt * (b0 + b1 + 4.0 * self._outflow) / 6.0
+        return out
+
+    def run(self, rho0: np.ndarray, v0x: np.ndarray, v0y: np.ndarray, times) -> Solution:
+        """Integrate from t = times[0] and return snapshots at every entry of ``times``."""
+        times = np.asarray(times, float)
+        W = torch.from_numpy(np.stack([rho0, v0x, v0y]).astype(np.float64))
+        W = torch.where(self.solid[None], torch.zeros_like(W), W)
+        U = self.conservative(W)
+        t, steps = float(times[0]), 0
+        self.mass_out = 0.0
+        snaps = [self.primitive(U).numpy().copy()]
+        outflow = [0.0]
+        rmin, rmax = float(U[0][~self.solid].min()), float(U[0][~self.solid].max())
+        for target in times[1:]:
+            while t < target - 1e-12:
+                dt = min(self.stable_dt(U), target - t)
+                U = self.step(U, dt)
+                t += dt
+                steps += 1
+                r = U[0][~self.solid]
+                rmin, rmax = min(rmin, float(r.min())), max(rmax, float(r.max()))
+                if not torch.isfinite(U).all():
+                    raise FloatingPointError(f"solver state became non-finite at t = {t:.3f} s")
+            snaps.append(self.primitive(U).numpy().copy())
+            outflow.append(self.mass_out)
+        sol = Solution(self.grid, times, np.stack(snaps), self.solid_np, rmin, rmax, steps, np.array(outflow))
+        if rmin < 0.0 or rmax > 1.0:
+            msg = (f"density left [0, 1] during the simulation (min {rmin:.3f}, max {rmax:.3f}): the model as "
+                   f"written concentrates compressive data; shorten the horizon, smooth the initial data or "
+                   f"declare a viscosity")
+            sol.warnings.append(msg)
+            warnings.warn(msg, stacklevel=2)
+        return sol
+
+
+# ---------------------------------------------------------------- refinement check
+def restrict(states: np.ndarray) -> np.ndarray:
+    """Average 2x2 blocks of a fine-grid array (..., 2ny, 2nx) onto the coarse grid (..., ny, nx)."""
+    s = states
+    return 0.25 * (s[..., 0::2, 0::2] + s[..., 1::2, 0::2] + s[..., 0::2, 1::2] + s[..., 1::2, 1::2])
+
+
+def refinement_difference(coarse: Solution, fine: Solution) -> dict[str, float]:
+    """RMS difference of rho, vx, vy between n and 2n cells over all snapshots (fluid cells)."""
+    diff = coarse.states - restrict(fine.states)
+    fluid = ~coarse.solid
+    out = {}
+    for k, name in enumerate(("rho", "vx", "vy")):
+        out[name] = float(np.sqrt(np.mean(diff[:, k][:, fluid] ** 2)))
+    return out
+
+
+def walking_distance(grid: Grid, exits, obstacles=None) -> np.ndarray:
+    """Shortest walking distance from every cell to the exit cells, around obstacles.
+
+    A graph shortest path (scipy.sparse.csgraph.dijkstra) on the 8-connected grid of fluid cells,
+    with edge lengths equal to the centre-to-centre distances. ``exits`` is a list of rectangles;
+    fluid cells whose centres lie inside them are the targets. Solid cells get +inf.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    solid = grid.solid_mask(obstacles)
+    target = grid.solid_mask(exits) & ~solid
+    if not target.any():
+        raise ValueError("no fluid cell lies inside the exit rectangles")
+    ny, nx = solid.shape
+    idx = np.arange(nx * ny).reshape(ny, nx)
+    rows, cols, w = [], [], []
+    for dj, di in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        length = math.hypot(di * grid.dx, dj * grid.dy)
+        j = np.arange(max(0, -dj), ny - max(0, dj))
+        i = np.arange(max(0, -di), nx - max(0, di))
+        J, I = np.meshgrid(j, i, indexing="ij")
+        a, b = idx[J, I], idx[J + dj, I + di]
+        ok = ~solid[J, I] & ~solid[J + dj, I + di]
+        if di and dj:  # no corner cutting past a solid cell
+            ok &= ~solid[J + dj, I] & ~solid[J, I + di]
+        rows.append(a[ok]); cols.append(b[ok]); w.append(np.full(ok.sum(), length))
+    r, c, ww = np.concatenate(rows), np.concatenate(cols), np.concatenate(w)
+    A = coo_matrix((np.concatenate([ww, ww]), (np.concatenate([r, c]), np.concatenate([c, r]))),
+                   shape=(nx * ny, nx * ny)).tocsr()
+    d = dijkstra(A, directed=False, indices=idx[target], min_only=True)
+    d = d.reshape(ny, nx)
+    d[solid] = np.inf
+    return d
+
+
+def direction_field(grid: Grid, exits, obstacles=None) -> tuple[np.ndarray, np.ndarray]:
+    """v0 = -grad(d) / |grad(d)| of the walking distance d; zero in solid cells and at the exit."""
+    d = walking_distance(grid, exits, obstacles)
+    finite = np.isfinite(d)
+    big = np.where(finite, d, np.nan)
+    gy, gx = np.zeros_like(d), np.zeros_like(d)
+    pad = np.pad(big, 1, constant_values=np.nan)
+    c = pad[1:-1, 1:-1]
+    for arr, (fwd, bwd, h) in ((gx, (pad[1:-1, 2:], pad[1:-1, :-2], grid.dx)), (gy, (pad[2:, 1:-1], pad[:-2, 1:-1], grid.dy))):
+        central = (fwd - bwd) / (2 * h)
+        one_f = (fwd - c) / h
+        one_b = (c - bwd) / h
+        g = np.where(np.isfinite(central), central, np.where(np.isfinite(one_f), one_f, one_b))
+        arr[...] = np.nan_to_num(g)
+    norm = np.hypot(gx, gy)
+    safe = np.where(norm > 1e-12, norm, 1.0)
+    ux, uy = -gx / safe, -gy / safe
+    ux[~finite | (norm <= 1e-12)] = 0.0
+    uy[~finite | (norm <= 1e-12)] = 0.0
+    return ux, uy
+
+
+def grid_field(grid: Grid, fx: np.ndarray, fy: np.ndarray):
+    """Turn a cell field into a callable (x, y) -> (fx, fy) for CrowdModel.v0 (nearest cell)."""
+    tx, ty = torch.from_numpy(fx), torch.from_numpy(fy)
+
+    def v0(x, y):
+        i = ((x - grid.x[0]) / grid.dx).long().clamp(0, grid.nx - 1)
+        j = ((y - grid.y[0]) / grid.dy).long().clamp(0, grid.ny - 1)
+        return tx.to(x.dtype)[j, i], ty.to(x.dtype)[j, i]
+
+    return v0

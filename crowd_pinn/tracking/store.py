@@ -1,0 +1,185 @@
+"""MLflow tracking: the local SQLite store, the experiment, batched metric logging, run status.
+
+The store and experiment are created once (``ensure_experiment``) before any job starts: Hydra's
+multirun calls :class:`MlflowSetupCallback` in the launching process, so parallel jobs never race
+on creating a fresh SQLite schema; separate launches started together serialize that step on a lock
+file beside the store (:func:`store_lock`). Commands that log nothing (simulate, convert) never
+open the store.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import time
+from pathlib import Path
+
+from hydra.experimental.callback import Callback
+from omegaconf import OmegaConf
+
+log = logging.getLogger(__name__)
+MAX_BATCH = 1000
+from crowd_pinn.cli.entry import register_resolvers
+
+register_resolvers()
+
+
+def uri_problem(uri: str) -> str | None:
+    """Why a tracking URI cannot be used (one sentence), or None."""
+    if uri.startswith("sqlite:///"):
+        db = Path(uri[len("sqlite:///"):])
+        if not db.is_absolute():
+            return f"tracking.uri={uri} is relative; use sqlite:///ABSOLUTE/PATH/mlflow.db"
+        if db.is_dir():
+            return f"tracking.uri={uri} names a directory; point it at a file such as {db / 'mlflow.db'}"
+    return None
+
+
+STORE_LOCK_TIMEOUT_S = 300
+
+
+def store_lock(uri: str):
+    """A lock held while a SQLite store's schema is created or migrated and the experiment looked up
+    or created. Two launches that start together on a fresh store would otherwise both create the
+    tables ("table ... already exists") or both add a column ("duplicate column name"). The lock
+    file lives in the system's temporary directory, named after the store's absolute path, so the
+    launch directory gets no extra file (a SQLite store belongs on a local disk anyway). Other
+    stores (a tracking server) need no lock."""
+    import contextlib
+    import hashlib
+    import tempfile
+
+    from filelock import FileLock
+
+    if not uri.startswith("sqlite:///"):
+        return contextlib.nullcontext()
+    db = Path(uri[len("sqlite:///"):])
+    db.parent.mkdir(parents=True, exist_ok=True)
+    tag = hashlib.sha256(str(db.resolve()).encode()).hexdigest()[:16]
+    return FileLock(str(Path(tempfile.gettempdir()) / f"crowd_pinn-store-{tag}.lock"), timeout=STORE_LOCK_TIMEOUT_S)
+
+
+def ensure_experiment(uri: str, name: str) -> str:
+    """The experiment's id, creating the store and the experiment where they do not exist yet;
+    safe when several processes start at once (see :func:`store_lock`)."""
+    import mlflow
+    from mlflow.tracking import MlflowClient
+
+    with store_lock(uri):
+        mlflow.set_tracking_uri(uri)
+        client = MlflowClient(uri)
+        client.search_experiments(max_results=1)  # opens the store: schema creation and migration
+        exp = client.get_experiment_by_name(name)
+        if exp is None:
+            return client.create_experiment(name)
+    return exp.experiment_id
+
+
+def job_experiment(uri: str, name: str) -> tuple[str, str | None]:
+    """(experiment id, parent run id) for the run of this job: in a multirun, what the launching
+    process created (:class:`MlflowSetupCallback`, passed down in the environment); in a single run
+    the store's own, whatever a parent shell may have left in the environment."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    try:
+        multirun = HydraConfig.get().mode == RunMode.MULTIRUN
+    except ValueError:  # not under Hydra
+        multirun = False
+    exp_id = os.environ.get("CROWD_PINN_EXPERIMENT_ID") if multirun else None
+    parent = os.environ.get("CROWD_PINN_PARENT_RUN_ID") if multirun else None
+    return exp_id or ensure_experiment(uri, name), parent
+
+
+class MlflowSetupCallback(Callback):
+    """For a multirun: creates the store and experiment in the launching process, before any job starts, and passes
+    its id to the jobs (CROWD_PINN_EXPERIMENT_ID). A sweep also gets a parent run
+    (CROWD_PINN_PARENT_RUN_ID) that every job's run hangs under; it ends FINISHED when all its
+    children did, FAILED otherwise, also when the sweep dies half-way."""
+
+    def __init__(self, tracking_uri: str, experiment: str):
+        self.uri, self.experiment = tracking_uri, experiment
+        self.parent = None
+
+    def on_multirun_start(self, config, **kwargs):
+        import atexit
+
+        from mlflow.tracking import MlflowClient
+
+        if uri_problem(self.uri):
+            raise SystemExit(f"crowd-pinn: error: {uri_problem(self.uri)}")
+        exp_id = ensure_experiment(self.uri, self.experiment)
+        os.environ["CROWD_PINN_EXPERIMENT_ID"] = exp_id
+        overrides = list(config.hydra.overrides.task)
+        client = MlflowClient(self.uri)
+        run = client.create_run(exp_id, run_name="sweep " + " ".join(overrides),
+                                tags={"crowd_pinn.role": "sweep", "sweep.dir": str(config.hydra.sweep.dir),
+                                      "sweep.overrides": " ".join(overrides)})
+        self.parent = run.info.run_id
+        os.environ["CROWD_PINN_PARENT_RUN_ID"] = self.parent
+        log.info(f"MLflow sweep parent run {self.parent} in experiment {exp_id} ({self.uri})")
+        atexit.register(self._close, "FAILED")
+
+    def on_multirun_end(self, config, **kwargs):
+        from mlflow.tracking import MlflowClient
+
+        if self.parent is None:
+            return
+        exp_id = os.environ["CROWD_PINN_EXPERIMENT_ID"]
+        kids = MlflowClient(self.uri).search_runs([exp_id], f"tags.mlflow.parentRunId = '{self.parent}'")
+        ok = kids and all(k.info.status == "FINISHED" for k in kids)
+        self._close("FINISHED" if ok else "FAILED")
+
+    def _close(self, status):
+        from mlflow.tracking import MlflowClient
+
+        if self.parent is None:
+            return
+        client = MlflowClient(self.uri)
+        if status != "FINISHED":  # jobs killed with the sweep (SIGKILL leaves no chance to say so)
+            exp_id = client.get_run(self.parent).info.experiment_id
+            for kid in client.search_runs([exp_id], f"tags.mlflow.parentRunId = '{self.parent}' and "
+                                                    "attributes.status = 'RUNNING'"):
+                client.set_terminated(kid.info.run_id, "KILLED")
+        if client.get_run(self.parent).info.status == "RUNNING":
+            client.set_terminated(self.parent, status)
+        os.environ.pop("CROWD_PINN_PARENT_RUN_ID", None)
+        self.parent = None
+
+
+def flatten(d, prefix=""):
+    out = {}
+    for k, v in (d or {}).items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+class MetricBuffer:
+    """Collects metric rows and writes them with MlflowClient.log_batch, at most once every
+    ``flush_s`` seconds (a synchronous log_metric on SQLite costs ~20 ms a call), and at the end."""
+
+    def __init__(self, client, run_id: str, flush_s: float = 10.0):
+        self.client, self.run_id, self.flush_s = client, run_id, flush_s
+        self.pending, self.last = [], time.monotonic()
+        self.seconds = 0.0  # wall time spent writing to the store (the logging cost)
+
+    def add(self, row: dict, step: int):
+        from mlflow.entities import Metric
+
+        ts = int(time.time() * 1000)
+        for k, v in row.items():
+            if k != "iteration" and isinstance(v, (int, float)):
+                self.pending.append(Metric(k, float(v), ts, step))
+        if time.monotonic() - self.last >= self.flush_s:
+            self.flush()
+
+    def flush(self):
+        t = time.perf_counter()
+        while self.pending:
+            chunk, self.pending = self.pending[:MAX_BATCH], self.pending[MAX_BATCH:]
+            self.client.log_batch(self.run_id, metrics=chunk)
+        self.seconds += time.perf_counter() - t
+        self.last = time.monotonic()
