@@ -18,7 +18,7 @@ import torch
 from omegaconf import OmegaConf
 from scipy.optimize import least_squares
 
-from crowd_pinn.model.physics import CrowdModel
+from crowd_pinn.model import CrowdModel
 from crowd_pinn.data.synthetic import simulate
 
 CONF = Path(__file__).resolve().parents[1] / "conf" / "data" / "synthetic.yaml"

@@ -57,7 +57,7 @@ def compose(overrides=()):
     from crowd_pinn.cli.entry import config_dir
     CONF_DIR = config_dir()
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-        return OmegaConf.to_container(hcompose("config", overrides=list(overrides)), resolve=True)
+        return OmegaConf.to_container(hcompose("train", overrides=list(overrides)), resolve=True)
 
 
 def bench_device() -> str:
@@ -66,7 +66,7 @@ def bench_device() -> str:
 
 
 def reference_problem(arch="3x64"):
-    from crowd_pinn.cli.build import build_problem, build_stages, iteration_budget, load_data
+    from crowd_pinn.training.build import build_problem, build_stages, iteration_budget, load_data
     d, w = ARCHS[arch]
     c = compose([f"model.depth={d}", f"model.width={w}", "trainer.progress=false", f"trainer.device={bench_device()}"])
     data = load_data(c, 0)
@@ -133,7 +133,7 @@ def same_weights_losses(prob, net, loss_fn) -> tuple[float, float]:
     """Copy crowd_pinn's weights into the naive network; return (naive loss, crowd_pinn's loss)."""
     import torch
 
-    from crowd_pinn.pinn.problem import weighted_loss
+    from crowd_pinn.pinn import weighted_loss
     with torch.no_grad():
         lin = [m for m in prob.net.modules() if isinstance(m, torch.nn.Linear)]
         for a, b in zip(lin, [m for m in net if isinstance(m, torch.nn.Linear)]):

@@ -52,7 +52,7 @@ def _window(overrides):
     from crowd_pinn.cli.entry import config_dir
     CONF_DIR = config_dir()
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-        c = OmegaConf.to_container(compose("config", overrides=list(overrides)), resolve=True)
+        c = OmegaConf.to_container(compose("train", overrides=list(overrides)), resolve=True)
     d = c["data"]
     if d["frames"] == "steady":
         from crowd_pinn.data.trajectories import load, steady_window

@@ -14,7 +14,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 import crowd_pinn.tracking.store  # noqa: F401  (the ${cwd:} resolver)
-from crowd_pinn.cli.build import build_problem, build_stages, load_data
+from crowd_pinn.training.build import build_problem, build_stages, load_data
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
 
@@ -38,7 +38,7 @@ def main():
     for name in ("adam", "natgrad", "lm", "kfac", "ekfac"):
         over = [f"optimizer={name}"] + ([f"optimizer.rows={a.rows}"] if name in ("natgrad", "lm") else [])
         with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-            cfg = OmegaConf.to_container(compose("config", overrides=over), resolve=True)
+            cfg = OmegaConf.to_container(compose("train", overrides=over), resolve=True)
         data = load_data(cfg, 0)
         pb = build_problem(cfg, data, 0)
         (opt, _), = build_stages(cfg, pb, 100)

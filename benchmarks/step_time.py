@@ -13,10 +13,10 @@ import torch
 from torch import nn
 
 from crowd_pinn.pinn.networks import MLP
-from crowd_pinn.model.physics import CrowdModel
+from crowd_pinn.model import CrowdModel
 from crowd_pinn.pinn.problem import PinnProblem
 from crowd_pinn.pinn.samplers import BoxSampler
-from crowd_pinn.optim.base import Adam
+from crowd_pinn.optim import Adam
 
 DOMAIN = {"x": (0.0, 20.0), "y": (0.0, 10.0), "t": (0.0, 3.0)}
 BOUNDS = dict(x_min="open", x_max="open", y_min="wall", y_max="wall")

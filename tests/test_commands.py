@@ -11,10 +11,10 @@ import pytest
 from mlflow.tracking import MlflowClient
 
 from conftest import SMALL_DATA, run_cli, BIN
-from crowd_pinn.cli.build import RunData
+from crowd_pinn.training.build import RunData
 from crowd_pinn.cli.entry import config_dir
 from crowd_pinn.data.dataset import Dataset, parse_scenario
-from crowd_pinn.cli.diagnose import fit_key
+from crowd_pinn.diagnosis import fit_key
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.cli.train import check_objective, data_label, objective
 
@@ -35,7 +35,8 @@ def test_every_config_file_is_shipped_as_package_data():
         globs = meta["package-data"].get(package, [])
         files = [p.name for p in folder.glob("*.yaml")]
         assert all(any(fnmatch.fnmatch(f, g) for g in globs) for f in files), (package, files, globs)
-    assert Path(config_dir(), "config.yaml").is_file()
+    for command in ("train", "diagnose", "simulate", "convert"):  # one config per command
+        assert Path(config_dir(), f"{command}.yaml").is_file()
 
 
 def test_a_users_config_directory_joins_the_search_path(tmp_path):

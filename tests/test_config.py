@@ -6,7 +6,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from conftest import SMALL_DATA
-from crowd_pinn.cli.build import build_problem, build_stages, load_data
+from crowd_pinn.training.build import build_problem, build_stages, load_data
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.pinn.networks import NETWORKS
 from crowd_pinn.cli.entry import config_dir
@@ -21,7 +21,7 @@ def _options(group):
 
 def _compose(overrides):
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-        return compose("config", overrides=overrides)
+        return compose("train", overrides=overrides)
 
 
 CASES = [(g, o) for g in GROUPS for o in _options(g) if g != "data"]

@@ -8,9 +8,9 @@ from torch.func import functional_call, jacrev
 from crowd_pinn.optim.curvature import (KroneckerSumInverse, ekfac_diagonal, evaluate, jacobian_rows, kfac_factors,
                                   layer_slices, param_block, param_columns, row_scales)
 from crowd_pinn.pinn.networks import MLP
-from crowd_pinn.optim.base import OPTIMIZERS
-from crowd_pinn.model.physics import CrowdModel
-from crowd_pinn.pinn.problem import PinnProblem, weighted_loss
+from crowd_pinn.optim import OPTIMIZERS
+from crowd_pinn.model import CrowdModel
+from crowd_pinn.pinn import PinnProblem, weighted_loss
 from crowd_pinn.pinn.samplers import BoxSampler
 from crowd_pinn.optim.second_order import sketched_gramian_factor
 
@@ -193,7 +193,7 @@ def _build(name, pb, **kw):
 def test_infinite_damping_gives_the_scaled_gradient(name):
     pb = tiny()
     opt = _build(name, pb, damping=1e16)
-    ev = opt._evaluate(pb.residuals)
+    ev = opt.evaluate(pb.residuals)
     d, g = opt.direction(ev)
     assert torch.allclose(d * 1e16, -g, rtol=1e-5, atol=1e-14)
 
@@ -208,7 +208,7 @@ def test_each_method_decreases_the_loss_on_a_small_identification(name):
 
 
 def test_ekfac_subsampled_diagonal_is_unbiased():
-    from crowd_pinn.optim.second_order import _sample_rows
+    from crowd_pinn.optim.second_order import sample_rows
 
     pb = tiny(n_obs=6, n_col=4)
     ev = evaluate(pb.net, pb.residuals, pb.weights)
@@ -220,7 +220,7 @@ def test_ekfac_subsampled_diagonal_is_unbiased():
     gen = torch.Generator().manual_seed(2)
     acc = [torch.zeros_like(f) for f in full]
     for _ in range(2000):
-        sel, w = _sample_rows(ev, 8, gen)
+        sel, w = sample_rows(ev, 8, gen)
         for a, d in zip(acc, ekfac_diagonal(ev, bases, sel, w)):
             a += d / 2000
     for l in range(n):

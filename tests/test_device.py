@@ -8,7 +8,7 @@ from omegaconf import OmegaConf
 import crowd_pinn.tracking.store  # noqa: F401  (registers the ${cwd:} resolver)
 from conftest import SMALL_DATA
 from crowd_pinn.training import checkpoint as ckpt
-from crowd_pinn.cli.build import build_problem, build_stages, load_data
+from crowd_pinn.training.build import build_problem, build_stages, load_data
 from crowd_pinn.cli.entry import config_dir
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.core.runtime import resolve_device
@@ -19,7 +19,7 @@ CUDA = pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA GPU")
 
 def _build(device, optimizer="adam", iterations=6):
     with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
-        c = OmegaConf.to_container(compose("config", overrides=[
+        c = OmegaConf.to_container(compose("train", overrides=[
             *SMALL_DATA, f"trainer.device={device}", f"optimizer={optimizer}", "sampler.n_collocation=128",
             "model.width=16"]), resolve=True)
     problem = build_problem(c, load_data(c, 0), 0)

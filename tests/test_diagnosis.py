@@ -11,8 +11,9 @@ import torch
 
 from crowd_pinn.diagnosis import attribution as A
 from crowd_pinn.data.dataset import Scenario
-from crowd_pinn.model.physics import CrowdModel
+from crowd_pinn.model import CrowdModel
 from crowd_pinn.data.synthetic import simulate
+from crowd_pinn.diagnosis import SELECTORS
 from crowd_pinn.diagnosis.twin import scatter_noise, twin_dataset
 
 from conftest import SMALL_DATA, run_cli
@@ -66,7 +67,7 @@ def _diagnose(points, null_reference, **kw):
     base = CrowdModel(sc.v_max, sc.v0)
     s = A.state_from_solution(sol, points)
     p0, c0 = A.fit_parameters(base, s, {"alpha": 1.0, "c": 1.0}, floor)
-    first, selected, params = A.stepwise(base, s, p0, CANDIDATES, floor, null, RULE)
+    first, selected, params = SELECTORS.build({"name": "stepwise", **RULE}).select(base, s, p0, CANDIDATES, floor, null)
     return sc, first, selected, params, c0
 
 

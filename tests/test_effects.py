@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from crowd_pinn.model.physics import EFFECTS, CrowdModel
+from crowd_pinn.model import EFFECTS, CrowdModel
 from crowd_pinn.pinn.problem import pde_jet
 from crowd_pinn.solver.finite_volume import FiniteVolumeSolver, Grid
 from test_physics import _field  # the manufactured field (rho, vx, vy)(x, y, t)
@@ -94,10 +94,10 @@ def test_solver_sees_the_same_term_on_its_grid_second_order(name):
         s = FiniteVolumeSolver(model, g, params, dict.fromkeys(("x_min", "x_max", "y_min", "y_max"), "open"))
         X, Y = g.centres()
         W = _field(torch.tensor(np.stack([X.ravel(), Y.ravel(), np.full(X.size, 1.0)], 1))).T.reshape(3, *X.shape)
-        sx, sy = model.source(s.fields(W, s._pad(W)), s.params)
+        sx, sy = model.source(s.fields(W, s.pad(W)), s.params)
         base = CrowdModel(V_MAX, V0).source(CrowdModel(V_MAX, V0).fields(W[0], W[1], W[2], s.X, s.Y, s.params), s.params)
         if EFFECTS[name].pressure is not None:  # in the flux, not a source: compare the law's source
-            sx, sy = model.effect_source(name, s.fields(W, s._pad(W)), s.params)
+            sx, sy = model.effect_source(name, s.fields(W, s.pad(W)), s.params)
             base = (0 * sx, 0 * sy)
         ex, ey = _expected_source(name, X.ravel(), Y.ravel(), np.full(X.size, 1.0))
         inner = (slice(2, -2), slice(2, -2))

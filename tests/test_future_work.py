@@ -6,8 +6,8 @@ from torch import nn
 
 from crowd_pinn.pinn.networks import NETWORKS
 from crowd_pinn.data.observe import OBSERVATIONS
-from crowd_pinn.model.physics import CrowdModel
-from crowd_pinn.pinn.problem import PinnProblem, reverse_jet, weighted_loss
+from crowd_pinn.model import CrowdModel
+from crowd_pinn.pinn import PinnProblem, reverse_jet, weighted_loss
 from crowd_pinn.pinn.samplers import SAMPLERS
 from crowd_pinn.optim.weighting import WEIGHTINGS
 

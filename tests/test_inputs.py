@@ -9,17 +9,17 @@ from omegaconf import OmegaConf
 
 import crowd_pinn.tracking.store  # noqa: F401  (registers the ${cwd:} resolver)
 from conftest import SMALL_DATA, run_cli
-from crowd_pinn.cli.build import check_trainer, load_data
+from crowd_pinn.training.build import check_trainer, load_data
 from crowd_pinn.cli.entry import config_dir, override_problem
 from crowd_pinn.core.config_checks import integer
 from crowd_pinn.data.dataset import read_dataset, read_table
 from crowd_pinn.core.errors import ConfigError, DataError
 from crowd_pinn.pinn.networks import NETWORKS
 from crowd_pinn.data.noise import NOISE
-from crowd_pinn.optim.base import OPTIMIZERS
+from crowd_pinn.optim import OPTIMIZERS
 from crowd_pinn.core.registry import Registry
 from crowd_pinn.pinn.samplers import SAMPLERS
-from crowd_pinn.training.loop import rel_errors
+from crowd_pinn.training import rel_errors
 
 SCENARIO = {"name": "s", "domain": {"x": [0.0, 10.0], "y": [0.0, 5.0], "t": [0.0, 2.0]}, "v_max": 1.4,
             "v0": [1.0, 0.0], "boundaries": {"x_min": "open", "x_max": "open", "y_min": "wall", "y_max": "wall"}}
@@ -28,7 +28,7 @@ GOOD = "t,x,y,rho,vx,vy\n0,1,1,0.2,1.0,0.0\n1,2,2,0.3,0.9,0.1\n2,3,2,0.3,0.9,0.1
 
 def _compose(overrides):
     with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
-        return OmegaConf.to_container(compose("config", overrides=overrides), resolve=True)
+        return OmegaConf.to_container(compose("train", overrides=overrides), resolve=True)
 
 
 def test_a_byte_order_mark_is_read(tmp_path):

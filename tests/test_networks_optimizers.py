@@ -9,7 +9,7 @@ from omegaconf import OmegaConf
 
 import crowd_pinn.tracking.store  # noqa: F401  (registers the ${cwd:} resolver)
 from conftest import SMALL_DATA
-from crowd_pinn.cli.build import build_problem, build_stages, load_data
+from crowd_pinn.training.build import build_problem, build_stages, load_data
 from crowd_pinn.cli.entry import config_dir
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.training.loop import fit
@@ -25,7 +25,7 @@ SMALL_NET = {"mlp": ["model.width=16"], "fourier": ["model.width=16", "model.n_f
 
 def _build(net, opt, iterations=4):
     with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
-        c = OmegaConf.to_container(compose("config", overrides=[
+        c = OmegaConf.to_container(compose("train", overrides=[
             *SMALL_DATA, f"model={net}", f"optimizer={opt}", "sampler.n_collocation=128", "sampler.n_boundary=64",
             *SMALL_NET[net], *OPTIMIZERS[opt]]), resolve=True)
     data = load_data(c, 0)

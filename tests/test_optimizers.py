@@ -2,7 +2,7 @@
 import numpy as np
 import torch
 
-from crowd_pinn.optim.base import LBFGS, Adam
+from crowd_pinn.optim import LBFGS, Adam
 
 
 def _least_squares(scale):

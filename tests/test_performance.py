@@ -40,7 +40,7 @@ def test_the_benchmark_baseline_computes_the_same_loss():
     spec = importlib.util.spec_from_file_location("perf", Path(__file__).parents[1] / "benchmarks" / "performance.py")
     perf = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(perf)
-    from crowd_pinn.cli.build import build_problem, load_data
+    from crowd_pinn.training.build import build_problem, load_data
     c = perf.compose(SMALL_DATA)
     data = load_data(c, 0)
     prob = build_problem(c, data, 0)
@@ -100,8 +100,9 @@ def test_fast_residual_path_equals_the_general_path(bounds):
     """The least-work path (values-only pass over observations, initial and wall points) gives the
     residual vectors of the general path (one pass per point set), in the same order."""
     from crowd_pinn.pinn import networks
-    from crowd_pinn.model.physics import CrowdModel
+    from crowd_pinn.model import CrowdModel
     from crowd_pinn.pinn.problem import PinnProblem
+    from crowd_pinn.optim.curvature import Tape
     from crowd_pinn.pinn.samplers import BoxSampler
 
     rng = np.random.default_rng(0)
@@ -113,19 +114,13 @@ def test_fast_residual_path_equals_the_general_path(bounds):
                        {"x": (0, 20), "y": (0, 10), "t": (0, 3)}, bounds, {}, {"alpha": 0.5, "c": 0.5},
                        dtype=torch.float64)
     fast = prob.residuals()
-    networks.TANGENT_TAPE = lambda *a: None  # what a curvature tape does: the general path runs
-    try:
+    with Tape(net):  # a curvature tape records the layers: the general path runs
         general = prob.residuals()
-    finally:
-        networks.TANGENT_TAPE = None
     assert list(fast) == list(general)
     for k in fast:
         assert fast[k].shape == general[k].shape and torch.allclose(fast[k], general[k], atol=1e-12), k
     loss = sum(v.pow(2).mean() for v in fast.values())
     g1 = torch.autograd.grad(loss, list(net.parameters()))
-    networks.TANGENT_TAPE = lambda *a: None
-    try:
+    with Tape(net):
         g2 = torch.autograd.grad(sum(v.pow(2).mean() for v in prob.residuals().values()), list(net.parameters()))
-    finally:
-        networks.TANGENT_TAPE = None
     assert all(torch.allclose(a, b, atol=1e-12) for a, b in zip(g1, g2))

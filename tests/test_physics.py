@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from crowd_pinn.model.physics import CrowdModel, boundary_residual, equilibrium_speed, get_effect
+from crowd_pinn.model import CrowdModel, boundary_residual, equilibrium_speed, get_effect
 from crowd_pinn.pinn.problem import jet
 
 torch.set_default_dtype(torch.float64)

@@ -11,7 +11,7 @@ from omegaconf import OmegaConf
 import crowd_pinn.tracking.store  # noqa: F401  (registers the ${cwd:} resolver)
 from conftest import SMALL_DATA, run_cli, sigterm_once_started
 from crowd_pinn.training import checkpoint as ckpt
-from crowd_pinn.cli.build import build_problem, build_stages, load_data
+from crowd_pinn.training.build import build_problem, build_stages, load_data
 from crowd_pinn.cli.entry import config_dir
 CONF_DIR = config_dir()
 from crowd_pinn.training.loop import fit
@@ -20,7 +20,7 @@ from crowd_pinn.training.loop import fit
 
 def _build(overrides, iterations):
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-        c = OmegaConf.to_container(compose("config", overrides=[*SMALL_DATA, "sampler.resample_every=7",
+        c = OmegaConf.to_container(compose("train", overrides=[*SMALL_DATA, "sampler.resample_every=7",
                                                                  *overrides]), resolve=True)
     data = load_data(c, 0)
     pb = build_problem(c, data, 0)

@@ -6,11 +6,11 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from crowd_pinn.model.physics import CrowdModel, equilibrium_speed
+from crowd_pinn.model import CrowdModel, equilibrium_speed
 from crowd_pinn.data.synthetic import generate
 from crowd_pinn.cli.entry import config_dir
 CONF_DIR = config_dir()
-from crowd_pinn.solver.finite_volume import FiniteVolumeSolver, Grid, direction_field, walking_distance
+from crowd_pinn.solver import FiniteVolumeSolver, Grid, direction_field, walking_distance
 
 WALLS = dict(x_min="wall", x_max="wall", y_min="wall", y_max="wall")
 OPEN_X = dict(x_min="open", x_max="open", y_min="wall", y_max="wall")

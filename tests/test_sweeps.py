@@ -104,7 +104,7 @@ def test_mlflow_server_serves_the_store(sweep):
 @pytest.mark.parametrize("name", ["collocation", "architecture", "optimizer", "noise"])
 def test_experiment_presets_compose_with_their_sweep(name):
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        cfg = compose("config", overrides=[f"experiment={name}"], return_hydra_config=True)
+        cfg = compose("train", overrides=[f"experiment={name}"], return_hydra_config=True)
     params = dict(cfg.hydra.sweeper.params)
     expected = {"collocation": {"sampler.n_collocation": "512,1024,2048,4096,8192"},
                 "architecture": {"model.depth": "2,3,4,5", "model.width": "32,64,96,128"},
@@ -118,7 +118,7 @@ def test_experiment_presets_compose_with_their_sweep(name):
 @pytest.mark.parametrize("launcher", ["joblib", "local_parallel", "submitit_local", "slurm"])
 def test_launcher_configs_compose(launcher):
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        cfg = compose("config", overrides=[f"hydra/launcher={launcher}"], return_hydra_config=True)
+        cfg = compose("train", overrides=[f"hydra/launcher={launcher}"], return_hydra_config=True)
     target = cfg.hydra.launcher._target_
     assert target.endswith({"joblib": "JoblibLauncher", "local_parallel": "JoblibLauncher",
                             "submitit_local": "LocalLauncher", "slurm": "SlurmLauncher"}[launcher])
@@ -129,7 +129,7 @@ def test_launcher_configs_compose(launcher):
 def test_optuna_search_preset_composes():
     pytest.importorskip("hydra_plugins.hydra_optuna_sweeper", reason="the optuna extra: pip install -e '.[optuna]'")
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        cfg = compose("config", overrides=["hparams_search=optuna"], return_hydra_config=True)
+        cfg = compose("train", overrides=["hparams_search=optuna"], return_hydra_config=True)
     assert cfg.hydra.sweeper._target_.endswith("OptunaSweeper") and "optimizer.lr" in cfg.hydra.sweeper.params
 
 
@@ -181,7 +181,7 @@ def test_a_dying_sweep_marks_its_parent_failed_and_orphans_killed(tmp_path, monk
     done = client.create_run(exp, tags={"mlflow.parentRunId": parent})
     client.set_terminated(done.info.run_id, "FINISHED")
     orphan = client.create_run(exp, tags={"mlflow.parentRunId": parent})
-    cb._close("FAILED")  # what the atexit hook does when the sweep dies half-way
+    cb.close("FAILED")  # what the atexit hook does when the sweep dies half-way
     assert client.get_run(parent).info.status == "FAILED"
     assert client.get_run(orphan.info.run_id).info.status == "KILLED"
     assert client.get_run(done.info.run_id).info.status == "FINISHED"

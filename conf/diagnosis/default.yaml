@@ -1,14 +1,16 @@
 # crowd-pinn-diagnose: find the residual the declared model leaves and trace it to an effect.
-# See crowd_pinn/diagnose.py and crowd_pinn/attribution.py for the method and docs/diagnosis.md for the study.
+# See crowd_pinn/diagnosis/pipeline.py and attribution.py for the method and docs/diagnosis.md for the study.
 name: default
 candidates: [pressure, gradient_avoidance, viscosity, density_relaxation, anticipation]
 pde_weight: 0.1         # every fit of a diagnosis weights the PDE term by this times loss.weights.pde:
                         # the state follows the data, and the residual shows what the model lacks
 n_eval: 8192            # scrambled-Sobol points where the residuals are evaluated
-significance: 0.1       # a candidate must remove at least this many noise floors of residual energy
-min_explained: 0.1      # ... and explain at least this fraction of the base residual
-null_factor: 5.0        # ... and at least this multiple of the fraction it explains on the null twin
-max_effects: 2          # forward stepwise stops after this many effects
+selector:               # picks effects from the candidates (crowd_pinn/diagnosis/selection.py: SELECTORS)
+  name: stepwise        # forward stepwise: add the best candidate while it passes all three tests
+  significance: 0.1     # a candidate must remove at least this many noise floors of residual energy
+  min_explained: 0.1    # ... and explain at least this fraction of the base residual
+  null_factor: 5.0      # ... and at least this multiple of the fraction it explains on the null twin
+  max_effects: 2        # stop after this many effects
 warm_start: true        # the augmented fit starts from the base fit's network
 reuse: true             # a fit whose run directory holds net.pt and result.json of the same data and
                         # fit config (a hash of both, in net.pt) is loaded, not redone

@@ -16,6 +16,8 @@ from crowd_pinn.core.errors import ConfigError, run_cli
 from crowd_pinn.cli.entry import CONFIG_PATH, entry
 from crowd_pinn.data.trajectories import to_dataset
 
+__all__ = ["main"]
+
 log = logging.getLogger("crowd_pinn")
 
 
@@ -32,7 +34,7 @@ def run(cfg: DictConfig) -> Path:
     return out
 
 
-@hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="config")
+@hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="convert")
 def _main(cfg: DictConfig):
     run_cli(run, cfg)
 

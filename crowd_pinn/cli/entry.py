@@ -7,22 +7,23 @@ or ``hydra.searchpath=[file:///ABS/DIR]``; its groups then sit beside the shippe
 """
 from __future__ import annotations
 
+import logging
+import os
 import sys
 from pathlib import Path
 
-__all__ = ["CONFIG_PATH", "config_dir", "entry", "override_problem", "register_resolvers"]
+from crowd_pinn.core.config_checks import positive_int
+from crowd_pinn.core.errors import ConfigError, run_cli
+from crowd_pinn.core.resolvers import register_resolvers
+from crowd_pinn.core.runtime import busy_cores, default_threads
+from crowd_pinn.tracking.store import uri_problem
+
+__all__ = ["CONFIG_PATH", "check_paths", "config_dir", "entry", "hydra_context", "hydra_log", "override_problem",
+           "run_command", "run_dir_problem", "torch_threads"]
+
+log = logging.getLogger("crowd_pinn")
 
 CONFIG_PATH = "pkg://crowd_pinn.conf"
-
-
-def register_resolvers():
-    """``${cwd:}``: the launch directory, absolute (the default MLflow store lives there)."""
-    import os
-
-    from omegaconf import OmegaConf
-
-    if not OmegaConf.has_resolver("cwd"):
-        OmegaConf.register_new_resolver("cwd", lambda: os.getcwd())
 
 
 register_resolvers()
@@ -75,6 +76,67 @@ def run_dir_problem(args: list[str]) -> str | None:
                             f"({', '.join(foreign[:3])}{', ...' if len(foreign) > 3 else ''}), and a run never replaces "
                             "those; choose a new directory for hydra.run.dir (nothing was written)")
     return None
+
+
+def hydra_log() -> str | None:
+    """The name of the log file Hydra writes into the run directory (``<job name>.log``)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    try:
+        return f"{HydraConfig.get().job.name}.log"
+    except ValueError:
+        return None
+
+
+def hydra_context():
+    """(run directory, config group choices, run name from the overrides) of this Hydra job."""
+    from hydra.core.hydra_config import HydraConfig
+
+    try:
+        hc = HydraConfig.get()
+        return Path(hc.runtime.output_dir), dict(hc.runtime.choices), hc.job.override_dirname or "reference"
+    except ValueError:  # called outside Hydra (tests, notebooks)
+        return Path.cwd(), {}, "reference"
+
+
+def check_paths(out_dir: Path, uri: str):
+    """Resolve and check where this run will write, before anything is written."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ConfigError(f"the run directory {out_dir} is a file; set hydra.run.dir to a directory")
+    if uri_problem(uri):
+        raise ConfigError(uri_problem(uri))
+
+
+def torch_threads(value) -> int:
+    """trainer.threads, or when null: one thread per job under a parallel launcher (joblib), else
+    up to 2 (torch's intra-op threads beyond the physical cores only slow this small network down),
+    less the cores that other processes keep busy at the start (said in the log)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    if value is not None:
+        return positive_int(value, "trainer.threads")
+    try:
+        target = str(HydraConfig.get().launcher.get("_target_", ""))
+    except ValueError:  # not under Hydra
+        target = ""
+    if "Joblib" in target:
+        return default_threads(target)
+    busy = busy_cores()
+    threads, alone = default_threads(target, busy), default_threads(target)
+    if threads < alone:
+        log.info(f"other processes keep {busy:.1f} of {os.cpu_count()} cores busy: {threads} torch thread "
+                 f"(trainer.threads={alone} to use {alone} anyway)")
+    return threads
+
+
+def run_command(run, cfg, what_is_marked: str = "the MLflow run is marked KILLED"):
+    """A command's body under Hydra: a CrowdPinnError is one sentence (exit 2), Ctrl-C or SIGTERM
+    one line (exit 130)."""
+    try:
+        return run_cli(run, cfg)
+    except KeyboardInterrupt as e:
+        print(f"crowd-pinn: interrupted ({e or 'Ctrl-C'}); {what_is_marked}", file=sys.stderr)
+        sys.exit(130)
 
 
 def entry(hydra_main):

@@ -22,6 +22,8 @@ from pathlib import Path
 from crowd_pinn.core.errors import CrowdPinnError
 from crowd_pinn.core.owned_dir import OwnedDir, check_writable
 
+__all__ = ["COLUMNS", "check_keys", "collect", "first_below", "main", "table", "trajectories_figure", "write"]
+
 COLUMNS = ["group", "runs", "alpha_hat", "eps_alpha_pct", "c_hat", "eps_c_pct", "score_pct", "std_eps_alpha_pct",
            "std_eps_c_pct", "wall_s", "iterations", "s_per_iter", "iter_to_1pct", "wall_to_1pct", "iter_to_0.1pct",
            "wall_to_0.1pct", "heldout_rmse_rho", "heldout_rmse_vx", "heldout_rmse_vy"]

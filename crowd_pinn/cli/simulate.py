@@ -27,6 +27,8 @@ from crowd_pinn.core.runtime import busy_cores, configure, default_threads
 from crowd_pinn.data.synthetic import generate_with_solution
 from crowd_pinn.cli.entry import CONFIG_PATH, entry
 
+__all__ = ["main", "snapshot_writer"]
+
 log = logging.getLogger("crowd_pinn")
 
 
@@ -68,7 +70,7 @@ def run(cfg: DictConfig) -> Path:
     return out
 
 
-@hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="config")
+@hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="simulate")
 def _main(cfg: DictConfig):
     run_cli(run, cfg)
 

@@ -1,5 +1,7 @@
 """The project's own error type: one sentence naming the file, the field and the fix."""
 
+__all__ = ["ConfigError", "CrowdPinnError", "DataError", "run_cli"]
+
 
 class CrowdPinnError(Exception):
     """A problem with the user's input that they can act on. Printed without a traceback."""

@@ -20,6 +20,8 @@ import torch
 
 from crowd_pinn.core.errors import ConfigError
 
+__all__ = ["busy_cores", "configure", "default_threads", "resolve_device", "tune_allocator"]
+
 M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
 _TUNED = False
 

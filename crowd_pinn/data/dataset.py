@@ -20,10 +20,11 @@ import yaml
 
 from crowd_pinn.core.errors import DataError
 from crowd_pinn.core.owned_dir import MANIFEST, OwnedDir, owned_files
-from crowd_pinn.model.physics import BOUNDARY_KINDS
+from crowd_pinn.model import BOUNDARY_KINDS, SIDES
+
+__all__ = ["COLUMNS", "Dataset", "Scenario", "parse_scenario", "read_dataset", "read_table", "write_dataset", "write_table"]
 
 COLUMNS = ("t", "x", "y", "rho", "vx", "vy")
-SIDES = ("x_min", "x_max", "y_min", "y_max")
 
 
 @dataclass
@@ -104,10 +105,10 @@ def parse_scenario(raw, file="scenario.yaml") -> Scenario:
         raise DataError(f"{file}: 'boundaries' must map x_min, x_max, y_min, y_max to open or wall")
     for side in SIDES:
         if side not in bnd:
-            raise DataError(f"{file}: 'boundaries.{side}' is missing; set it to one of {', '.join(BOUNDARY_KINDS)}")
-        if bnd[side] not in BOUNDARY_KINDS:
+            raise DataError(f"{file}: 'boundaries.{side}' is missing; set it to one of {', '.join(BOUNDARY_KINDS.names())}")
+        if bnd[side] not in BOUNDARY_KINDS.names():
             raise DataError(f"{file}: 'boundaries.{side}' = {bnd[side]!r} is not a boundary type; "
-                            f"use one of {', '.join(BOUNDARY_KINDS)}")
+                            f"use one of {', '.join(BOUNDARY_KINDS.names())}")
     unknown = set(bnd) - set(SIDES)
     if unknown:
         raise DataError(f"{file}: 'boundaries' has unknown sides {sorted(unknown)}; valid: {', '.join(SIDES)}")

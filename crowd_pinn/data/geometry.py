@@ -14,8 +14,10 @@ from pathlib import Path
 import numpy as np
 
 from crowd_pinn.core.errors import DataError
+from crowd_pinn.model import SIDES
 
-SIDES = ("x_min", "x_max", "y_min", "y_max")
+__all__ = ["box_layout", "read_jupedsim_geometry", "rotate_layout", "walkable_area"]
+
 
 
 def read_jupedsim_geometry(path) -> list[list[tuple[float, float]]]:

@@ -15,6 +15,8 @@ from crowd_pinn.core.config_checks import fraction as in_unit_range
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.core.registry import Registry
 
+__all__ = ["FIELDS", "NOISE", "correlated", "gaussian", "no_noise", "outliers"]
+
 NOISE = Registry("noise")
 FIELDS = slice(3, 6)
 

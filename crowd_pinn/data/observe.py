@@ -18,6 +18,8 @@ import numpy as np
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.core.registry import Registry
 
+__all__ = ["OBSERVATIONS", "density_only", "full", "gap", "observed_share", "sensors", "velocity_only"]
+
 OBSERVATIONS = Registry("observe")
 
 

@@ -19,8 +19,10 @@ import torch
 
 from crowd_pinn.data.dataset import Dataset, Scenario, read_dataset, write_dataset
 from crowd_pinn.core.errors import ConfigError
-from crowd_pinn.model.physics import CrowdModel, equilibrium_speed
-from crowd_pinn.solver.finite_volume import FiniteVolumeSolver, Grid, Solution, direction_field, grid_field, refinement_difference
+from crowd_pinn.model import CrowdModel, equilibrium_speed
+from crowd_pinn.solver import FiniteVolumeSolver, Grid, Solution, direction_field, grid_field, refinement_difference
+
+__all__ = ["cache_key", "default_cache_dir", "generate", "generate_with_solution", "initial_state", "load_or_generate", "scenario_model", "simulate", "slow_zones"]
 
 log = logging.getLogger(__name__)
 

@@ -23,6 +23,8 @@ import numpy as np
 from crowd_pinn.data.dataset import Dataset, Scenario
 from crowd_pinn.core.errors import DataError
 
+__all__ = ["DIRECTIONS", "UNITS", "Trajectories", "fields", "load", "rotation", "steady_window", "to_dataset"]
+
 DIRECTIONS = {"+x": (1.0, 0.0), "-x": (-1.0, 0.0), "+y": (0.0, 1.0), "-y": (0.0, -1.0)}
 UNITS = ("cm", "m")
 

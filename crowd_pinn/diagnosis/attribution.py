@@ -26,8 +26,10 @@ import numpy as np
 import torch
 from scipy.optimize import least_squares
 
-from crowd_pinn.model.physics import CrowdModel, get_effect
+from crowd_pinn.model import CrowdModel, get_effect
 from crowd_pinn.pinn.problem import pde_jet
+
+__all__ = ["COMPONENTS", "State", "chi2", "effect_init", "energy", "evaluate_state", "fit_parameters", "rank", "region", "residual", "rms", "state_from_solution", "with_effects"]
 
 COMPONENTS = ("f1", "f2x", "f2y")
 
@@ -92,7 +94,8 @@ def fit_parameters(model: CrowdModel, s: State, init: dict, floor: dict, max_poi
     return params, chi2(residual(model, s, params), floor)
 
 
-def _with(base: CrowdModel, effects) -> CrowdModel:
+def with_effects(base: CrowdModel, effects) -> CrowdModel:
+    """The base model with ``effects`` added."""
     return CrowdModel(base.v_max, base.v0, list(base.effects) + list(effects), dict(base.constants),
                       tuple(base.train_constants))
 
@@ -105,7 +108,7 @@ def effect_init(name: str) -> dict:
 def rank(base: CrowdModel, s: State, base_params: dict, candidates, floor: dict, current=()):
     """Fit base + current + each candidate; returns (chi2 of base + current, its params, rows
     sorted by explained fraction): rows {effect, explained_fraction, removed_floor_units, params}."""
-    model0 = _with(base, current)
+    model0 = with_effects(base, current)
     init0 = dict(base_params)
     for e in current:
         init0 = {**effect_init(e), **init0}
@@ -114,37 +117,11 @@ def rank(base: CrowdModel, s: State, base_params: dict, candidates, floor: dict,
     for k in candidates:
         if k in current or k in base.effects:
             continue
-        pk, ck = fit_parameters(_with(model0, [k]), s, {**effect_init(k), **p0}, floor)
+        pk, ck = fit_parameters(with_effects(model0, [k]), s, {**effect_init(k), **p0}, floor)
         rows.append({"effect": k, "explained_fraction": max(0.0, 1.0 - ck / c0),
                      "removed_floor_units": (c0 - ck) / len(COMPONENTS), "params": pk, "chi2": ck})
     rows.sort(key=lambda r: -r["explained_fraction"])
     return c0, p0, rows
-
-
-def significant(row: dict, null_fraction: float, rule: dict) -> bool:
-    return (row["removed_floor_units"] >= float(rule["significance"])
-            and row["explained_fraction"] >= max(float(rule["min_explained"]), float(rule["null_factor"]) * null_fraction))
-
-
-def stepwise(base: CrowdModel, s: State, base_params: dict, candidates, floor: dict, null: dict, rule: dict):
-    """Forward stepwise selection. Returns (first-round ranking, selected names, final params)."""
-    selected: list[str] = []
-    c0, p0, first = rank(base, s, base_params, candidates, floor)
-    for r in first:
-        r["null_explained_fraction"] = float(null.get(r["effect"], 0.0))
-        r["significant"] = bool(significant(r, r["null_explained_fraction"], rule))
-    rows, params = first, p0
-    while rows and len(selected) < int(rule["max_effects"]):
-        best = rows[0]
-        if not significant(best, float(null.get(best["effect"], 0.0)), rule):
-            break
-        selected.append(best["effect"])
-        params = best["params"]
-        remaining = [k for k in candidates if k not in selected]
-        if not remaining:
-            break
-        _, _, rows = rank(base, s, base_params, remaining, floor, current=selected)
-    return first, selected, params
 
 
 def region(X: np.ndarray, e: np.ndarray, share: float = 0.5) -> dict:

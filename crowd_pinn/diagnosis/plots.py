@@ -9,6 +9,8 @@ import numpy as np
 from crowd_pinn.diagnosis import attribution as A
 from crowd_pinn.reporting.plots import plt
 
+__all__ = ["ranking", "residual_maps", "trajectories"]
+
 
 def residual_maps(net, model, params, floor, sc, times, path: Path, title: str, nx: int = 80, ny: int = 40, nt: int = 40):
     """sqrt(e / 3), e = sum_c f_c^2 / s_c^2 (1 = the noise floor), as x-y maps at ``times`` and as an

@@ -14,8 +14,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from crowd_pinn.data.dataset import Dataset, Scenario
-from crowd_pinn.model.physics import CrowdModel
+from crowd_pinn.model import CrowdModel
 from crowd_pinn.solver.finite_volume import FiniteVolumeSolver, Grid
+
+__all__ = ["MAX_CELLS", "MAX_SNAPSHOTS", "scatter_noise", "twin_dataset"]
 
 MAX_CELLS = 40_000      # the twin's grid is coarsened beyond this many cells
 MAX_SNAPSHOTS = 1_000   # and its snapshots spread out beyond this many (memory)

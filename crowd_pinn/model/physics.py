@@ -10,7 +10,8 @@ respect to (x, y, t)); the finite-volume solver integrates the conservative form
 (rho, rho v)_t + div(rho v, rho v (x) v + p I) = (0, rho S) with the same source S. Both hand the
 effects a :class:`Fields` (state, direction, grad rho, lap v); an effect with a pressure law p(rho)
 enters the PINN as S_k = -(1/rho) p'(rho) grad rho and the solver's momentum flux as p.
-Effects plug in through ``EFFECTS``: a name-keyed registry of terms with named parameters.
+Effects plug in through ``effects.EFFECTS``, boundary kinds through ``boundaries.BOUNDARY_KINDS``:
+name-keyed registries.
 """
 from __future__ import annotations
 
@@ -19,139 +20,14 @@ from typing import Callable, Mapping
 
 import torch
 
-RHO_FLOOR = 1e-3  # v_e is evaluated on rho clamped to [RHO_FLOOR, 1]: finite value and gradient
+from crowd_pinn.model.effects import EFFECTS, get_effect
+from crowd_pinn.model.fields import Fields, equilibrium_speed
+
+__all__ = ["BASE_PARAMETERS", "CrowdModel"]
+
 BASE_PARAMETERS = ("alpha", "c")
 
 
-def equilibrium_speed(rho: torch.Tensor, c, v_max: float) -> torch.Tensor:
-    """v_e(rho) = v_max (1 - exp(-c (1 - rho)/rho)), v_e(0) = v_max, v_e(1) = 0.
-
-    The network may output rho <= 0 or rho >= 1 during training, where the formula blows up
-    (rho < 0) or turns negative (rho > 1). rho is clamped into [RHO_FLOOR, 1] first, so v_e stays in
-    [0, v_max] with finite gradients everywhere (zero outside the physical range).
-    """
-    r = rho.clamp(RHO_FLOOR, 1.0)
-    return v_max * (1.0 - torch.exp(-c * (1.0 - r) / r))
-
-
-@dataclass
-class Fields:
-    """What an effect may read at a set of points: the state, the desired direction v0, the
-    equilibrium speed v_e(rho), grad rho and (for second-order effects) lap v. The PINN fills it
-    from its jet, the solver from central differences on its grid."""
-
-    rho: torch.Tensor
-    vx: torch.Tensor
-    vy: torch.Tensor
-    dx: torch.Tensor  # v0 components
-    dy: torch.Tensor
-    ve: torch.Tensor
-    rho_x: torch.Tensor | None = None
-    rho_y: torch.Tensor | None = None
-    lap_vx: torch.Tensor | None = None
-    lap_vy: torch.Tensor | None = None
-    v_max: float = 1.0
-
-
-# ---------------------------------------------------------------- effects (extra terms)
-@dataclass(frozen=True)
-class Effect:
-    """A term of the velocity equation with named parameters.
-
-    ``source(f, p, c)`` returns (S_x, S_y) from a :class:`Fields` f, the parameter dict p and the
-    model's v_e function c(rho) (for effects that re-evaluate v_e). ``needs`` lists the derivatives
-    it reads ("grad_rho", "lap_v"). ``constants`` are parameters held fixed unless declared
-    trainable (identify.train_constants). ``pressure(rho, p)`` -> (p(rho), p'(rho)) marks a pressure
-    law: the solver puts p in its flux and S in none of its sources. ``diffusivity(p)`` bounds the
-    solver's explicit time step for a diffusive term. ``units`` names each parameter's unit and
-    ``init`` a small positive starting value for a fit (parameters are trained as exp(s) > 0).
-    """
-
-    name: str
-    parameters: tuple[str, ...]
-    source: Callable
-    needs: tuple[str, ...] = ()
-    constants: Mapping[str, float] = field(default_factory=dict)
-    pressure: Callable | None = None
-    diffusivity: Callable | None = None
-    units: Mapping[str, str] = field(default_factory=dict)
-    init: Mapping[str, float] = field(default_factory=dict)
-    doc: str = ""
-
-
-EFFECTS: dict[str, Effect] = {}
-
-
-def register_effect(effect: Effect) -> Effect:
-    EFFECTS[effect.name] = effect
-    return effect
-
-
-def get_effect(name: str) -> Effect:
-    if name not in EFFECTS:
-        raise KeyError(f"unknown effect '{name}'; valid names: {', '.join(sorted(EFFECTS))}")
-    return EFFECTS[name]
-
-
-def _pressure_law(rho, p):
-    r = rho.clamp(RHO_FLOOR, 1.0)
-    return p["kappa"] * r ** p["gamma"], p["kappa"] * p["gamma"] * r ** (p["gamma"] - 1)
-
-
-def _pressure(f: Fields, p, ve_fn):
-    # S = -(1/rho) grad p(rho) = -(p'(rho)/rho) grad rho
-    _, slope = _pressure_law(f.rho, p)
-    k = slope / f.rho.clamp(RHO_FLOOR, 1.0)
-    return -k * f.rho_x, -k * f.rho_y
-
-
-def _gradient_avoidance(f: Fields, p, ve_fn):
-    # S = alpha v_e (d - v0),  d = (v0 - beta g)/|v0 - beta g|,  g = grad rho / sqrt(1 + |grad rho|^2)
-    s = torch.sqrt(1.0 + f.rho_x ** 2 + f.rho_y ** 2)
-    wx, wy = f.dx - p["beta"] * f.rho_x / s, f.dy - p["beta"] * f.rho_y / s
-    n = torch.sqrt(wx ** 2 + wy ** 2).clamp_min(1e-9)
-    a = p["alpha"] * f.ve
-    return a * (wx / n - f.dx), a * (wy / n - f.dy)
-
-
-def _viscosity(f: Fields, p, ve_fn):
-    # S = mu lap v
-    return p["mu"] * f.lap_vx, p["mu"] * f.lap_vy
-
-
-def _density_relaxation(f: Fields, p, ve_fn):
-    # alpha(rho) = alpha (1 + eta rho): S = alpha eta rho (v_e v0 - v)
-    k = p["alpha"] * p["eta"] * f.rho
-    return k * (f.ve * f.dx - f.vx), k * (f.ve * f.dy - f.vy)
-
-
-def _anticipation(f: Fields, p, ve_fn):
-    # target speed from the density a distance ell ahead: S = alpha (v_e(rho + ell v0.grad rho) - v_e(rho)) v0
-    ahead = f.rho + p["ell"] * (f.dx * f.rho_x + f.dy * f.rho_y)
-    k = p["alpha"] * (ve_fn(ahead) - f.ve)
-    return k * f.dx, k * f.dy
-
-
-def _linear_drag(f: Fields, p, ve_fn):
-    # S = -drag v : friction independent of the target direction
-    return -p["drag"] * f.vx, -p["drag"] * f.vy
-
-
-register_effect(Effect("pressure", ("kappa", "gamma"), _pressure, ("grad_rho",), {"gamma": 2.0},
-                       pressure=_pressure_law, units={"kappa": "m^2/s^2", "gamma": "1"}, init={"kappa": 0.05},
-                       doc="S = -(1/rho) grad p, p = kappa rho^gamma (gamma fixed at 2 unless trained)"))
-register_effect(Effect("gradient_avoidance", ("beta",), _gradient_avoidance, ("grad_rho",), units={"beta": "m"}, init={"beta": 0.1},
-                       doc="relaxation target v_e d, d = unit(v0 - beta grad rho / sqrt(1 + |grad rho|^2))"))
-register_effect(Effect("viscosity", ("mu",), _viscosity, ("lap_v",), diffusivity=lambda p: float(p["mu"]),
-                       units={"mu": "m^2/s"}, init={"mu": 0.01}, doc="S = mu lap v"))
-register_effect(Effect("density_relaxation", ("eta",), _density_relaxation, units={"eta": "1"}, init={"eta": 0.1},
-                       doc="relaxation rate alpha (1 + eta rho): denser crowds adapt faster"))
-register_effect(Effect("anticipation", ("ell",), _anticipation, ("grad_rho",), units={"ell": "m"}, init={"ell": 0.1},
-                       doc="target speed v_e(rho + ell v0.grad rho): walkers slow for density ahead"))
-register_effect(Effect("linear_drag", ("drag",), _linear_drag, units={"drag": "1/s"}, init={"drag": 0.1}, doc="S = -drag v"))
-
-
-# ---------------------------------------------------------------- the model
 @dataclass
 class CrowdModel:
     """Known constants of the model (v_max, v0), the declared effects and their fixed constants.
@@ -169,8 +45,9 @@ class CrowdModel:
 
     def __post_init__(self):
         self.effects = list(self.effects)
-        for e in self.effects:
-            get_effect(e)
+        for e in self.effects:  # KeyError: the caller names the config key (identify:, data.effects:)
+            if e not in EFFECTS.names():
+                raise KeyError(f"unknown effect '{e}'; valid names: {', '.join(EFFECTS.names())}")
         known = {k for e in self.effects for k in get_effect(e).constants}
         for k in list(self.constants) + list(self.train_constants):
             if k not in known:
@@ -256,21 +133,3 @@ class CrowdModel:
         return out
 
 
-# ---------------------------------------------------------------- boundary operators
-BOUNDARY_KINDS = ("open", "wall")
-
-
-def boundary_residual(kind: str, axis: int, u: torch.Tensor, du: torch.Tensor) -> torch.Tensor:
-    """Residual of a boundary condition on a side normal to ``axis`` (0: x, 1: y).
-
-    wall (reflecting, zero normal flux): v_n = 0. rho and the tangential velocity keep whatever
-        gradient the flow gives them.
-    open (transmissive, the continuum limit of the solver's zero-gradient ghost cells):
-        d_n (rho, vx, vy) = 0.
-    Returns an (N, k) tensor (k = 1 for a wall, 3 for an open side).
-    """
-    if kind == "wall":
-        return u[:, 1 + axis : 2 + axis]
-    if kind == "open":
-        return du[:, :, axis]
-    raise ValueError(f"unknown boundary type '{kind}'; valid types: {', '.join(BOUNDARY_KINDS)}")

@@ -33,10 +33,11 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from crowd_pinn.pinn import networks
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.pinn.networks import supports_jet
-from crowd_pinn.pinn.problem import weighted_loss
+from crowd_pinn.pinn.losses import weighted_loss
+
+__all__ = ["GROUPS", "Evaluation", "KroneckerSumInverse", "Record", "Tape", "check_network", "ekfac_diagonal", "evaluate", "input_streams", "jacobian_rows", "kfac_factors", "layer_slices", "output_grads", "param_block", "param_columns", "per_point", "row_scales"]
 
 GROUPS = {"data": "value", "ic": "value", "pde": "derivative", "bc": "derivative"}
 
@@ -70,7 +71,8 @@ def check_network(net: nn.Module, who: str = "the curvature optimizers (natgrad,
 
 class Tape:
     """Context that records every linear layer of ``net``: the value stream through a forward
-    hook, the tangent streams through :func:`networks.linear_jet`."""
+    hook, the tangent streams through :func:`networks.linear_jet` (each recorded layer carries
+    ``tangent_hook`` while the tape is open; no global state)."""
 
     def __init__(self, net: nn.Module):
         check_network(net)
@@ -79,13 +81,15 @@ class Tape:
 
     def __enter__(self):
         self._handles = [m.register_forward_hook(self._value) for m in self.linears]
-        networks.TANGENT_TAPE = self._tangent
+        for m in self.linears:
+            m.tangent_hook = self._tangent
         return self
 
     def __exit__(self, *exc):
         for h in self._handles:
             h.remove()
-        networks.TANGENT_TAPE = None
+        for m in self.linears:
+            del m.tangent_hook
 
     def _value(self, layer, inputs, output):
         self.records.append(Record(layer, inputs[0], output))

@@ -27,8 +27,8 @@ import torch
 from crowd_pinn.optim.curvature import (KroneckerSumInverse, check_network, ekfac_diagonal, evaluate, jacobian_rows, kfac_factors,
                         param_block, param_columns)
 from crowd_pinn.core.errors import ConfigError
-from crowd_pinn.optim.base import OPTIMIZERS, _floats
-from crowd_pinn.pinn.problem import weighted_loss
+from crowd_pinn.optim.base import OPTIMIZERS, as_floats
+from crowd_pinn.pinn.losses import weighted_loss
 
 
 class _SecondOrder:
@@ -55,7 +55,7 @@ class _SecondOrder:
         self.linears = None
 
     # ------------------------------------------------------------------ helpers
-    def _evaluate(self, closure):
+    def evaluate(self, closure):
         ev = evaluate(self.problem.net, closure, self.weights)
         self.linears = ev.linears
         return ev
@@ -83,7 +83,7 @@ class _SecondOrder:
     def _loss(self, closure):
         with torch.no_grad():
             loss, terms = weighted_loss(closure(), self.weights)
-        return float(loss), _floats(terms)
+        return float(loss), as_floats(terms)
 
     def _line_search(self, closure, d, g, L0):
         """Backtracking (halving) until L(theta + eta d) <= L0 + c eta grad L . d, from twice the
@@ -105,7 +105,7 @@ class _SecondOrder:
 
     def step(self, closure):
         """A line-searched step along ``direction``, then the damping schedule (natgrad, kfac, ekfac)."""
-        ev = self._evaluate(closure)
+        ev = self.evaluate(closure)
         d, g = self.direction(ev)
         out = self._damped_step(closure, ev, d, g)
         self.damping = max(self.damping * self.decay, self.damping_min)
@@ -116,7 +116,7 @@ class _SecondOrder:
         out = self._line_search(closure, d, g, float(ev.loss.detach()))
         if out is None:  # no decrease along d: stay, and damp harder next time
             self.damping *= 10
-            return float(ev.loss.detach()), _floats(ev.terms)
+            return float(ev.loss.detach()), as_floats(ev.terms)
         return out
 
     def state_dict(self):
@@ -138,7 +138,7 @@ def to_device(obj, device):
     return obj
 
 
-def _sample_rows(ev, rows: int, gen):
+def sample_rows(ev, rows: int, gen):
     """{(block, component): point indices} and the weight of each selected row (block order)."""
     per_term = {}
     for bi, (term, R, _, _) in enumerate(ev.blocks):
@@ -166,7 +166,7 @@ def _sample_rows(ev, rows: int, gen):
 
 def sketched_gramian_factor(ev, net, phys, rows: int, gen):
     """B = diag(sqrt(w_k / m_k)) [J_net J_phys] on a subsample of rows, so that B^T B estimates G."""
-    select, weight = _sample_rows(ev, rows, gen)
+    select, weight = sample_rows(ev, rows, gen)
     J, index = jacobian_rows(ev, net, ev.linears, select)
     cols = param_columns(ev, phys)[index]
     term_of_row = torch.cat([torch.full((R.numel(),), i) for i, (_, R, _, _) in enumerate(ev.blocks)])[index]
@@ -219,7 +219,7 @@ class LevenbergMarquardt(_SecondOrder):
         return self._kernel.solve(self.damping), g.detach()
 
     def step(self, closure):
-        ev = self._evaluate(closure)
+        ev = self.evaluate(closure)
         L0 = float(ev.loss.detach())
         d, g = self.direction(ev)
         start = self._snapshot()
@@ -239,7 +239,7 @@ class LevenbergMarquardt(_SecondOrder):
             self.nu *= 2
             d = self._kernel.solve(self.damping)
         self.t += 1
-        return L0, _floats(ev.terms)
+        return L0, as_floats(ev.terms)
 
     def state_dict(self):
         return {**super().state_dict(), "nu": self.nu}
@@ -353,7 +353,7 @@ class EKFAC(_Kronecker):
             G = sum(self.factors[q][l][0] for q in qs)
             A = sum(wi * self.factors[q][l][1] for wi, q in zip(w, qs))
             self.bases.append((torch.linalg.eigh(G)[1], torch.linalg.eigh(A)[1]))
-        select, weight = _sample_rows(ev, self.rows, self.gen) if self.rows > 0 else (None, None)
+        select, weight = sample_rows(ev, self.rows, self.gen) if self.rows > 0 else (None, None)
         self.diag = ekfac_diagonal(ev, self.bases, select, weight)
 
     def _precondition(self, l, M):

@@ -22,23 +22,15 @@ import torch
 
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.core.registry import Registry
+from crowd_pinn.optim.curvature import check_network, evaluate, jacobian_rows
+from crowd_pinn.pinn.losses import FixedWeights
+
+__all__ = ["WEIGHTINGS", "Annealing", "Fixed", "NTK"]
 
 WEIGHTINGS = Registry("loss")
 
 
-class Fixed:
-    def __init__(self, weights: dict):
-        self.initial = dict(weights)
-
-    def update(self, problem, iteration: int) -> bool:
-        return False
-
-    def state_dict(self) -> dict:
-        """What a checkpoint needs to continue exactly (the weights themselves live in the problem)."""
-        return {}
-
-    def load_state_dict(self, state: dict):
-        pass
+Fixed = FixedWeights  # the paper's weighting, defined beside the loss (pinn/losses.py)
 
 
 class Annealing(Fixed):
@@ -77,8 +69,6 @@ class NTK(Fixed):
         self.gen = torch.Generator().manual_seed(int(seed))
 
     def traces(self, problem) -> dict[str, float]:
-        from crowd_pinn.optim.curvature import check_network, evaluate, jacobian_rows
-
         check_network(problem.net, "loss=ntk's kernel traces")
         ev = evaluate(problem.net, problem.residuals, problem.weights)
         select = {}

@@ -13,53 +13,80 @@ from torch import nn
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.core.registry import Registry
 
+__all__ = ["ACTIVATIONS", "MLP", "NETWORKS", "FourierMLP", "Normalize", "RBFNet", "ResMLP", "SiLU", "Sin", "Softplus", "Tanh", "act_jet", "is_taped", "linear_jet", "supports_jet"]
+
 NETWORKS = Registry("model")
-ACTIVATIONS = {"tanh": nn.Tanh, "sin": None, "gelu": nn.GELU, "silu": nn.SiLU, "softplus": nn.Softplus}
+# elementwise activations; those with ``value_and_slope`` (s(a), s'(a) in closed form) take
+# forward-mode jets and the curvature optimizers
+ACTIVATIONS = Registry("activation")
 
 
-class Sin(nn.Module):
-    def forward(self, x):
-        return torch.sin(x)
+@ACTIVATIONS.register("tanh")
+class Tanh(nn.Module):
+    def forward(self, a):
+        return torch.tanh(a)
 
-
-def _act_with_slope(act: nn.Module, a: torch.Tensor):
-    """(act(a), act'(a)) in closed form for the activations that have one, else None."""
-    if isinstance(act, nn.Tanh):
+    def value_and_slope(self, a):
         h = torch.tanh(a)
         return h, 1 - h * h
-    if isinstance(act, Sin):
+
+
+@ACTIVATIONS.register("sin")
+class Sin(nn.Module):
+    def forward(self, a):
+        return torch.sin(a)
+
+    def value_and_slope(self, a):
         return torch.sin(a), torch.cos(a)
-    if isinstance(act, nn.SiLU):
+
+
+@ACTIVATIONS.register("silu")
+class SiLU(nn.Module):
+    def forward(self, a):
+        return nn.functional.silu(a)
+
+    def value_and_slope(self, a):
         s = torch.sigmoid(a)
         return a * s, s * (1 + a * (1 - s))
-    if isinstance(act, nn.Softplus):
+
+
+@ACTIVATIONS.register("softplus")
+class Softplus(nn.Module):
+    def forward(self, a):
+        return nn.functional.softplus(a)
+
+    def value_and_slope(self, a):
         return nn.functional.softplus(a), torch.sigmoid(a)
-    return None
 
 
-TANGENT_TAPE = None  # set by curvature.Tape: called with (layer, T_in, T_out) at each jet step
+ACTIVATIONS.register("gelu")(nn.GELU)  # no closed-form jet: reverse-mode derivatives only
 
 
 def linear_jet(layer: nn.Linear, h, T):
-    """Values and tangents through y = W h + b: (W h + b, W T)."""
+    """Values and tangents through y = W h + b: (W h + b, W T). A layer being recorded by a
+    curvature tape (optim/curvature.py) carries ``tangent_hook``, called with (layer, T, W T)."""
     z, Tz = layer(h), T @ layer.weight.T
-    if TANGENT_TAPE is not None:
-        TANGENT_TAPE(layer, T, Tz)
+    hook = getattr(layer, "tangent_hook", None)
+    if hook is not None:
+        hook(layer, T, Tz)
     return z, Tz
+
+
+def is_taped(net: nn.Module) -> bool:
+    """True while a curvature tape records ``net``'s linear layers."""
+    return any(getattr(m, "tangent_hook", None) is not None for m in net.modules() if isinstance(m, nn.Linear))
 
 
 def act_jet(act: nn.Module, a, T):
     """Values and tangents through an elementwise activation: (s(a), s'(a) T)."""
-    hs = _act_with_slope(act, a)
-    if hs is None:
+    if not hasattr(act, "value_and_slope"):
         raise NotImplementedError
-    return hs[0], hs[1].unsqueeze(1) * T
+    value, slope = act.value_and_slope(a)
+    return value, slope.unsqueeze(1) * T
 
 
 def _activation(name: str) -> nn.Module:
-    if name not in ACTIVATIONS:
-        raise ConfigError(f"unknown activation '{name}'; valid names: {', '.join(sorted(ACTIVATIONS))}")
-    return Sin() if name == "sin" else ACTIVATIONS[name]()
+    return ACTIVATIONS.get(name)()
 
 
 def _check_size(depth, width):
@@ -131,7 +158,7 @@ def supports_jet(net) -> bool:
         return False
     acts = [m for m in net.modules() if not isinstance(m, (nn.Linear, nn.Sequential, nn.ModuleList, Normalize))
             and m is not net]
-    return all(_act_with_slope(a, torch.zeros(1)) is not None for a in acts)
+    return all(hasattr(a, "value_and_slope") for a in acts)
 
 
 class FourierMLP(nn.Module):

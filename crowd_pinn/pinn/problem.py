@@ -4,7 +4,7 @@
     r_data = m * (u(X_obs) - u_obs)                (m = 1 where a field is observed, observe.py)
     r_pde  = (f1, f2x, f2y) at the collocation points
     r_ic   = u(x, y, t0) - u0(x, y)
-    r_bc   = boundary operator of each side (physics.boundary_residual)
+    r_bc   = boundary operator of each side (model/boundaries.py)
 
 The unknown parameters are kept positive by theta = exp(s); s is trained.
 ``residuals()`` is the closure every optimizer consumes.
@@ -17,11 +17,12 @@ import numpy as np
 import torch
 from torch import nn
 
-from crowd_pinn.pinn import networks
-from crowd_pinn.pinn.networks import supports_jet
-from crowd_pinn.model.physics import CrowdModel, boundary_residual
+from crowd_pinn.model import SIDES, CrowdModel, get_boundary, side_axis
+from crowd_pinn.pinn.losses import TERMS, FixedWeights, Residuals, stack_blocks
+from crowd_pinn.pinn.networks import is_taped, supports_jet
 
-TERMS = ("data", "pde", "ic", "bc")
+__all__ = ["PinnProblem", "jet", "laplacian_v", "pde_jet", "reverse_jet"]
+
 
 
 def jet(net: nn.Module, X: torch.Tensor, mode: str = "auto"):
@@ -70,13 +71,15 @@ def reverse_jet(net, X):
 class PinnProblem(nn.Module):
     def __init__(self, net: nn.Module, model: CrowdModel, obs: np.ndarray, initial: np.ndarray,
                  sampler, domain: dict, boundaries: dict, weights: dict, param_init: dict,
-                 obstacles=(), dtype=torch.float32, obs_mask=None, device="cpu"):
+                 obstacles=(), dtype=torch.float32, obs_mask=None, device="cpu", weighting=None,
+                 observed_share: float = 1.0):
         super().__init__()
         self.net, self.model, self.sampler = net, model, sampler
         self.boundaries, self.obstacles = dict(boundaries), list(obstacles)
         self.weights = {k: float(weights.get(k, 1.0)) for k in TERMS}
-        from crowd_pinn.optim.weighting import Fixed
-        self.weighting = Fixed(self.weights)  # build.py sets the configured scheme (weighting.py)
+        # how the weights change during training (optim/weighting.py; the paper: fixed)
+        self.weighting = weighting if weighting is not None else FixedWeights(self.weights)
+        self.observed_share = float(observed_share)  # of the full data's field values (observe.py)
         self.lo = np.array([domain["x"][0], domain["y"][0], domain["t"][0]])
         self.hi = np.array([domain["x"][1], domain["y"][1], domain["t"][1]])
         self.dtype, self.device = dtype, torch.device(device)  # every tensor of the problem lives there
@@ -106,7 +109,7 @@ class PinnProblem(nn.Module):
         first = not hasattr(self, "X_col")
         self.X_col = t(self.sampler.interior(self.lo, self.hi, self.obstacles,
                                              residual=None if first else self.residual_energy))
-        self.X_bc = {s: t(self.sampler.boundary(self.lo, self.hi, s)) for s in ("x_min", "x_max", "y_min", "y_max")}
+        self.X_bc = {s: t(self.sampler.boundary(self.lo, self.hi, s)) for s in SIDES}
 
     # ----------------------------------------------------------------- residuals
     def residual_blocks(self) -> list[tuple[str, torch.Tensor, int, int]]:
@@ -118,8 +121,8 @@ class PinnProblem(nn.Module):
         sides = list(self.X_bc)
         n_col = len(self.X_col)
         second = self.model.needs("lap_v")
-        if networks.TANGENT_TAPE is None and not second:
-            return self._blocks_fast(p, sides, n_col)
+        if not is_taped(self.net) and not second:
+            return self.blocks_fast(p, sides, n_col)
         r = self.net(self.X_obs) - self.u_obs
         blocks = [("data", r if self.obs_mask is None else r * self.obs_mask, 0, 0)]
         X = torch.cat([self.X_col] + [self.X_bc[s] for s in sides])
@@ -130,20 +133,20 @@ class PinnProblem(nn.Module):
         start = n_col
         for s in sides:
             n = len(self.X_bc[s])
-            axis = 0 if s.startswith("x") else 1
-            blocks.append(("bc", boundary_residual(self.boundaries[s], axis, u[start:start + n],
-                                                   du[start:start + n]), 1, start))
+            kind = get_boundary(self.boundaries[s])
+            blocks.append(("bc", kind.residual(side_axis(s), u[start:start + n], du[start:start + n]), 1, start))
             start += n
         blocks.append(("ic", self.net(self.X_ic) - self.u_ic, 2, 0))
         return blocks
 
-    def _blocks_fast(self, p, sides, n_col):
+    def blocks_fast(self, p, sides, n_col):
         """The same blocks with the least work (no curvature tape recording, first derivatives
-        only): one values-only pass over observations, initial points and wall points (a wall
-        residual is v_n, no derivative), one tangent pass over collocation and open-side points.
+        only): one values-only pass over observations, initial points and the sides whose residual
+        reads values only (a wall: v_n), one tangent pass over collocation and the other sides.
         The block order, and so the residual vectors, are those of the general path (tested)."""
-        walls = [s for s in sides if self.boundaries[s] == "wall"]
-        opens = [s for s in sides if self.boundaries[s] != "wall"]
+        kinds = {s: get_boundary(self.boundaries[s]) for s in sides}
+        walls = [s for s in sides if not kinds[s].uses_derivatives]
+        opens = [s for s in sides if kinds[s].uses_derivatives]
         n_obs, n_ic = len(self.X_obs), len(self.X_ic)
         uv = self.net(torch.cat([self.X_obs, self.X_ic] + [self.X_bc[s] for s in walls]))
         u, du = jet(self.net, torch.cat([self.X_col] + [self.X_bc[s] for s in opens]))
@@ -151,15 +154,14 @@ class PinnProblem(nn.Module):
         blocks = [("data", r if self.obs_mask is None else r * self.obs_mask, 0, 0)]
         f = self.model.residuals(u[:n_col], du[:n_col], self.X_col[:, 0], self.X_col[:, 1], p, None)
         blocks.append(("pde", torch.stack([f["f1"], f["f2x"], f["f2y"]], dim=1), 1, 0))
-        at = {"wall": n_obs + n_ic, "open": n_col}
+        at = {False: n_obs + n_ic, True: n_col}  # next row of the values-only / the tangent pass
         for s in sides:
-            n, kind = len(self.X_bc[s]), self.boundaries[s]
-            axis = 0 if s.startswith("x") else 1
-            i = at["wall" if kind == "wall" else "open"]
-            src_u, src_du = (uv, None) if kind == "wall" else (u, du)
-            blocks.append(("bc", boundary_residual(kind, axis, src_u[i:i + n],
-                                                   None if src_du is None else src_du[i:i + n]), 1, i))
-            at["wall" if kind == "wall" else "open"] += n
+            n, kind = len(self.X_bc[s]), kinds[s]
+            i = at[kind.uses_derivatives]
+            src_u, src_du = (u, du) if kind.uses_derivatives else (uv, None)
+            blocks.append(("bc", kind.residual(side_axis(s), src_u[i:i + n],
+                                               None if src_du is None else src_du[i:i + n]), 1, i))
+            at[kind.uses_derivatives] += n
         blocks.append(("ic", uv[n_obs:n_obs + n_ic] - self.u_ic, 2, 0))
         return blocks
 
@@ -195,25 +197,3 @@ class PinnProblem(nn.Module):
         with torch.no_grad():
             X = torch.as_tensor(np.asarray(txy)[:, [1, 2, 0]], dtype=self.dtype, device=self.device)
             return self.net(X).double().cpu().numpy()
-
-
-class Residuals(dict):
-    """{term: residual vector}; ``.blocks`` keeps the per-point blocks they were stacked from."""
-    blocks: list
-
-
-def stack_blocks(blocks) -> Residuals:
-    """{term: all rows of its blocks as one vector}, in block order (row i*C + c of a block R is R[i, c])."""
-    out: dict[str, list] = {}
-    for term, R, _, _ in blocks:
-        out.setdefault(term, []).append(R.reshape(-1))
-    res = Residuals({k: torch.cat(v) for k, v in out.items()})
-    res.blocks = blocks
-    return res
-
-
-def weighted_loss(res: dict[str, torch.Tensor], weights: dict[str, float]) -> tuple[torch.Tensor, dict]:
-    """L = sum_k w_k mean(r_k^2); also returns the unweighted term means."""
-    terms = {k: r.pow(2).mean() for k, r in res.items()}
-    total = sum(weights[k] * v for k, v in terms.items())
-    return total, terms

@@ -14,6 +14,8 @@ from scipy.stats import qmc
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.core.registry import Registry
 
+__all__ = ["SAMPLERS", "SIDE_INDEX", "BoxSampler", "RadSampler"]
+
 SAMPLERS = Registry("sampler")
 SIDE_INDEX = {"x_min": 0, "x_max": 1, "y_min": 2, "y_max": 3}
 

@@ -10,7 +10,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from crowd_pinn.model.physics import equilibrium_speed  # noqa: E402
+from crowd_pinn.model import equilibrium_speed  # noqa: E402
+
+__all__ = ["WEIDMANN", "collocation_snapshots", "convergence", "density_snapshots", "fundamental_diagram", "initial_density", "weidmann"]
 
 
 def convergence(history, truth, path: Path, names=("alpha", "c")):

@@ -22,9 +22,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from crowd_pinn.model.physics import CrowdModel, get_effect
+from crowd_pinn.model import BOUNDARY_KINDS, SIDES, CrowdModel, get_boundary, get_effect, inside_boxes, side_axis
 
-SIDES = ("x_min", "x_max", "y_min", "y_max")
+__all__ = ["RHO_TINY", "FiniteVolumeSolver", "Grid", "Solution", "refinement_difference", "restrict"]
+
 RHO_TINY = 1e-10
 
 
@@ -53,10 +54,7 @@ class Grid:
 
     def solid_mask(self, obstacles) -> np.ndarray:
         X, Y = self.centres()
-        mask = np.zeros_like(X, dtype=bool)
-        for (xa, xb), (ya, yb) in obstacles or []:
-            mask |= (X >= xa) & (X <= xb) & (Y >= ya) & (Y <= yb)
-        return mask
+        return inside_boxes(X, Y, obstacles)
 
 
 @dataclass
@@ -117,8 +115,9 @@ class FiniteVolumeSolver:
     def __init__(self, model: CrowdModel, grid: Grid, params: dict, boundaries: dict,
                  obstacles=None, cfl: float = 0.4, limiter: str = "vanleer"):
         for side in SIDES:
-            if boundaries.get(side) not in ("open", "wall"):
-                raise ValueError(f"boundary '{side}' must be 'open' or 'wall', got {boundaries.get(side)!r}")
+            if boundaries.get(side) not in BOUNDARY_KINDS.names():
+                raise ValueError(f"boundary '{side}' must be one of {', '.join(BOUNDARY_KINDS.names())}, "
+                                 f"got {boundaries.get(side)!r}")
         self.model, self.grid, self.boundaries = model, grid, dict(boundaries)
         self.params = {k: torch.tensor(float(v), dtype=torch.float64) for k, v in params.items()}
         missing = [k for k in model.parameter_names if k not in self.params]
@@ -137,24 +136,23 @@ class FiniteVolumeSolver:
         self.has_obstacles = bool(self.solid_np.any())
 
     # ------------------------------------------------------------ ghost cells
-    def _pad(self, W: torch.Tensor) -> torch.Tensor:
-        """Primitive W (3, ny, nx) -> (3, ny+4, nx+4) with two ghost layers per side."""
-        b = self.boundaries
-        # x direction
-        left = W[:, :, :2].flip(-1) if b["x_min"] == "wall" else W[:, :, :1].expand(-1, -1, 2)
-        right = W[:, :, -2:].flip(-1) if b["x_max"] == "wall" else W[:, :, -1:].expand(-1, -1, 2)
-        if b["x_min"] == "wall":
-            left = left * torch.tensor([1.0, -1.0, 1.0], dtype=W.dtype)[:, None, None]
-        if b["x_max"] == "wall":
-            right = right * torch.tensor([1.0, -1.0, 1.0], dtype=W.dtype)[:, None, None]
-        W = torch.cat([left, W, right], dim=2)
-        bot = W[:, :2, :].flip(-2) if b["y_min"] == "wall" else W[:, :1, :].expand(-1, 2, -1)
-        top = W[:, -2:, :].flip(-2) if b["y_max"] == "wall" else W[:, -1:, :].expand(-1, 2, -1)
-        if b["y_min"] == "wall":
-            bot = bot * torch.tensor([1.0, 1.0, -1.0], dtype=W.dtype)[:, None, None]
-        if b["y_max"] == "wall":
-            top = top * torch.tensor([1.0, 1.0, -1.0], dtype=W.dtype)[:, None, None]
-        return torch.cat([bot, W, top], dim=1)
+    def pad(self, W: torch.Tensor) -> torch.Tensor:
+        """Primitive W (3, ny, nx) -> (3, ny+4, nx+4) with two ghost layers per side, each from its
+        boundary kind (model/boundaries.py): x sides first, then y sides over the padded rows."""
+        W = torch.cat([self.ghost_layers(W, "x_min"), W, self.ghost_layers(W, "x_max")], dim=2)
+        return torch.cat([self.ghost_layers(W, "y_min"), W, self.ghost_layers(W, "y_max")], dim=1)
+
+    def ghost_layers(self, W: torch.Tensor, side: str) -> torch.Tensor:
+        """The two ghost layers beyond ``side``, in array order, from the kind's ``ghost`` operator
+        (which sees the two real layers ordered inward and returns its layers ordered outward)."""
+        axis = side_axis(side)
+        dim = 2 if axis == 0 else 1
+        at_max = side.endswith("max")
+        inward = W.narrow(dim, W.shape[dim] - 2, 2).flip(dim) if at_max else W.narrow(dim, 0, 2)
+        strip = inward.transpose(1, 2) if dim == 2 else inward  # the normal direction on dim 1
+        ghost = get_boundary(self.boundaries[side]).ghost(strip, 1 + axis)
+        ghost = ghost.transpose(1, 2) if dim == 2 else ghost
+        return ghost if at_max else ghost.flip(dim)
 
     @staticmethod
     def primitive(U):
@@ -235,7 +233,7 @@ class FiniteVolumeSolver:
     def rhs(self, U: torch.Tensor) -> torch.Tensor:
         self._outflow = 0.0
         W = self.primitive(U)
-        Wp = self._pad(W)
+        Wp = self.pad(W)
         dU = self._directional(Wp, 0) + self._directional(Wp, 1)
         sx, sy = self.model.source(self.fields(W, Wp), self.params, skip_pressure=True)
         src = torch.stack([torch.zeros_like(sx), W[0] * sx, W[0] * sy])
@@ -338,73 +336,3 @@ def refinement_difference(coarse: Solution, fine: Solution) -> dict[str, float]:
     for k, name in enumerate(("rho", "vx", "vy")):
         out[name] = float(np.sqrt(np.mean(diff[:, k][:, fluid] ** 2)))
     return out
-
-
-def walking_distance(grid: Grid, exits, obstacles=None) -> np.ndarray:
-    """Shortest walking distance from every cell to the exit cells, around obstacles.
-
-    A graph shortest path (scipy.sparse.csgraph.dijkstra) on the 8-connected grid of fluid cells,
-    with edge lengths equal to the centre-to-centre distances. ``exits`` is a list of rectangles;
-    fluid cells whose centres lie inside them are the targets. Solid cells get +inf.
-    """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import dijkstra
-
-    solid = grid.solid_mask(obstacles)
-    target = grid.solid_mask(exits) & ~solid
-    if not target.any():
-        raise ValueError("no fluid cell lies inside the exit rectangles")
-    ny, nx = solid.shape
-    idx = np.arange(nx * ny).reshape(ny, nx)
-    rows, cols, w = [], [], []
-    for dj, di in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        length = math.hypot(di * grid.dx, dj * grid.dy)
-        j = np.arange(max(0, -dj), ny - max(0, dj))
-        i = np.arange(max(0, -di), nx - max(0, di))
-        J, I = np.meshgrid(j, i, indexing="ij")
-        a, b = idx[J, I], idx[J + dj, I + di]
-        ok = ~solid[J, I] & ~solid[J + dj, I + di]
-        if di and dj:  # no corner cutting past a solid cell
-            ok &= ~solid[J + dj, I] & ~solid[J, I + di]
-        rows.append(a[ok]); cols.append(b[ok]); w.append(np.full(ok.sum(), length))
-    r, c, ww = np.concatenate(rows), np.concatenate(cols), np.concatenate(w)
-    A = coo_matrix((np.concatenate([ww, ww]), (np.concatenate([r, c]), np.concatenate([c, r]))),
-                   shape=(nx * ny, nx * ny)).tocsr()
-    d = dijkstra(A, directed=False, indices=idx[target], min_only=True)
-    d = d.reshape(ny, nx)
-    d[solid] = np.inf
-    return d
-
-
-def direction_field(grid: Grid, exits, obstacles=None) -> tuple[np.ndarray, np.ndarray]:
-    """v0 = -grad(d) / |grad(d)| of the walking distance d; zero in solid cells and at the exit."""
-    d = walking_distance(grid, exits, obstacles)
-    finite = np.isfinite(d)
-    big = np.where(finite, d, np.nan)
-    gy, gx = np.zeros_like(d), np.zeros_like(d)
-    pad = np.pad(big, 1, constant_values=np.nan)
-    c = pad[1:-1, 1:-1]
-    for arr, (fwd, bwd, h) in ((gx, (pad[1:-1, 2:], pad[1:-1, :-2], grid.dx)), (gy, (pad[2:, 1:-1], pad[:-2, 1:-1], grid.dy))):
-        central = (fwd - bwd) / (2 * h)
-        one_f = (fwd - c) / h
-        one_b = (c - bwd) / h
-        g = np.where(np.isfinite(central), central, np.where(np.isfinite(one_f), one_f, one_b))
-        arr[...] = np.nan_to_num(g)
-    norm = np.hypot(gx, gy)
-    safe = np.where(norm > 1e-12, norm, 1.0)
-    ux, uy = -gx / safe, -gy / safe
-    ux[~finite | (norm <= 1e-12)] = 0.0
-    uy[~finite | (norm <= 1e-12)] = 0.0
-    return ux, uy
-
-
-def grid_field(grid: Grid, fx: np.ndarray, fy: np.ndarray):
-    """Turn a cell field into a callable (x, y) -> (fx, fy) for CrowdModel.v0 (nearest cell)."""
-    tx, ty = torch.from_numpy(fx), torch.from_numpy(fy)
-
-    def v0(x, y):
-        i = ((x - grid.x[0]) / grid.dx).long().clamp(0, grid.nx - 1)
-        j = ((y - grid.y[0]) / grid.dy).long().clamp(0, grid.ny - 1)
-        return tx.to(x.dtype)[j, i], ty.to(x.dtype)[j, i]
-
-    return v0

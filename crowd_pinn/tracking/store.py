@@ -18,7 +18,9 @@ from omegaconf import OmegaConf
 
 log = logging.getLogger(__name__)
 MAX_BATCH = 1000
-from crowd_pinn.cli.entry import register_resolvers
+from crowd_pinn.core.resolvers import register_resolvers
+
+__all__ = ["MAX_BATCH", "STORE_LOCK_TIMEOUT_S", "MetricBuffer", "MlflowSetupCallback", "ensure_experiment", "flatten", "job_experiment", "store_lock", "uri_problem"]
 
 register_resolvers()
 
@@ -117,7 +119,7 @@ class MlflowSetupCallback(Callback):
         self.parent = run.info.run_id
         os.environ["CROWD_PINN_PARENT_RUN_ID"] = self.parent
         log.info(f"MLflow sweep parent run {self.parent} in experiment {exp_id} ({self.uri})")
-        atexit.register(self._close, "FAILED")
+        atexit.register(self.close, "FAILED")
 
     def on_multirun_end(self, config, **kwargs):
         from mlflow.tracking import MlflowClient
@@ -127,9 +129,9 @@ class MlflowSetupCallback(Callback):
         exp_id = os.environ["CROWD_PINN_EXPERIMENT_ID"]
         kids = MlflowClient(self.uri).search_runs([exp_id], f"tags.mlflow.parentRunId = '{self.parent}'")
         ok = kids and all(k.info.status == "FINISHED" for k in kids)
-        self._close("FINISHED" if ok else "FAILED")
+        self.close("FINISHED" if ok else "FAILED")
 
-    def _close(self, status):
+    def close(self, status):
         from mlflow.tracking import MlflowClient
 
         if self.parent is None:

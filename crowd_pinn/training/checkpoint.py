@@ -15,6 +15,8 @@ import torch
 
 from crowd_pinn.core.errors import CrowdPinnError
 
+__all__ = ["FORMAT", "CheckpointError", "capture", "load", "restore", "save"]
+
 FORMAT = 1
 
 

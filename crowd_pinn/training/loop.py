@@ -12,6 +12,9 @@ from tqdm.auto import tqdm
 
 from crowd_pinn.training import checkpoint as ckpt
 from crowd_pinn.core.errors import CrowdPinnError
+from crowd_pinn.training.metrics import rel_errors
+
+__all__ = ["History", "NonFiniteLoss", "fit"]
 
 
 class NonFiniteLoss(CrowdPinnError):
@@ -27,15 +30,6 @@ class History:
 
     def column(self, key):
         return [r[key] for r in self.rows if key in r]
-
-
-def rel_errors(values: dict, truth: dict | None) -> dict:
-    """|value - truth| / |truth| per parameter with a known truth; where the truth is 0 no relative
-    error exists, and the absolute error |value| stands in for it."""
-    if not truth:
-        return {}
-    return {f"rel_error_{k}": abs(values[k] - truth[k]) / (abs(truth[k]) if truth[k] != 0 else 1.0)
-            for k in values if k in truth}
 
 
 class _Interrupts:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from crowd_pinn.data.dataset import Dataset, read_dataset
+from crowd_pinn.data.dataset import Dataset
 from crowd_pinn.core.config_checks import non_negative_int, positive_float, positive_int
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.pinn.networks import NETWORKS
@@ -17,14 +17,15 @@ from crowd_pinn.data.noise import NOISE
 from crowd_pinn.data.observe import OBSERVATIONS, observed_share
 from crowd_pinn.optim.weighting import WEIGHTINGS
 from crowd_pinn.optim.base import build_optimizer
-from crowd_pinn.model.physics import CrowdModel, get_effect
+from crowd_pinn.model import CrowdModel, get_effect
 from crowd_pinn.pinn.problem import PinnProblem
 from crowd_pinn.core.runtime import resolve_device
 from crowd_pinn.pinn.samplers import SAMPLERS
-from crowd_pinn.data.synthetic import load_or_generate
+from crowd_pinn.data.sources import open_source
+
+__all__ = ["MIN_HELDOUT_ROWS", "MIN_TRAINING_ROWS", "RunData", "build_problem", "build_stages", "check_trainer", "declared_model", "iteration_budget", "load_data", "thin_data_warnings"]
 
 log = logging.getLogger(__name__)
-DATA_KINDS = ("synthetic", "dataset", "trajectories")
 
 
 @dataclass
@@ -36,6 +37,13 @@ class RunData:
     source: str
     notes: list
     warnings: list = field(default_factory=list)
+
+    def log_notes(self, log):
+        """The data's notes to the log as info, its warnings (thin data) as warnings."""
+        for note in self.notes:
+            log.info(note)
+        for warning in self.warnings:
+            log.warning(warning)
 
 
 def check_trainer(tr: dict) -> dict:
@@ -66,29 +74,7 @@ def iteration_budget(c: dict) -> tuple[int, int]:
 
 def load_data(cfg: dict, seed: int) -> RunData:
     d = cfg["data"]
-    kind = d.get("kind")
-    if kind not in DATA_KINDS:
-        raise ConfigError(f"data.kind '{kind}' is unknown; valid kinds: {', '.join(DATA_KINDS)}")
-    notes = []
-    if kind == "synthetic":
-        positive_int(d.get("n_observations"), "data.n_observations")
-        ds, where, generated = load_or_generate(d, d.get("cache_dir"))
-        source = str(where)
-        notes.append(("generated" if generated else "loaded cached") + f" synthetic data set {where}")
-        ref = ds.scenario.extra.get("refinement")
-        if ref and not ref.get("passed", True):
-            notes.append(f"WARNING: the data set fails its refinement check ({ref})")
-    elif kind == "trajectories":
-        from crowd_pinn.data.trajectories import to_dataset
-
-        ds = to_dataset(d)
-        source = str(Path(d["root"]) / d["run"])
-        notes += ds.notes
-    else:
-        if not d.get("path"):
-            raise ConfigError("data=dataset needs data.path: add data.path=DIR pointing at a data-set directory")
-        ds = read_dataset(d["path"])
-        source = str(d["path"])
+    ds, source, notes = open_source(d)
     rng = np.random.default_rng(seed)
     obs = ds.observations
     heldout = ds.heldout
@@ -183,11 +169,9 @@ def build_problem(cfg: dict, data: RunData, seed: int) -> PinnProblem:
             raise ConfigError(f"identify.init has no initial value for '{name}'; add identify.init.{name}=VALUE")
         if not float(init[name]) > 0:
             raise ConfigError(f"identify.init.{name} must be positive (parameters are positive), got {init[name]}")
-    problem = PinnProblem(net, model, train, data.initial, sampler, sc.domain, sc.boundaries,
-                          dict(cfg["loss"]["weights"]), init, sc.obstacles, dtype, obs_mask=mask, device=device)
-    problem.weighting = WEIGHTINGS.build(cfg["loss"])
-    problem.observed_share = observed_share(mask, len(data.train))  # of the full data's field values
-    return problem
+    return PinnProblem(net, model, train, data.initial, sampler, sc.domain, sc.boundaries,
+                       dict(cfg["loss"]["weights"]), init, sc.obstacles, dtype, obs_mask=mask, device=device,
+                       weighting=WEIGHTINGS.build(cfg["loss"]), observed_share=observed_share(mask, len(data.train)))
 
 
 def build_stages(cfg: dict, problem: PinnProblem, iterations: int):

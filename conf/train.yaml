@@ -1,4 +1,5 @@
-# crowd_pinn: the reference identification of (alpha, c) (crowd-pinn-train with no overrides).
+# crowd-pinn-train: the reference identification of (alpha, c) (crowd-pinn-train with no overrides).
+# diagnose.yaml builds on it; simulate.yaml and convert.yaml stand alone. The groups are shared.
 defaults:
   - data: synthetic
   - model: mlp
@@ -9,15 +10,14 @@ defaults:
   - loss: fixed
   - trainer: default
   - tracking: sqlite
-  - diagnosis: default
   - _self_
   - experiment: null
   - hparams_search: null
 
-# the unknown parameters: initial values and the declared extra effects (physics.EFFECTS)
+# the unknown parameters: initial values and the declared extra effects (model/effects.py: EFFECTS)
 identify:
   init: {alpha: 0.5, c: 0.5}   # effect parameters start from the effect's default unless given here
-  effects: []                  # e.g. [pressure]; names: physics.EFFECTS
+  effects: []                  # e.g. [pressure]; names: crowd_pinn.model.EFFECTS
   constants: {}                # values for the effects' constants, e.g. {gamma: 2.0}
   train_constants: []          # constants to train with the rest, e.g. [gamma]
 
@@ -33,8 +33,9 @@ hydra:
     template: |-
       crowd_pinn: identify (alpha, c) of the Bellomo-Dogbe crowd model with a PINN.
 
-      Commands (one config, these groups): crowd-pinn-train (fit), crowd-pinn-simulate (+out=DIR),
-      crowd-pinn-convert (+out=DIR), crowd-pinn-diagnose; crowd-pinn-report has its own --help.
+      Commands, each with its config (conf/<command>.yaml) over these groups: crowd-pinn-train (fit),
+      crowd-pinn-diagnose (train.yaml + the diagnosis group), crowd-pinn-simulate (+out=DIR),
+      crowd-pinn-convert (+out=DIR); crowd-pinn-report has its own --help.
 
       Usage: crowd-pinn-train [-m] [KEY=VALUE ...] [GROUP=OPTION ...]
 

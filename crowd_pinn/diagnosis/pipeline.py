@@ -1,0 +1,311 @@
+"""The diagnosis: fit the declared model, find the residual it leaves, trace it to the effect the
+model lacks, add that effect, and report the error before and after.
+
+1. base fit: the declared model (identify.effects, usually none), exactly as crowd-pinn-train.
+2. residual: f1, f2x, f2y of the declared model on the *fitted state* at ``diagnosis.n_eval`` Sobol
+   points. All fits of a diagnosis weight the PDE term by ``diagnosis.pde_weight`` (0.1) times
+   loss.weights.pde, so the state follows the data more closely than the declared model would like
+   and the residual shows what the model lacks instead of being absorbed into a misfit. The fitted
+   state is the data's reconstruction that is smooth where the data are sparse, with derivatives
+   (and lap v) that noise alone does not drive; a model-free interpolant of scattered noisy data
+   would put the noise into every derivative. The price is that the fit has pulled the state
+   towards the declared model, so the residual is measured against the same pipeline run on a
+   null-effect *twin* (twin.py): its residual RMS is the noise floor, and the candidates' explained
+   fractions on it are what they reach by chance.
+3. trace: least-squares fits of each library candidate (the effects registry) on the state, and the
+   configured selector (selection.py, ``diagnosis.selector``).
+4. refit: the PINN again with the selected effects' parameters trainable, warm-started from the base
+   fit and the regression's parameter estimates.
+5. report: the record written as diagnosis.json, residual maps, parameter trajectories and the
+   candidate ranking; in MLflow one child run per fit (base, twin, augmented) under the command's.
+"""
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.stats import qmc
+
+from crowd_pinn.training.build import RunData, build_problem, build_stages, declared_model, iteration_budget, load_data
+from crowd_pinn.core.errors import ConfigError
+from crowd_pinn.diagnosis import attribution as A
+from crowd_pinn.diagnosis import plots as dplots
+from crowd_pinn.diagnosis.selection import SELECTORS
+from crowd_pinn.diagnosis.twin import scatter_noise, twin_dataset
+from crowd_pinn.model import EFFECTS, get_effect, inside_boxes
+from crowd_pinn.training.metrics import FIELDS, field_rmse, relative_errors
+from crowd_pinn.training.tracked_fit import FitPlan, tracked_fit
+
+__all__ = ["ChildFits", "Fitted", "diagnose", "eval_points", "fit_key", "problem_train"]
+
+log = logging.getLogger("crowd_pinn")
+
+
+def eval_points(sc, n: int, seed: int) -> np.ndarray:
+    """n scrambled-Sobol points (x, y, t) in the domain, obstacles excluded."""
+    lo = [sc.domain["x"][0], sc.domain["y"][0], sc.domain["t"][0]]
+    hi = [sc.domain["x"][1], sc.domain["y"][1], sc.domain["t"][1]]
+    P = qmc.scale(qmc.Sobol(3, seed=seed).random(2 * n), lo, hi)
+    return P[~inside_boxes(P[:, 0], P[:, 1], sc.obstacles)][:n]
+
+
+def problem_train(problem) -> np.ndarray:
+    """The training observations as the problem holds them (t, x, y, rho, vx, vy; noise included)."""
+    X = problem.X_obs.double().cpu().numpy()
+    return np.c_[X[:, 2], X[:, 0], X[:, 1], problem.u_obs.double().cpu().numpy()]
+
+
+def fit_key(c: dict, data: RunData, name: str) -> str:
+    """A fingerprint of one fit: its config (all but the keys that cannot change the fit) and the
+    bytes of its data (training, held-out and initial rows). diagnosis.reuse loads a saved fit only
+    when this matches, so a rerun on other data into the same directory fits again."""
+    cfg = {k: v for k, v in c.items() if k not in ("tracking", "hydra")}
+    cfg["trainer"] = {k: v for k, v in cfg["trainer"].items() if k not in ("progress", "threads", "resume")}
+    cfg["diagnosis"] = {k: v for k, v in cfg["diagnosis"].items() if k != "reuse"}
+    h = hashlib.sha256(json.dumps({"name": name, "config": cfg}, sort_keys=True, default=str).encode())
+    for rows in (data.train, data.heldout, data.initial):
+        h.update(np.ascontiguousarray(rows, dtype=np.float64).tobytes() if rows is not None else b"none")
+    return h.hexdigest()
+
+
+class ChildFits:
+    """The fits of one diagnosis, each a tracked run under the parent and a folder of the run
+    directory; a fit of the same data and config is reused (diagnosis.reuse)."""
+
+    def __init__(self, c, composed, out_dir: Path, client, exp_id, parent_id, seed):
+        self.c, self.composed, self.out, self.seed = c, composed, out_dir, seed
+        self.client, self.exp, self.parent = client, exp_id, parent_id
+
+    def __call__(self, name: str, data: RunData, c=None, warm=None):
+        c = c or self.c
+        problem = build_problem(c, data, self.seed)
+        if warm is not None:
+            problem.net.load_state_dict(warm.net.state_dict())
+        folder = self.out / name
+        folder.mkdir(parents=True, exist_ok=True)
+        key = fit_key(c, data, name)
+        reused = self.reuse(name, folder, key, problem) if c["diagnosis"].get("reuse") else None
+        if reused is not None:
+            return problem, reused
+        iterations, log_every = iteration_budget(c)
+        stages = build_stages(c, problem, iterations)
+        log.info(f"[{name}] fitting {', '.join(problem.model.parameter_names)} on {data.source}")
+        plan = FitPlan(iterations, log_every, bool(c["trainer"].get("progress", True)),
+                       c["trainer"].get("checkpoint_every", 0), c["trainer"].get("max_wall_s"))
+        result = tracked_fit(c, self.composed, data, problem, stages, plan, folder, self.client, self.exp, name,
+                             {"mlflow.parentRunId": self.parent, "diagnosis.role": name})
+        torch.save({"net": problem.net.state_dict(), "raw": {k: v.detach() for k, v in problem.raw.items()},
+                    "key": key}, folder / "net.pt")
+        return problem, result
+
+    @staticmethod
+    def reuse(name: str, folder: Path, key: str, problem) -> dict | None:
+        """The saved result of this fit, with its network and parameters loaded into ``problem``,
+        or None when there is none or it was made from other data or another config."""
+        if not ((folder / "net.pt").exists() and (folder / "result.json").exists()):
+            return None
+        state = torch.load(folder / "net.pt", weights_only=True)
+        if state.get("key") != key:
+            log.info(f"[{name}] the fit in {folder} was made from other data or another config; fitting again")
+            return None
+        if set(state["raw"]) != set(problem.raw):
+            return None
+        problem.net.load_state_dict(state["net"])
+        with torch.no_grad():
+            for k, v in state["raw"].items():
+                problem.raw[k].copy_(v)
+        log.info(f"[{name}] reusing the fit in {folder} (diagnosis.reuse=true)")
+        return json.loads((folder / "result.json").read_text())
+
+
+@dataclass
+class Fitted:
+    """One fit seen by the diagnosis: its problem, the model it declares, the state at the
+    evaluation points and the residual of that model on it."""
+
+    problem: object
+    model: object
+    state: A.State
+    residual: dict
+
+    @classmethod
+    def of(cls, problem, model, points):
+        state = A.evaluate_state(problem.net, points)
+        return cls(problem, model, state, A.residual(model, state, problem.values()))
+
+    def summary(self, data: RunData) -> dict:
+        return {"params": self.problem.values(), "data_rmse": field_rmse(self.problem, problem_train(self.problem)),
+                "heldout_rmse": field_rmse(self.problem, data.heldout), "residual_rms": A.rms(self.residual)}
+
+
+def noise_floor(residual: dict) -> dict:
+    """The twin's residual RMS per component (a component at zero gets 1e-3 of the largest)."""
+    r = A.rms(residual)
+    top = max(r.values())
+    return {k: max(v, 1e-3 * top, 1e-12) for k, v in r.items()}
+
+
+def fit_twin(fits: ChildFits, data: RunData, base: Fitted, data_rmse: dict, dg: dict, seed: int, points):
+    """The null-effect twin: the declared model at the fitted parameters, simulated by the solver
+    from the fitted initial state, observed like the data, with noise at the data's scatter (at
+    most the base fit's misfit), and fitted alike. Returns (its fit, the twin's description)."""
+    sc = data.dataset.scenario
+    sigma = scatter_noise(data.train, sc.domain)
+    sigma = {k: min(sigma[k], data_rmse[k]) for k in FIELDS}
+
+    def at_t0(x, y):
+        u = base.problem.predict(np.c_[np.full(len(x), sc.domain["t"][0]), x, y])
+        return u[:, 0], u[:, 1], u[:, 2]
+
+    twin_ds, info = twin_dataset(sc, at_t0, base.problem.values(), base.model.effects, data.train, data.heldout, sigma,
+                                 float(dg["twin"]["cell"]), float(dg["twin"]["snapshot_dt"]), seed,
+                                 base.model.constants)
+    info.pop("solution")
+    heldout = twin_ds.heldout if twin_ds.heldout is not None else np.empty((0, 6))
+    twin_data = RunData(twin_ds, twin_ds.observations, heldout, twin_ds.initial, f"twin of {data.source}", [])
+    problem, _ = fits("twin", twin_data)
+    return Fitted.of(problem, base.model, points), {**info, "noise": sigma}
+
+
+def refit(fits: ChildFits, c: dict, data: RunData, base: Fitted, selected: list, reg_params: dict, points):
+    """The PINN again with the selected effects declared, their parameters starting from the
+    regression's estimates (at least a tenth of the effect's default start)."""
+    ca = copy.deepcopy(c)
+    ca["identify"]["effects"] = list(base.model.effects) + selected
+    model = declared_model(ca["identify"], data.dataset.scenario)
+    init = {**ca["identify"]["init"], **base.problem.values()}
+    for e in selected:
+        for k in get_effect(e).parameters:
+            if k in model.parameter_names:
+                init[k] = max(float(reg_params.get(k, 0.0)), 0.1 * A.effect_init(e)[k])
+    ca["identify"]["init"] = init
+    warm = base.problem if c["diagnosis"].get("warm_start", True) else None
+    problem, _ = fits("augmented", data, ca, warm=warm)
+    return Fitted.of(problem, model, points)
+
+
+def check_candidates(candidates):
+    unknown = [k for k in candidates if k not in EFFECTS.names()]
+    if unknown:
+        raise ConfigError(f"diagnosis.candidates: unknown effect '{unknown[0]}'; valid names: "
+                          f"{', '.join(EFFECTS.names())}")
+
+
+def diagnose(c: dict, composed, out_dir: Path, client, exp_id: str, parent_id: str):
+    """The whole loop; returns (the report record, its figures)."""
+    dg, seed = c["diagnosis"], c["trainer"]["seed"]
+    check_candidates(dg["candidates"])
+    selector = SELECTORS.build(dg["selector"])
+    t_all = time.perf_counter()
+    c = copy.deepcopy(c)
+    c["loss"]["weights"]["pde"] = float(c["loss"]["weights"].get("pde", 1.0)) * float(dg["pde_weight"])
+    data = load_data(c, seed)
+    data.log_notes(log)
+    sc = data.dataset.scenario
+    fits = ChildFits(c, composed, out_dir, client, exp_id, parent_id, seed)
+    points = eval_points(sc, int(dg["n_eval"]), seed)
+    base_problem, _ = fits("base", data)
+    base = Fitted.of(base_problem, declared_model(c["identify"], sc), points)
+    base_summary = base.summary(data)
+    twin, twin_info = fit_twin(fits, data, base, base_summary["data_rmse"], dg, seed, points)
+    floor = noise_floor(twin.residual)
+    _, _, null_rows = A.rank(base.model, twin.state, twin.problem.values(), dg["candidates"], floor)
+    null = {r["effect"]: r["explained_fraction"] for r in null_rows}
+    ranking, selected, reg_params = selector.select(base.model, base.state, base.problem.values(), dg["candidates"],
+                                                    floor, null)
+    final = refit(fits, c, data, base, selected, reg_params, points) if selected else base
+    report = report_record(data, dg, base, base_summary, final if selected else None, twin, twin_info, floor,
+                           ranking, selected, reg_params, selector.rule, points)
+    figs = report_figures(out_dir, dg, sc, base, final if selected else None, floor, ranking, selector.rule)
+    report["wall_s"] = time.perf_counter() - t_all
+    report["figures"] = [p.name for p in figs]
+    return report, figs
+
+
+def unexplained_share(dg, base: Fitted, final: Fitted | None, floor: dict) -> tuple[float, float, bool]:
+    """(the base residual's excess over the floor in chi2 units, the share of it the augmented
+    model leaves, whether the base sits at the floor)."""
+    excess_base = A.chi2(base.residual, floor) - len(A.COMPONENTS)
+    at_floor = excess_base < float(dg["floor_excess"]) * len(A.COMPONENTS)  # within the twin's chance spread
+    if excess_base <= 0 or (at_floor and final is None):
+        return excess_base, 0.0, at_floor  # nothing above the noise floor to explain
+    if final is None:
+        return excess_base, 1.0, at_floor
+    left = (A.chi2(final.residual, floor) - len(A.COMPONENTS)) / excess_base
+    return excess_base, float(np.clip(left, 0.0, 1.0)), at_floor
+
+
+def report_record(data, dg, base: Fitted, base_summary: dict, augmented: Fitted | None, twin: Fitted, twin_info,
+                  floor, ranking, selected, reg_params, rule, points) -> dict:
+    """diagnosis.json: the fits before and after, the floor, the candidates, the verdict."""
+    final = augmented or base
+    excess_base, unexplained, at_floor = unexplained_share(dg, base, augmented, floor)
+    share = float(dg["region_share"])
+    e_after = A.energy(final.residual, floor)
+    base_summary["unexplained_fraction"] = 0.0 if (excess_base <= 0 or at_floor) else 1.0
+    base_summary["residual_region"] = A.region(points, A.energy(base.residual, floor), share)
+    after = None
+    if augmented is not None:
+        after = {**augmented.summary(data), "unexplained_fraction": unexplained,
+                 "residual_region": A.region(points, e_after, share)}
+    sigma = twin_info.pop("noise")
+    report = {
+        "dataset": data.source,
+        "residual_state": "fitted PINN state (see crowd_pinn/diagnosis/pipeline.py for why)",
+        "base": base_summary, "noise_floor": floor,
+        "noise_floor_method": "residual RMS of the same fit on a null-effect twin (declared model at the "
+                              "fitted parameters, same points, noise at the data's scatter)",
+        "data_noise_estimate": sigma, "twin": {**twin_info, "params": twin.problem.values()},
+        "chi2_base": A.chi2(base.residual, floor), "chi2_after": A.chi2(final.residual, floor),
+        "candidates": [{k: r[k] for k in ("effect", "explained_fraction", "null_explained_fraction",
+                                          "removed_floor_units", "params", "significant")} for r in ranking],
+        "selected": selected,
+        "regression_params": reg_params if selected else None,
+        "augmented": after,
+        "unexplained_fraction": unexplained,
+        "unexplained_region": A.region(points, e_after, share),
+        "base_excess_floor_units": excess_base / len(A.COMPONENTS),
+        "verdict": verdict(selected, unexplained, at_floor, float(dg["unexplained_warn"])),
+        "rule": rule, "wall_s": None,
+    }
+    truth = data.dataset.scenario.truth
+    if truth:
+        report["truth"] = truth
+        report["rel_error"] = {"base": relative_errors(base_summary["params"], truth),
+                               "augmented": relative_errors(after["params"], truth) if after else None,
+                               "final": relative_errors((after or base_summary)["params"], truth)}
+    return report
+
+
+def report_figures(out_dir: Path, dg, sc, base: Fitted, augmented: Fitted | None, floor, ranking, rule):
+    times = np.linspace(*sc.domain["t"], int(dg["map_times"]) + 2)[1:-1]
+    histories = [out_dir / "base" / "history.csv"] + ([out_dir / "augmented" / "history.csv"] if augmented else [])
+    figs = [dplots.residual_maps(base.problem.net, base.model, base.problem.values(), floor, sc, times,
+                                 out_dir / "residual_base.png", "base model"),
+            dplots.ranking(ranking, rule, out_dir / "candidates.png"),
+            dplots.trajectories(histories, sc.truth, out_dir / "parameters.png")]
+    if augmented is not None:
+        added = [e for e in augmented.model.effects if e not in base.model.effects]
+        figs.append(dplots.residual_maps(augmented.problem.net, augmented.model, augmented.problem.values(), floor,
+                                         sc, times, out_dir / "residual_augmented.png",
+                                         "augmented: + " + ", ".join(added)))
+    return figs
+
+
+def verdict(selected, unexplained, at_floor, warn) -> str:
+    if at_floor and not selected:
+        return ("the base residual is within diagnosis.floor_excess noise floors of the twin's: nothing to explain, "
+                "nothing selected")
+    if not selected:
+        return "the base residual exceeds the noise floor but no candidate explains it significantly: an effect outside the library"
+    if unexplained > warn:
+        return (f"{', '.join(selected)} explain part of the residual, but {100 * unexplained:.0f} % of its excess over "
+                f"the noise floor remains (above {100 * warn:.0f} %): the model still lacks an effect, see unexplained_region")
+    return f"{', '.join(selected)} explain the residual: {100 * unexplained:.0f} % of its excess over the noise floor remains"

@@ -1,0 +1,114 @@
+"""The library of extra velocity-equation terms S_k(fields; theta_k): a name-keyed registry of
+:class:`Effect` entries with named parameters, units and starting values. The declared model sums
+them (physics.CrowdModel), the solver puts pressure laws in its flux, and the diagnosis fits each
+as a candidate."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Mapping
+
+import torch
+
+from crowd_pinn.core.registry import Registry
+from crowd_pinn.model.fields import RHO_FLOOR, Fields
+
+__all__ = ["EFFECTS", "Effect", "get_effect", "register_effect"]
+
+
+@dataclass(frozen=True)
+class Effect:
+    """A term of the velocity equation with named parameters.
+
+    ``source(f, p, c)`` returns (S_x, S_y) from a :class:`Fields` f, the parameter dict p and the
+    model's v_e function c(rho) (for effects that re-evaluate v_e). ``needs`` lists the derivatives
+    it reads ("grad_rho", "lap_v"). ``constants`` are parameters held fixed unless declared
+    trainable (identify.train_constants). ``pressure(rho, p)`` -> (p(rho), p'(rho)) marks a pressure
+    law: the solver puts p in its flux and S in none of its sources. ``diffusivity(p)`` bounds the
+    solver's explicit time step for a diffusive term. ``units`` names each parameter's unit and
+    ``init`` a small positive starting value for a fit (parameters are trained as exp(s) > 0).
+    """
+
+    name: str
+    parameters: tuple[str, ...]
+    source: Callable
+    needs: tuple[str, ...] = ()
+    constants: Mapping[str, float] = field(default_factory=dict)
+    pressure: Callable | None = None
+    diffusivity: Callable | None = None
+    units: Mapping[str, str] = field(default_factory=dict)
+    init: Mapping[str, float] = field(default_factory=dict)
+    doc: str = ""
+
+
+EFFECTS = Registry("effect")  # the candidate library of the diagnosis, too
+
+
+def register_effect(effect: Effect) -> Effect:
+    """Add a term to the library: one entry here, nothing else to edit (the PINN residual, the
+    solver's source or flux and the diagnosis all read it from the registry)."""
+    return EFFECTS.register(effect.name)(effect)
+
+
+def get_effect(name: str) -> Effect:
+    """The registered effect ``name``; an unknown name fails with the valid ones (ConfigError)."""
+    return EFFECTS.get(name)
+
+
+def _pressure_law(rho, p):
+    r = rho.clamp(RHO_FLOOR, 1.0)
+    return p["kappa"] * r ** p["gamma"], p["kappa"] * p["gamma"] * r ** (p["gamma"] - 1)
+
+
+def _pressure(f: Fields, p, ve_fn):
+    # S = -(1/rho) grad p(rho) = -(p'(rho)/rho) grad rho
+    _, slope = _pressure_law(f.rho, p)
+    k = slope / f.rho.clamp(RHO_FLOOR, 1.0)
+    return -k * f.rho_x, -k * f.rho_y
+
+
+def _gradient_avoidance(f: Fields, p, ve_fn):
+    # S = alpha v_e (d - v0),  d = (v0 - beta g)/|v0 - beta g|,  g = grad rho / sqrt(1 + |grad rho|^2)
+    s = torch.sqrt(1.0 + f.rho_x ** 2 + f.rho_y ** 2)
+    wx, wy = f.dx - p["beta"] * f.rho_x / s, f.dy - p["beta"] * f.rho_y / s
+    n = torch.sqrt(wx ** 2 + wy ** 2).clamp_min(1e-9)
+    a = p["alpha"] * f.ve
+    return a * (wx / n - f.dx), a * (wy / n - f.dy)
+
+
+def _viscosity(f: Fields, p, ve_fn):
+    # S = mu lap v
+    return p["mu"] * f.lap_vx, p["mu"] * f.lap_vy
+
+
+def _density_relaxation(f: Fields, p, ve_fn):
+    # alpha(rho) = alpha (1 + eta rho): S = alpha eta rho (v_e v0 - v)
+    k = p["alpha"] * p["eta"] * f.rho
+    return k * (f.ve * f.dx - f.vx), k * (f.ve * f.dy - f.vy)
+
+
+def _anticipation(f: Fields, p, ve_fn):
+    # target speed from the density a distance ell ahead: S = alpha (v_e(rho + ell v0.grad rho) - v_e(rho)) v0
+    ahead = f.rho + p["ell"] * (f.dx * f.rho_x + f.dy * f.rho_y)
+    k = p["alpha"] * (ve_fn(ahead) - f.ve)
+    return k * f.dx, k * f.dy
+
+
+def _linear_drag(f: Fields, p, ve_fn):
+    # S = -drag v : friction independent of the target direction
+    return -p["drag"] * f.vx, -p["drag"] * f.vy
+
+
+register_effect(Effect("pressure", ("kappa", "gamma"), _pressure, ("grad_rho",), {"gamma": 2.0},
+                       pressure=_pressure_law, units={"kappa": "m^2/s^2", "gamma": "1"}, init={"kappa": 0.05},
+                       doc="S = -(1/rho) grad p, p = kappa rho^gamma (gamma fixed at 2 unless trained)"))
+register_effect(Effect("gradient_avoidance", ("beta",), _gradient_avoidance, ("grad_rho",), units={"beta": "m"}, init={"beta": 0.1},
+                       doc="relaxation target v_e d, d = unit(v0 - beta grad rho / sqrt(1 + |grad rho|^2))"))
+register_effect(Effect("viscosity", ("mu",), _viscosity, ("lap_v",), diffusivity=lambda p: float(p["mu"]),
+                       units={"mu": "m^2/s"}, init={"mu": 0.01}, doc="S = mu lap v"))
+register_effect(Effect("density_relaxation", ("eta",), _density_relaxation, units={"eta": "1"}, init={"eta": 0.1},
+                       doc="relaxation rate alpha (1 + eta rho): denser crowds adapt faster"))
+register_effect(Effect("anticipation", ("ell",), _anticipation, ("grad_rho",), units={"ell": "m"}, init={"ell": 0.1},
+                       doc="target speed v_e(rho + ell v0.grad rho): walkers slow for density ahead"))
+register_effect(Effect("linear_drag", ("drag",), _linear_drag, units={"drag": "1/s"}, init={"drag": 0.1}, doc="S = -drag v"))
+
+

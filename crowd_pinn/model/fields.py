@@ -1,0 +1,43 @@
+"""What every term of the model reads: the equilibrium speed v_e(rho) and the :class:`Fields` at a
+set of points (state, desired direction, v_e, grad rho, lap v), filled by the PINN from its jet and
+by the solver from differences on its grid."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+RHO_FLOOR = 1e-3  # v_e is evaluated on rho clamped to [RHO_FLOOR, 1]: finite value and gradient
+
+
+def equilibrium_speed(rho: torch.Tensor, c, v_max: float) -> torch.Tensor:
+    """v_e(rho) = v_max (1 - exp(-c (1 - rho)/rho)), v_e(0) = v_max, v_e(1) = 0.
+
+    The network may output rho <= 0 or rho >= 1 during training, where the formula blows up
+    (rho < 0) or turns negative (rho > 1). rho is clamped into [RHO_FLOOR, 1] first, so v_e stays in
+    [0, v_max] with finite gradients everywhere (zero outside the physical range).
+    """
+    r = rho.clamp(RHO_FLOOR, 1.0)
+    return v_max * (1.0 - torch.exp(-c * (1.0 - r) / r))
+
+
+@dataclass
+class Fields:
+    """What an effect may read at a set of points: the state, the desired direction v0, the
+    equilibrium speed v_e(rho), grad rho and (for second-order effects) lap v. The PINN fills it
+    from its jet, the solver from central differences on its grid."""
+
+    rho: torch.Tensor
+    vx: torch.Tensor
+    vy: torch.Tensor
+    dx: torch.Tensor  # v0 components
+    dy: torch.Tensor
+    ve: torch.Tensor
+    rho_x: torch.Tensor | None = None
+    rho_y: torch.Tensor | None = None
+    lap_vx: torch.Tensor | None = None
+    lap_vy: torch.Tensor | None = None
+    v_max: float = 1.0
+
+
+__all__ = ["RHO_FLOOR", "Fields", "equilibrium_speed"]
