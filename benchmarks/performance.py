@@ -18,9 +18,9 @@ from other jobs shows (a ratio well below the thread count means the cores were 
              each output for the input derivatives, the same four loss terms, torch.optim.Adam;
     reverse  crowd_pinn's step with nested reverse-mode derivatives;
     ours     crowd_pinn's step: forward-mode tangents through the MLP in the values' pass, the data
-             and initial terms without tangents (pinn.py);
+             and initial terms without tangents (pinn/problem.py);
     compiled ours with torch.compile of the residual closure (--compile).
-  For 3x64 (the reference), 3x128 and 5x64; each allocator setting (runtime.py) in its own process.
+  For 3x64 (the reference), 3x128 and 5x64; each allocator setting (core/runtime.py) in its own process.
   The floating-point work per iteration is counted by torch's profiler (matmuls), against the peak.
 - solver: cell updates per second of the finite-volume solver at the data grid and at twice it.
 - memory: peak resident memory of a process that builds the reference problem and runs 50 steps.

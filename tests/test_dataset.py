@@ -55,7 +55,7 @@ def test_bad_observations(tmp_path, obs, match):
     ({"v0": [1.0, 1.0]}, "'v0' = \\[1.0, 1.0\\] has length 1.414, not 1"),
     ({"v0": [0.0, 0.0]}, "'v0' is the zero vector"),
     ({"boundaries": {"x_min": "open", "x_max": "periodic", "y_min": "wall", "y_max": "wall"}},
-     "'boundaries.x_max' = 'periodic' is not a boundary type; use one of open, wall"),
+     "'boundaries.x_max' = 'periodic' is not a boundary type; use one of inflow, open, wall"),
     ({"v_max": -1}, "'v_max' must be positive"),
     ({"obstacles": 3}, "'obstacles' must be a list"),
 ])

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 
+from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.model import CrowdModel, boundary_residual, equilibrium_speed, get_effect
 from crowd_pinn.pinn.problem import jet
 
@@ -73,12 +74,14 @@ def test_boundary_operators():
     wall_x = boundary_residual("wall", 0, u, du)
     assert wall_x.shape == (2, 1) and torch.allclose(wall_x[:, 0], u[:, 1])
     assert torch.allclose(boundary_residual("open", 0, u, du), du[:, :, 0])
-    with pytest.raises(ValueError, match="valid types: open, wall"):
+    given = torch.tensor([[0.3, 1.0, 0.0], [0.5, 0.8, 0.1]])
+    assert torch.allclose(boundary_residual("inflow", 0, u, du, given), u - given)  # the measured state
+    with pytest.raises(ConfigError, match="unknown boundary kind 'periodic'; valid names: inflow, open, wall"):
         boundary_residual("periodic", 0, u, du)
 
 
 def test_effects_registry_lists_valid_names():
-    with pytest.raises(KeyError, match="valid names: anticipation, density_relaxation, gradient_avoidance, "
+    with pytest.raises(ConfigError, match="unknown effect 'nope'; valid names: anticipation, density_relaxation, gradient_avoidance, "
                                        "linear_drag, pressure, viscosity"):
         get_effect("nope")
     model = CrowdModel(1.4, (1.0, 0.0), ["linear_drag"])

@@ -1,6 +1,6 @@
 # The HERMES bottleneck 2009_AO_300 (Jülich; see ../shared/data/real/README.md): a 6.25 m wide area
 # walked along +y into a 3.0 m wide, 1.06 m long bottleneck at y = 0. Walls and the two wall blocks
-# beside the bottleneck come from the JuPedSim geometry file (crowd_pinn/geometry.py).
+# beside the bottleneck come from the JuPedSim geometry file (crowd_pinn/data/geometry.py).
 #   crowd-pinn-train data=hermes_bottleneck
 kind: trajectories
 name: hermes_bottleneck

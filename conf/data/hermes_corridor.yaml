@@ -1,6 +1,6 @@
 # The HERMES uni-directional corridor (Jülich, 2009; see ../shared/data/real/README.md): a 8 m
 # corridor with walls at x = 0 and x = b_cor (file coordinates, m), walked along -y, converted with
-# PedPy to density and velocity fields (crowd_pinn/trajectories.py). Switch runs with data.run:
+# PedPy to density and velocity fields (crowd_pinn/data/trajectories.py). Switch runs with data.run:
 #   crowd-pinn-train data=hermes_corridor data.run=uo-300-300-200.txt data.box.x=[0,3.0]
 kind: trajectories
 name: hermes_corridor
@@ -11,7 +11,7 @@ fps: 16
 walking_direction: "-y"     # rotated so that it becomes +x
 box: {x: [0.0, 1.8], y: [-4.0, 4.0]}   # the corridor, file coordinates (m)
 # the walkable area of PedPy's fundamental-diagram notebook for b_cor = 1.8 (file coordinates, m):
-# walls and open ends of the box come from it (crowd_pinn/geometry.py); for b_cor = 3.0 move the
+# walls and open ends of the box come from it (crowd_pinn/data/geometry.py); for b_cor = 3.0 move the
 # right wall: data.walkable_area with 1.8 -> 3.0 and 2.8 -> 4.0 (see docs/real-data.md)
 walkable_area: [[2.8, -6.5], [2.8, -4], [1.8, -4], [1.8, 4], [2.8, 4], [2.8, 8], [-1, 8], [-1, 4], [0, 4], [0, -4], [-1, -4], [-1, -6.5]]
 geometry: null              # or a JuPedSim geometry file in data.root (takes precedence)

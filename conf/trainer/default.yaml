@@ -8,4 +8,4 @@ progress: true
 checkpoint_every: 500  # write <run dir>/checkpoint.pt every N iterations (0: only on SIGINT/SIGTERM)
 resume: null           # a checkpoint.pt to continue from, with the run's own config
 max_wall_s: null       # end the fit (with a checkpoint) after this many wall seconds; null: run all iterations
-allocator: tuned       # tuned: glibc keeps freed blocks (crowd_pinn/runtime.py); default: leave malloc alone
+allocator: tuned       # tuned: glibc keeps freed blocks (crowd_pinn/core/runtime.py); default: leave malloc alone

@@ -131,7 +131,7 @@ def _fmt(v):
 
 def write(rows, trows, out: Path, title: str):
     """table.csv, table.md and trajectories.png into ``out``: a new or empty folder, or one an
-    earlier report wrote (owned_dir.py); a folder with anyone else's files is refused."""
+    earlier report wrote (core/owned_dir.py); a folder with anyone else's files is refused."""
     owned = OwnedDir(out, "crowd-pinn-report", "--out")
 
     def csv_table(path):

@@ -1,4 +1,6 @@
-"""A name-keyed registry: each config carries ``name:`` plus keyword arguments."""
+"""A name-keyed registry: each config carries ``name:`` plus keyword arguments. It reads as a
+mapping of names to entries (``in``, ``[]``, iteration over the sorted names); an unknown name fails
+with the valid ones."""
 from __future__ import annotations
 
 import inspect
@@ -21,8 +23,21 @@ class Registry:
             return fn
         return deco
 
+    def unregister(self, name: str):
+        """Remove an entry (a test's temporary registration)."""
+        self._items.pop(name, None)
+
     def names(self) -> list[str]:
         return sorted(self._items)
+
+    def __iter__(self):
+        return iter(self.names())
+
+    def __contains__(self, name) -> bool:
+        return name in self._items
+
+    def __getitem__(self, name: str):
+        return self.get(name)
 
     def get(self, name: str) -> Callable:
         if name not in self._items:

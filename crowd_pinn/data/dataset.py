@@ -20,9 +20,9 @@ import yaml
 
 from crowd_pinn.core.errors import DataError
 from crowd_pinn.core.owned_dir import MANIFEST, OwnedDir, owned_files
-from crowd_pinn.model import BOUNDARY_KINDS, SIDES
+from crowd_pinn.model import BOUNDARY_KINDS, SIDES, BoundarySeries, get_boundary
 
-__all__ = ["COLUMNS", "Dataset", "Scenario", "parse_scenario", "read_dataset", "read_table", "write_dataset", "write_table"]
+__all__ = ["COLUMNS", "SERIES_COLUMNS", "Dataset", "Scenario", "parse_scenario", "read_dataset", "read_table", "read_series", "series_file", "write_dataset", "write_series", "write_table"]
 
 COLUMNS = ("t", "x", "y", "rho", "vx", "vy")
 
@@ -59,6 +59,48 @@ class Dataset:
     heldout: np.ndarray | None = None
     initial: np.ndarray | None = None  # (M, 6) state at t0
     notes: list[str] = field(default_factory=list)
+    series: dict = field(default_factory=dict)  # {side: BoundarySeries} for sides fed by measurements
+
+
+SERIES_COLUMNS = ("t", "s", "rho", "vx", "vy")
+
+
+def series_file(side: str) -> str:
+    return f"boundary_{side}.csv"
+
+
+def read_series(path: Path) -> BoundarySeries:
+    """boundary_<side>.csv: columns t, s (position along the side), rho, vx, vy, on a full grid of
+    times x positions (every time has every position). A gap, a NaN or a bad header is one
+    sentence naming the file."""
+    if not path.exists():
+        raise DataError(f"{path}: file not found; a side of kind inflow needs its measured series there "
+                        f"(columns {', '.join(SERIES_COLUMNS)})")
+    lines = path.read_text(encoding="utf-8-sig").splitlines()
+    if not lines or [h.strip() for h in lines[0].split(",")] != list(SERIES_COLUMNS):
+        raise DataError(f"{path}: the header must be {','.join(SERIES_COLUMNS)}; fix the first line")
+    try:
+        rows = np.array([[float(v) for v in line.split(",")] for line in lines[1:] if line.strip()], float)
+    except ValueError:
+        raise DataError(f"{path}: a value is not a number; every value must be numeric") from None
+    if rows.ndim != 2 or rows.shape[1:] != (5,) or len(rows) == 0:
+        raise DataError(f"{path}: needs rows of 5 values ({', '.join(SERIES_COLUMNS)})")
+    if not np.isfinite(rows).all():
+        raise DataError(f"{path}: holds NaN or infinite values; fill or drop those samples (a sensor gap "
+                        "must be interpolated before the data can drive the boundary)")
+    times, positions = np.unique(rows[:, 0]), np.unique(rows[:, 1])
+    if len(rows) != len(times) * len(positions):
+        raise DataError(f"{path}: {len(rows)} rows for {len(times)} times x {len(positions)} positions; the "
+                        "series has gaps (every time needs a row at every position)")
+    order = np.lexsort((rows[:, 1], rows[:, 0]))
+    values = rows[order, 2:].reshape(len(times), len(positions), 3).transpose(0, 2, 1)
+    return BoundarySeries(times, positions, values)
+
+
+def write_series(path: Path, series: BoundarySeries) -> None:
+    T, S = np.meshgrid(series.times, series.s, indexing="ij")
+    rows = np.column_stack([T.ravel(), S.ravel(), series.values.transpose(0, 2, 1).reshape(-1, 3)])
+    np.savetxt(path, rows, delimiter=",", header=",".join(SERIES_COLUMNS), comments="", fmt="%.10g")
 
 
 # ---------------------------------------------------------------- validation helpers
@@ -102,7 +144,7 @@ def parse_scenario(raw, file="scenario.yaml") -> Scenario:
                         f"{file}: 'v0' is the zero vector; give a unit direction such as [1, 0]")
     bnd = raw["boundaries"]
     if not isinstance(bnd, dict):
-        raise DataError(f"{file}: 'boundaries' must map x_min, x_max, y_min, y_max to open or wall")
+        raise DataError(f"{file}: 'boundaries' must map x_min, x_max, y_min, y_max to a boundary kind ({', '.join(BOUNDARY_KINDS.names())})")
     for side in SIDES:
         if side not in bnd:
             raise DataError(f"{file}: 'boundaries.{side}' is missing; set it to one of {', '.join(BOUNDARY_KINDS.names())}")
@@ -231,6 +273,9 @@ def read_dataset(path, require_dynamics: bool = True) -> Dataset:
         ds.heldout = read_table(d / "heldout.csv", scenario)
     if (d / "initial.csv").exists():
         ds.initial = read_table(d / "initial.csv", scenario)
+    for side, kind in scenario.boundaries.items():
+        if get_boundary(kind).needs_series:
+            ds.series[side] = read_series(d / series_file(side))
     return ds
 
 
@@ -254,6 +299,8 @@ def write_dataset(path, ds: Dataset, replace: bool = True, extra: dict | None = 
         files["heldout.csv"] = lambda p: write_table(p, ds.heldout)
     if ds.initial is not None:
         files["initial.csv"] = lambda p: write_table(p, ds.initial)
+    for side, series in ds.series.items():
+        files[series_file(side)] = lambda p, series=series: write_series(p, series)
     files["scenario.yaml"] = lambda p: p.write_text(yaml.safe_dump(ds.scenario.to_dict(), sort_keys=False))
     files.update(extra or {})
     if d.exists():

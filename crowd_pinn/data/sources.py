@@ -32,7 +32,7 @@ def synthetic_scenario(d: dict) -> tuple[Dataset, str, list[str]]:
 
 @DATA_SOURCES.register("trajectories")
 def measured_trajectories(d: dict) -> tuple[Dataset, str, list[str]]:
-    """Measured pedestrian trajectories, converted to fields (trajectories.py)."""
+    """Measured pedestrian trajectories, converted to fields (data/trajectories.py)."""
     from crowd_pinn.data.trajectories import to_dataset  # PedPy loads only for measured data
 
     ds = to_dataset(d)

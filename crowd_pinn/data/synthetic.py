@@ -78,7 +78,7 @@ def slow_zones(direction, zones):
 
 
 def scenario_model(cfg: dict, sc: Scenario, direction) -> tuple[CrowdModel, dict]:
-    """The data-generating model: the scenario's ``effects`` (physics.EFFECTS names, parameters in
+    """The data-generating model: the scenario's ``effects`` (crowd_pinn.model.EFFECTS names, parameters in
     ``truth``, constants defaulted) plus the declared regularization ``viscosity: mu`` (the
     viscosity effect, kept out of ``truth`` since it is not a quantity to identify)."""
     effects = list(cfg.get("effects", []) or [])

@@ -1,7 +1,7 @@
 """The closed loop, as library x state x selector: the candidate library is the effects registry
 (model/effects.py); the state is the fitted PINN's or the solver's (attribution.State); the
 selector (selection.py, ``diagnosis.selector``) picks effects against the noise floor of a
-null-effect twin (twin.py). pipeline.py runs the loop; plots.py draws it."""
+null-effect twin (diagnosis/twin.py). pipeline.py runs the loop; plots.py draws it."""
 from crowd_pinn.diagnosis.attribution import (COMPONENTS, State, chi2, effect_init, energy, evaluate_state,
                                               fit_parameters, rank, region, residual, rms,
                                               state_from_solution, with_effects)

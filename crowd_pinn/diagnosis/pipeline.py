@@ -10,7 +10,7 @@ model lacks, add that effect, and report the error before and after.
    (and lap v) that noise alone does not drive; a model-free interpolant of scattered noisy data
    would put the noise into every derivative. The price is that the fit has pulled the state
    towards the declared model, so the residual is measured against the same pipeline run on a
-   null-effect *twin* (twin.py): its residual RMS is the noise floor, and the candidates' explained
+   null-effect *twin* (diagnosis/twin.py): its residual RMS is the noise floor, and the candidates' explained
    fractions on it are what they reach by chance.
 3. trace: least-squares fits of each library candidate (the effects registry) on the state, and the
    configured selector (selection.py, ``diagnosis.selector``).

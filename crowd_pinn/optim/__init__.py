@@ -1,5 +1,5 @@
 """Minimizing the PINN loss: one ``step(closure)`` interface and its registry, first-order and
-quasi-Newton methods, curvature methods built on exact per-row Jacobians (curvature.py), and the
+quasi-Newton methods, curvature methods built on exact per-row Jacobians (optim/curvature.py), and the
 loss weightings that adapt w_k during training."""
 from crowd_pinn.optim.base import OPTIMIZERS, as_floats, build_optimizer
 from crowd_pinn.optim.curvature import (GROUPS, Evaluation, KroneckerSumInverse, Record, Tape, check_network,

@@ -3,7 +3,7 @@
 Every optimizer is built as ``OPTIMIZERS.build(cfg, params=, weights=, iterations=,
 physical_params=, problem=)`` and stepped as ``step(closure)``, where ``closure()`` returns the
 per-term residual vectors {name: r_k} (pinn/losses.py). First-order and quasi-Newton methods
-(first_order.py) minimize L = sum_k w_k mean(r_k^2); curvature methods (second_order.py) use the
+(first_order.py) minimize L = sum_k w_k mean(r_k^2); curvature methods (optim/second_order.py) use the
 vectors r_k themselves. Each step returns (L, {name: mean(r_k^2)}) as floats.
 """
 from __future__ import annotations

@@ -11,7 +11,7 @@ ntk:       neural-tangent-kernel weights (Wang, Yu and Perdikaris 2022, "When an
            train: a neural tangent kernel perspective"): w_k = sum_j T_j / T_k with T_k the trace of
            the term's NTK block per row, mean_i |d r_ki / d theta|^2, estimated every ``every``
            iterations on ``rows`` random points per block from the exact per-row Jacobians
-           (curvature.py). Terms that converge slowly (small kernel trace) get larger weights.
+           (optim/curvature.py). Terms that converge slowly (small kernel trace) get larger weights.
 
 Each object is called as ``update(problem, iteration)`` before the optimizer step and changes
 ``problem.weights`` in place (the optimizers hold that dict); the weights are logged per term.

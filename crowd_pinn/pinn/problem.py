@@ -72,14 +72,19 @@ class PinnProblem(nn.Module):
     def __init__(self, net: nn.Module, model: CrowdModel, obs: np.ndarray, initial: np.ndarray,
                  sampler, domain: dict, boundaries: dict, weights: dict, param_init: dict,
                  obstacles=(), dtype=torch.float32, obs_mask=None, device="cpu", weighting=None,
-                 observed_share: float = 1.0):
+                 observed_share: float = 1.0, series: dict | None = None):
         super().__init__()
         self.net, self.model, self.sampler = net, model, sampler
         self.boundaries, self.obstacles = dict(boundaries), list(obstacles)
+        self.series = dict(series or {})  # {side: BoundarySeries} of the sides fed by measurements
+        missing = [s for s in SIDES if get_boundary(self.boundaries[s]).needs_series and s not in self.series]
+        if missing:
+            raise ValueError(f"boundary '{missing[0]}' is '{self.boundaries[missing[0]]}', which needs a measured "
+                             "series for that side (series={side: BoundarySeries})")
         self.weights = {k: float(weights.get(k, 1.0)) for k in TERMS}
         # how the weights change during training (optim/weighting.py; the paper: fixed)
         self.weighting = weighting if weighting is not None else FixedWeights(self.weights)
-        self.observed_share = float(observed_share)  # of the full data's field values (observe.py)
+        self.observed_share = float(observed_share)  # of the full data's field values (data/observe.py)
         self.lo = np.array([domain["x"][0], domain["y"][0], domain["t"][0]])
         self.hi = np.array([domain["x"][1], domain["y"][1], domain["t"][1]])
         self.dtype, self.device = dtype, torch.device(device)  # every tensor of the problem lives there
@@ -89,7 +94,7 @@ class PinnProblem(nn.Module):
         t = lambda a: torch.as_tensor(a, dtype=dtype, device=self.device)
         self.register_buffer("X_obs", t(obs[:, [1, 2, 0]]))
         self.register_buffer("u_obs", t(obs[:, 3:6]))
-        # 1 where a field is observed (observe.py); None: everything is
+        # 1 where a field is observed (data/observe.py); None: everything is
         full = obs_mask is None or bool(np.all(np.asarray(obs_mask) == 1))
         self.register_buffer("obs_mask", None if full else t(obs_mask))
         self.register_buffer("X_ic", t(initial[:, [1, 2, 0]]))
@@ -110,6 +115,12 @@ class PinnProblem(nn.Module):
         self.X_col = t(self.sampler.interior(self.lo, self.hi, self.obstacles,
                                              residual=None if first else self.residual_energy))
         self.X_bc = {s: t(self.sampler.boundary(self.lo, self.hi, s)) for s in SIDES}
+        self.given_bc = {s: t(self.given_at(s, self.X_bc[s].double().cpu().numpy())) for s in self.series}
+
+    def given_at(self, side: str, X: np.ndarray) -> np.ndarray:
+        """The measured state of ``side`` at its boundary points X (x, y, t): (N, 3)."""
+        along = X[:, 1] if side_axis(side) == 0 else X[:, 0]
+        return self.series[side].at_points(X[:, 2], along)
 
     # ----------------------------------------------------------------- residuals
     def residual_blocks(self) -> list[tuple[str, torch.Tensor, int, int]]:
@@ -134,7 +145,8 @@ class PinnProblem(nn.Module):
         for s in sides:
             n = len(self.X_bc[s])
             kind = get_boundary(self.boundaries[s])
-            blocks.append(("bc", kind.residual(side_axis(s), u[start:start + n], du[start:start + n]), 1, start))
+            blocks.append(("bc", kind.residual(side_axis(s), u[start:start + n], du[start:start + n],
+                                               self.given_bc.get(s)), 1, start))
             start += n
         blocks.append(("ic", self.net(self.X_ic) - self.u_ic, 2, 0))
         return blocks
@@ -160,7 +172,7 @@ class PinnProblem(nn.Module):
             i = at[kind.uses_derivatives]
             src_u, src_du = (u, du) if kind.uses_derivatives else (uv, None)
             blocks.append(("bc", kind.residual(side_axis(s), src_u[i:i + n],
-                                               None if src_du is None else src_du[i:i + n]), 1, i))
+                                               None if src_du is None else src_du[i:i + n], self.given_bc.get(s)), 1, i))
             at[kind.uses_derivatives] += n
         blocks.append(("ic", uv[n_obs:n_obs + n_ic] - self.u_ic, 2, 0))
         return blocks

@@ -9,8 +9,9 @@ F = (rho vx, rho vx^2 + p, rho vx vy). Space: MUSCL reconstruction of the primit
 (rho, vx, vy) with a slope limiter, Rusanov (local Lax–Friedrichs) fluxes with the wave speed
 |v_n| + sqrt(p'(rho)) (|v_n| without pressure).
 Time: the three-stage SSP Runge–Kutta scheme of Shu and Osher with a CFL-adaptive step.
-Boundaries: ``wall`` (mirror ghost cells: zero normal flux, reflecting), ``open`` (zero-gradient
-ghost cells: transmissive). Obstacles are cells masked as walls; next to them the effects see a
+Boundaries: each side's kind (model/boundaries.py) fills its ghost cells: ``wall`` (mirror:
+zero normal flux, reflecting), ``open`` (zero gradient: transmissive), ``inflow`` (the measured
+state of a BoundarySeries at the stage's time). Obstacles are cells masked as walls; next to them the effects see a
 zero gradient. A diffusive effect (viscosity mu lap v) bounds the explicit step by dx^2 / mu.
 """
 from __future__ import annotations
@@ -113,12 +114,14 @@ class FiniteVolumeSolver:
     """
 
     def __init__(self, model: CrowdModel, grid: Grid, params: dict, boundaries: dict,
-                 obstacles=None, cfl: float = 0.4, limiter: str = "vanleer"):
+                 obstacles=None, cfl: float = 0.4, limiter: str = "vanleer", series: dict | None = None):
         for side in SIDES:
             if boundaries.get(side) not in BOUNDARY_KINDS.names():
                 raise ValueError(f"boundary '{side}' must be one of {', '.join(BOUNDARY_KINDS.names())}, "
                                  f"got {boundaries.get(side)!r}")
         self.model, self.grid, self.boundaries = model, grid, dict(boundaries)
+        self.series = self.side_series(series or {})
+        self.time = 0.0  # of the stage being evaluated (a measured boundary state depends on it)
         self.params = {k: torch.tensor(float(v), dtype=torch.float64) for k, v in params.items()}
         missing = [k for k in model.parameter_names if k not in self.params]
         if missing:
@@ -136,6 +139,29 @@ class FiniteVolumeSolver:
         self.has_obstacles = bool(self.solid_np.any())
 
     # ------------------------------------------------------------ ghost cells
+    def side_series(self, series: dict) -> dict:
+        """{side: BoundarySeries} for every side whose kind is fed by a measured series."""
+        out = {}
+        for side in SIDES:
+            if not get_boundary(self.boundaries[side]).needs_series:
+                continue
+            if side not in series:
+                raise ValueError(f"boundary '{side}' is '{self.boundaries[side]}', which needs a measured series "
+                                 f"for that side (series={{'{side}': BoundarySeries(...)}})")
+            out[side] = series[side]
+        # the fastest given state enters the CFL bound (it sits in the ghost cells)
+        self.series_speed = max([float(np.abs(s.values[:, 1]).max() / self.grid.dx + np.abs(s.values[:, 2]).max() / self.grid.dy)
+                                 for s in out.values()], default=0.0)
+        return out
+
+    def given_state(self, side: str, dtype) -> torch.Tensor | None:
+        """The measured state along ``side`` at the current stage time, on the side's cell centres."""
+        if side not in self.series:
+            return None
+        X, Y = self.grid.centres()
+        along = Y[:, 0] if side_axis(side) == 0 else X[0]
+        return torch.as_tensor(self.series[side].at(self.time, along), dtype=dtype)
+
     def pad(self, W: torch.Tensor) -> torch.Tensor:
         """Primitive W (3, ny, nx) -> (3, ny+4, nx+4) with two ghost layers per side, each from its
         boundary kind (model/boundaries.py): x sides first, then y sides over the padded rows."""
@@ -150,7 +176,7 @@ class FiniteVolumeSolver:
         at_max = side.endswith("max")
         inward = W.narrow(dim, W.shape[dim] - 2, 2).flip(dim) if at_max else W.narrow(dim, 0, 2)
         strip = inward.transpose(1, 2) if dim == 2 else inward  # the normal direction on dim 1
-        ghost = get_boundary(self.boundaries[side]).ghost(strip, 1 + axis)
+        ghost = get_boundary(self.boundaries[side]).ghost(strip, 1 + axis, self.given_state(side, W.dtype))
         ghost = ghost.transpose(1, 2) if dim == 2 else ghost
         return ghost if at_max else ghost.flip(dim)
 
@@ -269,7 +295,7 @@ class FiniteVolumeSolver:
         if law is not None:
             a = law[1].clamp_min(0).sqrt()
             vx, vy = vx + a, vy + a
-        speed = (vx / self.grid.dx + vy / self.grid.dy).max().item()
+        speed = max((vx / self.grid.dx + vy / self.grid.dy).max().item(), self.series_speed)
         dt = self.cfl / max(speed, 1e-8)
         rate = float(self.params["alpha"]) + 1e-12
         dt = min(dt, 0.25 * self.cfl / rate)  # resolves the relaxation exp(-alpha t) (0.1/alpha at cfl 0.4)
@@ -280,11 +306,15 @@ class FiniteVolumeSolver:
     def step(self, U, dt):
         """Shu–Osher SSP-RK3. Also accumulates the mass that left through the domain sides,
         with the scheme's own stage weights (1/6, 1/6, 2/3), so mass balances to round-off."""
+        t0 = self.time
         U1 = U + dt * self.rhs(U)
         b0 = self._outflow
+        self.time = t0 + dt  # the stages' times: t, t + dt, t + dt / 2
         U2 = 0.75 * U + 0.25 * (U1 + dt * self.rhs(U1))
         b1 = self._outflow
+        self.time = t0 + 0.5 * dt
         out = U / 3.0 + 2.0 / 3.0 * (U2 + dt * self.rhs(U2))
+        self.time = t0 + dt
         self.mass_out += dt * (b0 + b1 + 4.0 * self._outflow) / 6.0
         return out
 
@@ -295,6 +325,7 @@ class FiniteVolumeSolver:
         W = torch.where(self.solid[None], torch.zeros_like(W), W)
         U = self.conservative(W)
         t, steps = float(times[0]), 0
+        self.time = t
         self.mass_out = 0.0
         snaps = [self.primitive(U).numpy().copy()]
         outflow = [0.0]
@@ -304,6 +335,7 @@ class FiniteVolumeSolver:
                 dt = min(self.stable_dt(U), target - t)
                 U = self.step(U, dt)
                 t += dt
+                self.time = t
                 steps += 1
                 r = U[0][~self.solid]
                 rmin, rmax = min(rmin, float(r.min())), max(rmax, float(r.max()))

@@ -171,7 +171,8 @@ def build_problem(cfg: dict, data: RunData, seed: int) -> PinnProblem:
             raise ConfigError(f"identify.init.{name} must be positive (parameters are positive), got {init[name]}")
     return PinnProblem(net, model, train, data.initial, sampler, sc.domain, sc.boundaries,
                        dict(cfg["loss"]["weights"]), init, sc.obstacles, dtype, obs_mask=mask, device=device,
-                       weighting=WEIGHTINGS.build(cfg["loss"]), observed_share=observed_share(mask, len(data.train)))
+                       weighting=WEIGHTINGS.build(cfg["loss"]), observed_share=observed_share(mask, len(data.train)),
+                       series=data.dataset.series)
 
 
 def build_stages(cfg: dict, problem: PinnProblem, iterations: int):
