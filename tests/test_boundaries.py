@@ -181,3 +181,13 @@ def test_data_set_round_trip_with_a_series_and_its_bad_files(tmp_path):
     path.unlink()
     with pytest.raises(DataError, match="boundary_x_min.csv: file not found; a side of kind inflow needs"):
         read_dataset(tmp_path / "d")
+
+
+def test_inside_boxes_is_closed_and_takes_several_boxes():
+    from crowd_pinn.model import inside_boxes
+
+    x = np.array([0.0, 1.0, 1.5, 2.0, 3.0, 5.0])
+    y = np.array([0.0, 1.0, 1.5, 2.0, 0.5, 0.5])
+    boxes = [[[1.0, 2.0], [1.0, 2.0]], [[2.5, 3.5], [0.0, 1.0]]]
+    assert inside_boxes(x, y, boxes).tolist() == [False, True, True, True, True, False]
+    assert not inside_boxes(x, y, []).any() and not inside_boxes(x, y, None).any()

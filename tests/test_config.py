@@ -19,9 +19,9 @@ def _options(group):
     return sorted(p.stem for p in (Path(CONF_DIR) / group).glob("*.yaml"))
 
 
-def _compose(overrides):
+def _compose(overrides, command="train"):
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-        return compose("train", overrides=overrides)
+        return compose(command, overrides=overrides)
 
 
 CASES = [(g, o) for g in GROUPS for o in _options(g) if g != "data"]
@@ -29,7 +29,8 @@ CASES = [(g, o) for g in GROUPS for o in _options(g) if g != "data"]
 
 @pytest.mark.parametrize("group,option", CASES, ids=[f"{g}={o}" for g, o in CASES])
 def test_every_option_composes_builds_and_steps(group, option):
-    cfg = _compose([f"{group}={option}", *SMALL_DATA, "trainer.iterations=3"])
+    command = "diagnose" if group == "diagnosis" else "train"  # the diagnosis group is diagnose.yaml's own
+    cfg = _compose([f"{group}={option}", *SMALL_DATA, "trainer.iterations=3"], command)
     c = OmegaConf.to_container(cfg, resolve=True)
     assert c[group]  # the group is present
     data = load_data(c, 0)
@@ -39,6 +40,15 @@ def test_every_option_composes_builds_and_steps(group, option):
     opt = stages[0][0]
     loss, terms = opt.step(problem.residuals)
     assert set(terms) == {"data", "pde", "ic", "bc"} and loss > 0
+
+
+def test_each_command_has_its_own_config():
+    train, diagnose = _compose([]), _compose([], "diagnose")
+    assert "diagnosis" not in train and diagnose.diagnosis.selector.name == "stepwise"
+    assert OmegaConf.to_container(diagnose.identify) == OmegaConf.to_container(train.identify)  # diagnose = train + diagnosis
+    for command in ("simulate", "convert"):
+        cfg = _compose([], command)
+        assert "data" in cfg and "optimizer" not in cfg and "diagnosis" not in cfg
 
 
 def test_data_options_compose(tmp_path):

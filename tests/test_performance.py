@@ -99,7 +99,6 @@ def test_max_wall_s_ends_the_fit_with_a_final_history_row():
 def test_fast_residual_path_equals_the_general_path(bounds):
     """The least-work path (values-only pass over observations, initial and wall points) gives the
     residual vectors of the general path (one pass per point set), in the same order."""
-    from crowd_pinn.pinn import networks
     from crowd_pinn.model import CrowdModel
     from crowd_pinn.pinn.problem import PinnProblem
     from crowd_pinn.optim.curvature import Tape

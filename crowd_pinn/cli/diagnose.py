@@ -42,9 +42,9 @@ def print_table(r: dict, stream=sys.stdout):
         w(f"{key:14s}{fmt(r['base'][key]):>34s}{(fmt(a[key]) if a else '-'):>34s}\n")
     w(f"noise floor   {fmt(r['noise_floor'])}\n")
     w("candidates    explained  (on twin)  removed/floor  significant\n")
-    for c in r["candidates"]:
-        w(f"  {c['effect']:20s}{c['explained_fraction']:8.3f}{c['null_explained_fraction']:10.3f}"
-          f"{c['removed_floor_units']:14.3g}  {c['significant']}\n")
+    for row in r["candidates"]:
+        w(f"  {row['effect']:20s}{row['explained_fraction']:8.3f}{row['null_explained_fraction']:10.3f}"
+          f"{row['removed_floor_units']:14.3g}  {row['significant']}\n")
     w(f"selected      {r['selected'] or 'nothing'}\n")
     w(f"unexplained   {r['unexplained_fraction']:.3f} of the excess residual; region {r['unexplained_region']}\n")
     if "rel_error" in r:
@@ -67,23 +67,23 @@ def parent_metrics(report: dict) -> dict:
 
 def run(cfg: DictConfig) -> dict:
     # compose
-    c = OmegaConf.to_container(cfg, resolve=True)
-    c["trainer"] = check_trainer(c["trainer"])
-    configure(torch_threads(c["trainer"].get("threads")), c["trainer"].get("allocator", "tuned"))
+    config = OmegaConf.to_container(cfg, resolve=True)
+    config["trainer"] = check_trainer(config["trainer"])
+    configure(torch_threads(config["trainer"].get("threads")), config["trainer"].get("allocator", "tuned"))
     out_dir, choices, _ = hydra_context()
-    check_paths(out_dir.resolve(), c["tracking"]["uri"])
+    check_paths(out_dir.resolve(), config["tracking"]["uri"])
     claim_run_dir(out_dir, "crowd-pinn-diagnose", DIAGNOSIS_FILES, hydra_log())
     from mlflow.tracking import MlflowClient
 
-    uri = c["tracking"]["uri"]
-    exp_id, sweep_parent = job_experiment(uri, c["tracking"]["experiment"])
+    uri = config["tracking"]["uri"]
+    exp_id, sweep_parent = job_experiment(uri, config["tracking"]["experiment"])
     client = MlflowClient(uri)
     tags = {**{k: str(v) for k, v in choices.items() if not k.startswith("hydra")}, "diagnosis.role": "parent"}
     if sweep_parent:
         tags["mlflow.parentRunId"] = sweep_parent
     # build and run: the loop, its fits as child runs of this one
-    with tracked_run(client, exp_id, "diagnose", tags, params=c) as parent:
-        report, figs = diagnose(c, cfg, out_dir, client, exp_id, parent.run_id)
+    with tracked_run(client, exp_id, "diagnose", tags, params=config) as parent:
+        report, figs = diagnose(config, cfg, out_dir, client, exp_id, parent.run_id)
         report["mlflow_run_id"] = parent.run_id
         write_json(out_dir / "diagnosis.json", report)
         parent.metrics.add(parent_metrics(report), 0)

@@ -86,10 +86,10 @@ def objective(name: str | None, result: dict) -> float | None:
     return float(result[group][key])
 
 
-def run_tags(c: dict, choices: dict, run_name: str, resumed_from: str | None, parent: str | None):
+def run_tags(config: dict, choices: dict, run_name: str, resumed_from: str | None, parent: str | None):
     """(run name, tags): the config group choices, the data set's own name, resume and sweep links."""
     tags = {k: str(v) for k, v in choices.items() if not k.startswith("hydra")}
-    label = data_label(c["data"])
+    label = data_label(config["data"])
     if label:  # data.path is left out of the override string (it would nest run directories)
         run_name = f"{run_name},{label}" if run_name != "reference" else label
         tags["data.name"] = label.split("=", 1)[1]
@@ -102,33 +102,33 @@ def run_tags(c: dict, choices: dict, run_name: str, resumed_from: str | None, pa
 
 def run(cfg: DictConfig) -> float | None:
     # compose: the config, checked, and where the run writes
-    c = OmegaConf.to_container(cfg, resolve=True)
-    tr = c["trainer"] = check_trainer(c["trainer"])
+    config = OmegaConf.to_container(cfg, resolve=True)
+    tr = config["trainer"] = check_trainer(config["trainer"])
     refuse_sweep_without_multirun()
-    iterations, log_every = iteration_budget(c)
-    if c["optimizer"].get("iterations") is not None:
+    iterations, log_every = iteration_budget(config)
+    if config["optimizer"].get("iterations") is not None:
         log.info(f"optimizer.iterations={iterations} replaces trainer.iterations (set optimizer.iterations=null to use it)")
     configure(torch_threads(tr.get("threads")), tr.get("allocator", "tuned"))
     out_dir, choices, run_name = hydra_context()
-    check_paths(out_dir.resolve(), c["tracking"]["uri"])
+    check_paths(out_dir.resolve(), config["tracking"]["uri"])
     claim_run_dir(out_dir, "crowd-pinn-train", RUN_FILES, hydra_log())
     # build: data, problem, optimizer stages (and a checkpoint to resume from)
-    data = load_data(c, tr["seed"])
+    data = load_data(config, tr["seed"])
     data.log_notes(log)
-    metric = check_objective(c.get("optimized_metric"), data.dataset.scenario.truth, len(data.heldout))
-    problem = build_problem(c, data, tr["seed"])
-    stages = build_stages(c, problem, iterations)
+    metric = check_objective(config.get("optimized_metric"), data.dataset.scenario.truth, len(data.heldout))
+    problem = build_problem(config, data, tr["seed"])
+    stages = build_stages(config, problem, iterations)
     start = ckpt.restore(problem, stages, ckpt.load(tr["resume"])) if tr.get("resume") else None
     if start is not None:
         log.info(f"resuming from {tr['resume']} at iteration {start[0]}")
     # run: one tracked fit
     from mlflow.tracking import MlflowClient
 
-    exp_id, parent = job_experiment(c["tracking"]["uri"], c["tracking"]["experiment"])
-    run_name, tags = run_tags(c, choices, run_name, tr.get("resume") if start is not None else None, parent)
+    exp_id, parent = job_experiment(config["tracking"]["uri"], config["tracking"]["experiment"])
+    run_name, tags = run_tags(config, choices, run_name, tr.get("resume") if start is not None else None, parent)
     plan = FitPlan(iterations, log_every, bool(tr.get("progress", True)), tr["checkpoint_every"], tr.get("max_wall_s"),
                    start)
-    result = tracked_fit(c, cfg, data, problem, stages, plan, out_dir, MlflowClient(c["tracking"]["uri"]), exp_id,
+    result = tracked_fit(config, cfg, data, problem, stages, plan, out_dir, MlflowClient(config["tracking"]["uri"]), exp_id,
                          run_name, tags)
     # report
     errs = result["rel_error"]

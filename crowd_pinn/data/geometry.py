@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 
 from crowd_pinn.core.errors import DataError
-from crowd_pinn.model import SIDES
 
 __all__ = ["box_layout", "read_jupedsim_geometry", "rotate_layout", "walkable_area"]
 

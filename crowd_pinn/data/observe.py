@@ -17,6 +17,7 @@ import numpy as np
 
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.core.registry import Registry
+from crowd_pinn.model import inside_boxes
 
 __all__ = ["OBSERVATIONS", "density_only", "full", "gap", "observed_share", "sensors", "velocity_only"]
 
@@ -50,9 +51,7 @@ def sensors(boxes=()):
         raise ConfigError("observe=sensors needs observe.boxes: a list of [[xa, xb], [ya, yb]] areas")
 
     def apply(obs, rng):
-        inside = np.zeros(len(obs), bool)
-        for (xa, xb), (ya, yb) in boxes:
-            inside |= (obs[:, 1] >= xa) & (obs[:, 1] <= xb) & (obs[:, 2] >= ya) & (obs[:, 2] <= yb)
+        inside = inside_boxes(obs[:, 1], obs[:, 2], boxes)
         if not inside.any():
             raise ConfigError(f"observe.boxes {boxes} contain no observation; put them inside the domain")
         return obs[inside], np.ones((int(inside.sum()), 3))

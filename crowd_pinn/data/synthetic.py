@@ -21,6 +21,7 @@ from crowd_pinn.data.dataset import Dataset, Scenario, read_dataset, write_datas
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.model import CrowdModel, equilibrium_speed
 from crowd_pinn.solver import FiniteVolumeSolver, Grid, Solution, direction_field, grid_field, refinement_difference
+from crowd_pinn.model import inside_boxes
 
 __all__ = ["cache_key", "default_cache_dir", "generate", "generate_with_solution", "initial_state", "load_or_generate", "scenario_model", "simulate", "slow_zones"]
 
@@ -130,9 +131,7 @@ def _random_points(rng, sc: Scenario, n: int) -> np.ndarray:
         t = rng.uniform(*sc.domain["t"], size=2 * need)
         x = rng.uniform(*sc.domain["x"], size=2 * need)
         y = rng.uniform(*sc.domain["y"], size=2 * need)
-        ok = np.ones_like(x, dtype=bool)
-        for (xa, xb), (ya, yb) in sc.obstacles:
-            ok &= ~((x >= xa) & (x <= xb) & (y >= ya) & (y <= yb))
+        ok = ~inside_boxes(x, y, sc.obstacles)
         p = np.stack([t, x, y], 1)[ok][:need]
         pts.append(p)
         need -= len(p)

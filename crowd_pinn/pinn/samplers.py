@@ -13,6 +13,7 @@ from scipy.stats import qmc
 
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.core.registry import Registry
+from crowd_pinn.model import inside_boxes
 
 __all__ = ["SAMPLERS", "SIDE_INDEX", "BoxSampler", "RadSampler"]
 
@@ -61,9 +62,7 @@ class BoxSampler:
         need = n
         while need > 0:
             p = lo + (hi - lo) * self.unit(max(need, 2) if k == 0 else 2 * need, 3, seed + 7919 * k)
-            ok = np.ones(len(p), bool)
-            for (xa, xb), (ya, yb) in obstacles:
-                ok &= ~((p[:, 0] >= xa) & (p[:, 0] <= xb) & (p[:, 1] >= ya) & (p[:, 1] <= yb))
+            ok = ~inside_boxes(p[:, 0], p[:, 1], obstacles)
             out.append(p[ok][:need])
             need -= len(out[-1])
             k += 1

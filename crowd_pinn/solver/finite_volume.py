@@ -16,7 +16,6 @@ zero gradient. A diffusive effect (viscosity mu lap v) bounds the explicit step 
 """
 from __future__ import annotations
 
-import math
 import warnings
 from dataclasses import dataclass, field
 

@@ -14,7 +14,6 @@ import time
 from pathlib import Path
 
 from hydra.experimental.callback import Callback
-from omegaconf import OmegaConf
 
 log = logging.getLogger(__name__)
 MAX_BATCH = 1000
