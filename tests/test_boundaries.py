@@ -191,3 +191,26 @@ def test_inside_boxes_is_closed_and_takes_several_boxes():
     boxes = [[[1.0, 2.0], [1.0, 2.0]], [[2.5, 3.5], [0.0, 1.0]]]
     assert inside_boxes(x, y, boxes).tolist() == [False, True, True, True, True, False]
     assert not inside_boxes(x, y, []).any() and not inside_boxes(x, y, None).any()
+
+
+def test_inflow_on_a_y_side_keeps_a_uniform_equilibrium_exactly():
+    """The y sides' ghosts span the x-padded rows (corners included): a series there works too."""
+    grid = Grid((0.0, 2.0), (0.0, 6.0), 4, 24)
+    rho = np.full((24, 4), 0.3)
+    vy = np.full((24, 4), equilibrium(0.3))
+    X, _ = grid.centres()
+    values = np.zeros((2, 3, 4))
+    values[:, 0], values[:, 2] = 0.3, equilibrium(0.3)
+    series = BoundarySeries(np.array([0.0, 2.0]), X[0], values)
+    sides = {"x_min": "wall", "x_max": "wall", "y_min": "inflow", "y_max": "open"}
+    solver = FiniteVolumeSolver(CrowdModel(V_MAX, (0.0, 1.0)), grid, PARAMS, sides, series={"y_min": series})
+    sol = solver.run(rho, np.zeros_like(rho), vy, [0, 1.0])
+    assert np.abs(sol.states[-1] - sol.states[0]).max() < 1e-12
+
+
+def test_scattered_interpolation_matches_the_per_time_one():
+    rng = np.random.default_rng(3)
+    series = BoundarySeries(np.array([0.0, 0.4, 1.0]), np.array([0.0, 0.5, 1.5, 2.0]), rng.uniform(0, 1, (3, 3, 4)))
+    t, s = rng.uniform(-0.2, 1.2, 50), rng.uniform(-0.3, 2.3, 50)  # outside the grid too: held at the edges
+    expected = np.stack([series.at(ti, np.array([si]))[:, 0] for ti, si in zip(t, s)])
+    assert np.allclose(series.at_points(t, s), expected, atol=1e-14)

@@ -48,8 +48,5 @@ def data_set(d: dict) -> tuple[Dataset, str, list[str]]:
 
 
 def open_source(d: dict) -> tuple[Dataset, str, list[str]]:
-    """The data set that ``data.kind`` names."""
-    kind = d.get("kind")
-    if kind not in DATA_SOURCES.names():
-        raise ConfigError(f"data.kind '{kind}' is unknown; valid kinds: {', '.join(DATA_SOURCES.names())}")
-    return DATA_SOURCES.get(kind)(d)
+    """The data set that ``data.kind`` names (an unknown kind fails with the valid ones)."""
+    return DATA_SOURCES.get(d.get("kind"))(d)

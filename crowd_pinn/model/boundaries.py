@@ -81,7 +81,7 @@ def _open_ghost(inward: torch.Tensor, normal: int, given=None) -> torch.Tensor:
 
 
 def _inflow_ghost(inward: torch.Tensor, normal: int, given: torch.Tensor) -> torch.Tensor:
-    return given.to(inward.dtype).unsqueeze(1).expand_as(inward)
+    return given.unsqueeze(1).expand_as(inward)
 
 
 register_boundary(BoundaryKind("wall", lambda axis, u, du, given=None: u[:, 1 + axis: 2 + axis], _wall_ghost, False,
@@ -130,6 +130,21 @@ class BoundarySeries:
         return np.stack([np.interp(s, self.s, state[c]) for c in range(3)])
 
     def at_points(self, t: np.ndarray, s: np.ndarray) -> np.ndarray:
-        """(N, 3) at scattered (t, s) points."""
-        return np.stack([self.at(float(ti), np.array([si]))[:, 0] for ti, si in zip(t, s)]) if len(t) else \
-            np.empty((0, 3))
+        """(N, 3) at scattered (t, s) points: bilinear on the (time, position) grid, held at its
+        edges (the same rule as :meth:`at`)."""
+        t, s = np.asarray(t, float), np.asarray(s, float)
+        kt, wt = self.cell(self.times, t)
+        ks, ws = self.cell(self.s, s)
+        v = self.values  # (nt, 3, ns)
+        lo = (1 - ws)[:, None] * v[kt, :, ks] + ws[:, None] * v[kt, :, np.minimum(ks + 1, len(self.s) - 1)]
+        kt1 = np.minimum(kt + 1, len(self.times) - 1)
+        hi = (1 - ws)[:, None] * v[kt1, :, ks] + ws[:, None] * v[kt1, :, np.minimum(ks + 1, len(self.s) - 1)]
+        return (1 - wt)[:, None] * lo + wt[:, None] * hi
+
+    @staticmethod
+    def cell(grid: np.ndarray, x: np.ndarray):
+        """(index k, weight w) with x = (1 - w) grid[k] + w grid[k + 1], clamped to the grid."""
+        k = np.clip(np.searchsorted(grid, x, side="right") - 1, 0, len(grid) - 1)
+        upper = np.minimum(k + 1, len(grid) - 1)
+        span = np.where(upper > k, grid[upper] - grid[k], 1.0)
+        return k, np.where(upper > k, np.clip((x - grid[k]) / span, 0.0, 1.0), 0.0)

@@ -120,6 +120,10 @@ class FiniteVolumeSolver:
                                  f"got {boundaries.get(side)!r}")
         self.model, self.grid, self.boundaries = model, grid, dict(boundaries)
         self.series = self.side_series(series or {})
+        self.series_at = {side: self.ghost_positions(side) for side in self.series}
+        # the fastest given state enters the CFL bound (it sits in the ghost cells)
+        self.series_speed = max([float(np.abs(s.values[:, 1]).max() / grid.dx + np.abs(s.values[:, 2]).max() / grid.dy)
+                                 for s in self.series.values()], default=0.0)
         self.time = 0.0  # of the stage being evaluated (a measured boundary state depends on it)
         self.params = {k: torch.tensor(float(v), dtype=torch.float64) for k, v in params.items()}
         missing = [k for k in model.parameter_names if k not in self.params]
@@ -148,18 +152,21 @@ class FiniteVolumeSolver:
                 raise ValueError(f"boundary '{side}' is '{self.boundaries[side]}', which needs a measured series "
                                  f"for that side (series={{'{side}': BoundarySeries(...)}})")
             out[side] = series[side]
-        # the fastest given state enters the CFL bound (it sits in the ghost cells)
-        self.series_speed = max([float(np.abs(s.values[:, 1]).max() / self.grid.dx + np.abs(s.values[:, 2]).max() / self.grid.dy)
-                                 for s in out.values()], default=0.0)
         return out
 
+    def ghost_positions(self, side: str) -> np.ndarray:
+        """Where along ``side`` its ghost cells sit: the y centres on an x side; on a y side the x
+        centres of the x-padded rows (pad fills the y ghosts after the x ghosts, corners included)."""
+        g = self.grid
+        if side_axis(side) == 0:
+            return g.y[0] + (np.arange(g.ny) + 0.5) * g.dy
+        return g.x[0] + (np.arange(-2, g.nx + 2) + 0.5) * g.dx
+
     def given_state(self, side: str, dtype) -> torch.Tensor | None:
-        """The measured state along ``side`` at the current stage time, on the side's cell centres."""
+        """The measured state along ``side`` at the current stage time, at its ghost positions."""
         if side not in self.series:
             return None
-        X, Y = self.grid.centres()
-        along = Y[:, 0] if side_axis(side) == 0 else X[0]
-        return torch.as_tensor(self.series[side].at(self.time, along), dtype=dtype)
+        return torch.as_tensor(self.series[side].at(self.time, self.series_at[side]), dtype=dtype)
 
     def pad(self, W: torch.Tensor) -> torch.Tensor:
         """Primitive W (3, ny, nx) -> (3, ny+4, nx+4) with two ghost layers per side, each from its
