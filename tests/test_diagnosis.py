@@ -169,11 +169,20 @@ def test_diagnose_command_writes_the_report_and_the_runs(tmp_path):
     assert kids == 2 + bool(rep["selected"])
 
 
-def test_diagnose_rejects_an_unknown_candidate_and_marks_the_run_failed(tmp_path):
+@pytest.mark.parametrize("override,message", [
+    ("diagnosis.candidates=[pressure,telepathy]", "diagnosis.candidates: unknown effect 'telepathy'; valid names:"),
+    ("diagnosis.selector.name=lasso", "unknown diagnosis.selector 'lasso'; valid names: stepwise"),
+    ("data=dataset", "data=dataset needs data.path"),
+])
+def test_diagnose_rejects_bad_input_before_any_run_opens(tmp_path, override, message):
+    """One sentence, exit code 2, and no MLflow run at all (not even a FAILED one): the inputs are
+    checked and the data loaded before the parent run is created."""
     uri = f"sqlite:///{tmp_path}/mlflow.db"
-    r = run_cli(["crowd-pinn-diagnose", "diagnosis.candidates=[pressure,telepathy]", f"hydra.run.dir={tmp_path}/o",
-                 f"tracking.uri={uri}"], tmp_path, tmp_path / "cache")
+    r = run_cli(["crowd-pinn-diagnose", override, f"hydra.run.dir={tmp_path}/o", f"tracking.uri={uri}"], tmp_path,
+                tmp_path / "cache")
     assert r.returncode == 2
-    assert "diagnosis.candidates: unknown effect 'telepathy'; valid names:" in r.stderr and "Traceback" not in r.stderr
-    db = sqlite3.connect(f"{tmp_path}/mlflow.db")
-    assert db.execute("select status from runs where name='diagnose'").fetchone()[0] == "FAILED"
+    assert message in r.stderr and "Traceback" not in r.stderr, r.stderr[-2000:]
+    if (tmp_path / "mlflow.db").exists():
+        db = sqlite3.connect(f"{tmp_path}/mlflow.db")
+        tables = {row[0] for row in db.execute("select name from sqlite_master where type='table'")}
+        assert "runs" not in tables or db.execute("select count(*) from runs").fetchone()[0] == 0

@@ -16,7 +16,7 @@ from crowd_pinn.cli.entry import (CONFIG_PATH, check_paths, entry, hydra_context
                                   torch_threads)
 from crowd_pinn.core.owned_dir import claim_run_dir
 from crowd_pinn.core.runtime import configure
-from crowd_pinn.diagnosis.pipeline import diagnose
+from crowd_pinn.diagnosis.pipeline import diagnose, prepare
 from crowd_pinn.reporting.outputs import write_json
 from crowd_pinn.tracking.run import tracked_run
 from crowd_pinn.tracking.store import job_experiment
@@ -73,6 +73,8 @@ def run(cfg: DictConfig) -> dict:
     out_dir, choices, _ = hydra_context()
     check_paths(out_dir.resolve(), config["tracking"]["uri"])
     claim_run_dir(out_dir, "crowd-pinn-diagnose", DIAGNOSIS_FILES, hydra_log())
+    # build: the candidates, the selector and the data, checked before any run opens
+    prepared = prepare(config)
     from mlflow.tracking import MlflowClient
 
     uri = config["tracking"]["uri"]
@@ -81,9 +83,9 @@ def run(cfg: DictConfig) -> dict:
     tags = {**{k: str(v) for k, v in choices.items() if not k.startswith("hydra")}, "diagnosis.role": "parent"}
     if sweep_parent:
         tags["mlflow.parentRunId"] = sweep_parent
-    # build and run: the loop, its fits as child runs of this one
+    # run: the loop, its fits as child runs of this one
     with tracked_run(client, exp_id, "diagnose", tags, params=config) as parent:
-        report, figs = diagnose(config, cfg, out_dir, client, exp_id, parent.run_id)
+        report, figs = diagnose(prepared, cfg, out_dir, client, exp_id, parent.run_id)
         report["mlflow_run_id"] = parent.run_id
         write_json(out_dir / "diagnosis.json", report)
         parent.metrics.add(parent_metrics(report), 0)

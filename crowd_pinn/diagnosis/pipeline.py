@@ -43,7 +43,7 @@ from crowd_pinn.model import EFFECTS, get_effect, inside_boxes
 from crowd_pinn.training.metrics import FIELDS, field_rmse, relative_errors
 from crowd_pinn.training.tracked_fit import FitPlan, tracked_fit
 
-__all__ = ["ChildFits", "Fitted", "diagnose", "eval_points", "fit_key", "problem_train"]
+__all__ = ["ChildFits", "Fitted", "Prepared", "diagnose", "eval_points", "fit_key", "prepare", "problem_train"]
 
 log = logging.getLogger("crowd_pinn")
 
@@ -198,16 +198,33 @@ def check_candidates(candidates):
                           f"{', '.join(EFFECTS.names())}")
 
 
-def diagnose(c: dict, composed, out_dir: Path, client, exp_id: str, parent_id: str):
-    """The whole loop; returns (the report record, its figures)."""
-    dg, seed = c["diagnosis"], c["trainer"]["seed"]
+@dataclass
+class Prepared:
+    """What a diagnosis checks and loads before any MLflow run opens (bad input then leaves no
+    run behind): the config with the diagnosis's PDE weight, the data, the selector."""
+
+    config: dict
+    data: RunData
+    selector: object
+    started: float  # perf_counter at the start, for the report's wall time
+
+
+def prepare(c: dict) -> Prepared:
+    started = time.perf_counter()
+    dg = c["diagnosis"]
     check_candidates(dg["candidates"])
     selector = SELECTORS.build(dg["selector"])
-    t_all = time.perf_counter()
     c = copy.deepcopy(c)
     c["loss"]["weights"]["pde"] = float(c["loss"]["weights"].get("pde", 1.0)) * float(dg["pde_weight"])
-    data = load_data(c, seed)
+    data = load_data(c, c["trainer"]["seed"])
     data.log_notes(log)
+    return Prepared(c, data, selector, started)
+
+
+def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, parent_id: str):
+    """The whole loop; returns (the report record, its figures)."""
+    c, data, selector = prepared.config, prepared.data, prepared.selector
+    dg, seed = c["diagnosis"], c["trainer"]["seed"]
     sc = data.dataset.scenario
     fits = ChildFits(c, composed, out_dir, client, exp_id, parent_id, seed)
     points = eval_points(sc, int(dg["n_eval"]), seed)
@@ -224,7 +241,7 @@ def diagnose(c: dict, composed, out_dir: Path, client, exp_id: str, parent_id: s
     report = report_record(data, dg, base, base_summary, final if selected else None, twin, twin_info, floor,
                            ranking, selected, reg_params, selector.rule, points)
     figs = report_figures(out_dir, dg, sc, base, final if selected else None, floor, ranking, selector.rule)
-    report["wall_s"] = time.perf_counter() - t_all
+    report["wall_s"] = time.perf_counter() - prepared.started
     report["figures"] = [p.name for p in figs]
     return report, figs
 
