@@ -20,9 +20,14 @@ frames: steady              # the steady-state window, found in the file (trajec
                             # longest run of frames with at least half the maximum count in the box, less
                             # 10 % at each end; for uo-180-180-070 it gives 486-1417, PedPy's notebook
                             # uses 500-1399. Or [first, last] frames.
-slice_frames: 8             # frames per time slice (0.5 s)
+slice_frames: 4             # frames per time slice (0.25 s: continuity of the kernel fields holds to 10 % at
+                            # 0.25 s, to 40 % at 0.5 s, by central differences)
 grid_size: 0.2              # m
-density_method: gaussian
+flux_method: kernel         # density and flux from one Gaussian kernel (data/kernel.py): they satisfy the
+                            # trajectories' mass balance; 'profiles' = PedPy's density x speed profiles
+density_method: gaussian    # (profiles only)
+min_density: 0.05           # persons/m^2: below it a cell carries no velocity (no observation)
+min_pedestrians: 5          # fewer pedestrians in the box and window: refused
 gaussian_width: 1.0         # m, PedPy's Gaussian kernel width (full width at half maximum)
 frame_step: 4               # individual velocities from positions 4 frames before and after
 rho_max: 5.4                # persons/m^2 at rho = 1: Weidmann's (1993) jam density

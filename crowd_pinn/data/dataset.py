@@ -273,8 +273,8 @@ def read_dataset(path, require_dynamics: bool = True) -> Dataset:
         ds.heldout = read_table(d / "heldout.csv", scenario)
     if (d / "initial.csv").exists():
         ds.initial = read_table(d / "initial.csv", scenario)
-    for side, kind in scenario.boundaries.items():
-        if get_boundary(kind).needs_series:
+    for side, kind in scenario.boundaries.items():  # required by a kind fed by a series; kept where measured
+        if get_boundary(kind).needs_series or (d / series_file(side)).exists():
             ds.series[side] = read_series(d / series_file(side))
     return ds
 

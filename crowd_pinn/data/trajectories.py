@@ -23,7 +23,8 @@ import numpy as np
 from crowd_pinn.data.dataset import Dataset, Scenario
 from crowd_pinn.core.errors import DataError
 
-__all__ = ["DIRECTIONS", "UNITS", "Trajectories", "fields", "load", "rotation", "steady_window", "to_dataset"]
+__all__ = ["DIRECTIONS", "FLUX_METHODS", "UNITS", "Trajectories", "analysed_frames", "crossings", "fields", "kernel_slices",
+           "kernel_table", "load", "profile_table", "rotated_states", "rotation", "side_series", "steady_window", "to_dataset"]
 
 DIRECTIONS = {"+x": (1.0, 0.0), "-x": (-1.0, 0.0), "+y": (0.0, 1.0), "-y": (0.0, -1.0)}
 UNITS = ("cm", "m")
@@ -137,12 +138,7 @@ def fields(tr: Trajectories, box: dict, frames, slice_frames: int, grid_size: fl
         from shapely.geometry import box as sbox
         area = pedpy.WalkableArea(walkable.intersection(sbox(x0, y0, x1, y1)))
     df = tr.data.data
-    if frames == "steady":
-        f_lo, f_hi = steady_window(df, box)
-    elif frames is None:
-        f_lo, f_hi = int(df["frame"].min()), int(df["frame"].max())
-    else:
-        f_lo, f_hi = map(int, frames)
+    f_lo, f_hi = analysed_frames(df, box, frames)
     vel = pedpy.compute_individual_speed(traj_data=tr.data, frame_step=int(frame_step), compute_velocity=True,
                                          speed_calculation=pedpy.SpeedCalculation.BORDER_SINGLE_SIDED)
     df = df.merge(vel, on=["id", "frame"])
@@ -181,14 +177,137 @@ def fields(tr: Trajectories, box: dict, frames, slice_frames: int, grid_size: fl
     return out
 
 
+FLUX_METHODS = ("kernel", "profiles")
+
+
+def analysed_frames(df, box, frames) -> tuple[int, int]:
+    """The frame window ``data.frames`` names: steady, null (all) or [first, last]."""
+    if frames == "steady":
+        return steady_window(df, box)
+    if frames is None:
+        return int(df["frame"].min()), int(df["frame"].max())
+    return tuple(map(int, frames))
+
+
+def rotated_states(tr: Trajectories, R: np.ndarray, frame_step: int):
+    """Every row with its individual velocity (PedPy), positions and velocities rotated by R:
+    a frame-indexed table with columns frame, id, px, py, vx, vy (model coordinates)."""
+    import pedpy
+
+    vel = pedpy.compute_individual_speed(traj_data=tr.data, frame_step=int(frame_step), compute_velocity=True,
+                                         speed_calculation=pedpy.SpeedCalculation.BORDER_SINGLE_SIDED)
+    df = tr.data.data.merge(vel, on=["id", "frame"])
+    P = R @ np.stack([df["x"].to_numpy(), df["y"].to_numpy()])
+    V = R @ np.stack([df["v_x"].to_numpy(), df["v_y"].to_numpy()])
+    return df[["frame", "id"]].assign(px=P[0], py=P[1], vx=V[0], vy=V[1])
+
+
+def crossings(states, side: str, at: float) -> int:
+    """How many pedestrians cross the line of ``side`` (x = at or y = at) in ``states``."""
+    col = "px" if side.startswith("x") else "py"
+    s = states.sort_values(["id", "frame"])
+    pos = s[col].to_numpy() - at
+    same = s["id"].to_numpy()[1:] == s["id"].to_numpy()[:-1]
+    crossed = same & (np.sign(pos[1:]) != np.sign(pos[:-1]))
+    return int(np.unique(s["id"].to_numpy()[1:][crossed]).size)
+
+
+def kernel_slices(tr, cfg, R, box_rot, boundaries, obstacles):
+    """The converter's fields (data.flux_method = kernel): density and flux from one kernel
+    (data/kernel.py), on the rotated box, with the series along the open sides."""
+    from crowd_pinn.data.kernel import fwhm_to_sigma, kernel_fields
+    from crowd_pinn.model import inside_boxes
+
+    sigma = fwhm_to_sigma(float(cfg.get("gaussian_width", 1.0)))
+    f_lo, f_hi = analysed_frames(tr.data.data, cfg["box"], cfg.get("frames"))
+    states = rotated_states(tr, R, int(cfg.get("frame_step", 4)))
+    (x0, x1), (y0, y1) = box_rot
+    reach = 4 * sigma  # pedestrians this close to the box still feed its cells
+    near = (states.px > x0 - reach) & (states.px < x1 + reach) & (states.py > y0 - reach) & (states.py < y1 + reach)
+    states = states[near & (states.frame >= f_lo) & (states.frame <= f_hi)]
+    slice_frames, grid_size = int(cfg["slice_frames"]), float(cfg["grid_size"])
+    if (f_hi - f_lo + 1) // slice_frames < 2:
+        raise DataError(f"{tr.path}: frames [{f_lo}, {f_hi}] give fewer than two time slices of data.slice_frames = "
+                        f"{slice_frames} frames; widen data.frames or lower data.slice_frames")
+    inside = (states.px > x0) & (states.px < x1) & (states.py > y0) & (states.py < y1)
+    if states[inside]["id"].nunique() < int(cfg.get("min_pedestrians", 5)):
+        raise DataError(f"{tr.path}: only {states[inside]['id'].nunique()} pedestrians inside data.box in frames "
+                        f"[{f_lo}, {f_hi}], too few for density fields; widen data.frames or data.box")
+    open_sides = [s for s in ("x_min", "x_max", "y_min", "y_max") if boundaries.get(s) == "open"]
+    side_at = {"x_min": x0, "x_max": x1, "y_min": y0, "y_max": y1}
+    walls = [(0 if s.startswith("x") else 1, side_at[s]) for s in side_at if boundaries.get(s) == "wall"]
+    by_frame = dict(tuple(states.groupby("frame")))
+    empty = np.zeros(0)
+    frames = []
+    for f in range(f_lo, f_hi + 1):
+        part = by_frame.get(f)
+        frames.append((f, *(empty,) * 4) if part is None else
+                      (f, part.px.to_numpy(), part.py.to_numpy(), part.vx.to_numpy(), part.vy.to_numpy()))
+    nx, ny = int(round((x1 - x0) / grid_size)), int(round((y1 - y0) / grid_size))
+    xc = x0 + (np.arange(nx) + 0.5) * (x1 - x0) / nx
+    yc = y0 + (np.arange(ny) + 0.5) * (y1 - y0) / ny
+    kf = kernel_fields(frames, tr.fps, slice_frames, xc, yc, box_rot, sigma, walls, open_sides,
+                       float(cfg.get("min_density", 0.05)))
+    X, Y = np.meshgrid(xc, yc)
+    solid = inside_boxes(X, Y, obstacles)
+    counts = {s: crossings(states, s, side_at[s]) for s in open_sides}
+    return kf, solid, counts
+
+
+def kernel_table(kf, solid, rho_max: float) -> np.ndarray:
+    """Observation rows (t from the first slice, x, y, rho / rho_max, vx, vy) of the cells that
+    carry a velocity, outside wall blocks."""
+    X, Y = np.meshgrid(kf.x, kf.y)
+    rows = []
+    for k, t in enumerate(kf.times):
+        keep = np.isfinite(kf.vx[k]) & ~solid
+        rows.append(np.column_stack([np.full(keep.sum(), t - kf.times[0]), X[keep], Y[keep],
+                                     kf.density[k][keep] / rho_max, kf.vx[k][keep], kf.vy[k][keep]]))
+    return np.concatenate(rows)
+
+
+def side_series(kf, rho_max: float, v_max: float) -> dict:
+    """{open side: BoundarySeries} of the measured state along each open side; where nobody
+    carries a velocity (density under data.min_density) it is the free walking velocity
+    (v_max, 0), the model's equilibrium at rho -> 0 (the flux there is ~0 either way)."""
+    from crowd_pinn.model import BoundarySeries
+
+    out = {}
+    for side, (s, density, vx, vy) in kf.sides.items():
+        values = np.stack([density / rho_max, np.where(np.isfinite(vx), vx, v_max), np.where(np.isfinite(vy), vy, 0.0)],
+                          axis=1)
+        out[side] = BoundarySeries(kf.times - kf.times[0], s, values)
+    return out
+
+
+def profile_table(tr, cfg, R, walk):
+    """The earlier converter (data.flux_method = profiles): PedPy's density and speed profiles."""
+    slices = fields(tr, cfg["box"], cfg.get("frames"), int(cfg["slice_frames"]), float(cfg["grid_size"]),
+                    cfg.get("density_method", "gaussian"), float(cfg.get("gaussian_width", 0.5)),
+                    int(cfg.get("frame_step", 4)), walk)
+    t0 = slices[0][0]
+    rows = []
+    for t, X, Y, dens, vx, vy in slices:
+        P = R @ np.stack([X.ravel(), Y.ravel()])
+        V = R @ np.stack([vx.ravel(), vy.ravel()])
+        keep = np.isfinite(V).all(axis=0)
+        rows.append(np.column_stack([np.full(keep.sum(), t - t0), P[0, keep], P[1, keep],
+                                     dens.ravel()[keep] / float(cfg["rho_max"]), V[0, keep], V[1, keep]]))
+    return np.concatenate(rows), len(slices), float(slices[-1][0] - t0)
+
+
 def to_dataset(cfg: dict, root: Path | None = None) -> Dataset:
-    """The data-set for ``cfg`` (a data=hermes_* config): observations, initial state, scenario."""
+    """The data-set for ``cfg`` (a data=hermes_* config): observations, initial state, scenario and,
+    with data.flux_method = kernel, the measured series along the open sides."""
     root = Path(root or cfg["root"])
     tr = load(root / cfg["run"], cfg["unit"], cfg.get("fps"))
     R = rotation(cfg["walking_direction"])
     rho_max = float(cfg["rho_max"])
     if not rho_max > 0:
         raise DataError(f"data.rho_max must be positive (persons/m^2 at rho = 1), got {rho_max}")
+    method = cfg.get("flux_method", "kernel")
+    if method not in FLUX_METHODS:
+        raise DataError(f"data.flux_method = '{method}' is not one of {', '.join(FLUX_METHODS)}")
     from crowd_pinn.data.geometry import box_layout, rotate_layout, walkable_area
 
     walk = walkable_area(cfg, root)
@@ -200,30 +319,26 @@ def to_dataset(cfg: dict, root: Path | None = None) -> Dataset:
     elif not boundaries:
         raise DataError("the trajectory data need data.boundaries, data.geometry (a JuPedSim file) or "
                         "data.walkable_area (a polygon) to know which sides are walls")
-    slices = fields(tr, cfg["box"], cfg.get("frames"), int(cfg["slice_frames"]), float(cfg["grid_size"]),
-                    cfg.get("density_method", "gaussian"), float(cfg.get("gaussian_width", 0.5)),
-                    int(cfg.get("frame_step", 4)), walk)
-    t0 = slices[0][0]
-    rows = []
-    for t, X, Y, dens, vx, vy in slices:
-        P = R @ np.stack([X.ravel(), Y.ravel()])
-        V = R @ np.stack([vx.ravel(), vy.ravel()])
-        keep = np.isfinite(V).all(axis=0)
-        rows.append(np.column_stack([np.full(keep.sum(), t - t0), P[0, keep], P[1, keep], dens.ravel()[keep] / rho_max,
-                                     V[0, keep], V[1, keep]]))
-    table = np.concatenate(rows)
+    corners = R @ np.array([[cfg["box"]["x"][0], cfg["box"]["x"][1]], [cfg["box"]["y"][0], cfg["box"]["y"][1]]])
+    box_rot = ((float(corners[0].min()), float(corners[0].max())), (float(corners[1].min()), float(corners[1].max())))
+    series = {}
+    if method == "kernel":
+        kf, solid, counts = kernel_slices(tr, cfg, R, box_rot, boundaries, obstacles)
+        table, n_slices, t_end = kernel_table(kf, solid, rho_max), len(kf.times), float(kf.times[-1] - kf.times[0])
+        series = side_series(kf, rho_max, float(cfg["v_max"]))
+        notes.append("pedestrians crossing the open sides: " + ", ".join(f"{s} {n}" for s, n in counts.items()))
+    else:
+        table, n_slices, t_end = profile_table(tr, cfg, R, walk)
     if (table[:, 3] > 1).any():
         raise DataError(f"{tr.path}: the density reaches {table[:, 3].max() * rho_max:.3g} persons/m^2, above "
                         f"data.rho_max = {rho_max:g}; raise data.rho_max")
-    corners = R @ np.array([[cfg["box"]["x"][0], cfg["box"]["x"][1]], [cfg["box"]["y"][0], cfg["box"]["y"][1]]])
-    domain = {"x": [float(corners[0].min()), float(corners[0].max())],
-              "y": [float(corners[1].min()), float(corners[1].max())],
-              "t": [0.0, float(slices[-1][0] - t0)]}
+    domain = {"x": list(box_rot[0]), "y": list(box_rot[1]), "t": [0.0, t_end]}
     sc = Scenario(str(cfg["name"]), domain, float(cfg["v_max"]), (1.0, 0.0), boundaries, rho_max,
                   [tuple(map(tuple, r)) for r in obstacles],
                   None, {"source": str(tr.path), "frames": cfg.get("frames"), "grid_size": cfg["grid_size"],
-                         "slice_frames": cfg["slice_frames"], "density_method": cfg.get("density_method", "gaussian"),
+                         "slice_frames": cfg["slice_frames"], "flux_method": method,
+                         "density_method": cfg.get("density_method", "gaussian"),
                          "gaussian_width": cfg.get("gaussian_width", 0.5), "walking_direction": cfg["walking_direction"]})
     initial = table[table[:, 0] == 0.0]
-    return Dataset(sc, table, None, initial, [f"converted {tr.path.name}: {len(slices)} time slices, "
-                                               f"{len(table)} observations"] + notes)
+    return Dataset(sc, table, None, initial, [f"converted {tr.path.name} ({method}): {n_slices} time slices, "
+                                               f"{len(table)} observations"] + notes, series)

@@ -9,6 +9,11 @@ F = (rho vx, rho vx^2 + p, rho vx vy). Space: MUSCL reconstruction of the primit
 (rho, vx, vy) with a slope limiter, Rusanov (local Lax–Friedrichs) fluxes with the wave speed
 |v_n| + sqrt(p'(rho)) (|v_n| without pressure).
 Time: the three-stage SSP Runge–Kutta scheme of Shu and Osher with a CFL-adaptive step.
+First-order mode (``first_order=True``, the LWR model rho_t + div(rho v_e(rho) v0) = 0, e.g.
+Weidmann's): the velocity is v_e(rho) v0 in every cell and ghost cell, only the mass equation
+evolves, and the Rusanov speed is the LWR characteristic speed |q'(rho)|.
+Capacity (``capacity={side: J}``): the outward mass flux through each face of that side is
+capped at J (the solver's units, rho m/s; J persons/(m s) over rho_max): a constricted exit.
 Boundaries: each side's kind (model/boundaries.py) fills its ghost cells: ``wall`` (mirror:
 zero normal flux, reflecting), ``open`` (zero gradient: transmissive), ``inflow`` (the measured
 state of a BoundarySeries at the stage's time). Obstacles are cells masked as walls; next to them the effects see a
@@ -22,7 +27,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from crowd_pinn.model import BOUNDARY_KINDS, SIDES, CrowdModel, get_boundary, get_effect, inside_boxes, side_axis
+from crowd_pinn.model import BOUNDARY_KINDS, RHO_FLOOR, SIDES, CrowdModel, equilibrium_speed, get_boundary, get_effect, \
+    inside_boxes, side_axis
 
 __all__ = ["RHO_TINY", "FiniteVolumeSolver", "Grid", "Solution", "refinement_difference", "restrict"]
 
@@ -113,7 +119,8 @@ class FiniteVolumeSolver:
     """
 
     def __init__(self, model: CrowdModel, grid: Grid, params: dict, boundaries: dict,
-                 obstacles=None, cfl: float = 0.4, limiter: str = "vanleer", series: dict | None = None):
+                 obstacles=None, cfl: float = 0.4, limiter: str = "vanleer", series: dict | None = None,
+                 first_order: bool = False, capacity: dict | None = None):
         for side in SIDES:
             if boundaries.get(side) not in BOUNDARY_KINDS.names():
                 raise ValueError(f"boundary '{side}' must be one of {', '.join(BOUNDARY_KINDS.names())}, "
@@ -140,6 +147,16 @@ class FiniteVolumeSolver:
         s = torch.nn.functional.pad(self.solid[None, None].double(), (1, 1, 1, 1), value=0.0)[0, 0] > 0
         self.near_solid = (s[1:-1, :-2] | s[1:-1, 2:] | s[:-2, 1:-1] | s[2:, 1:-1]) & ~self.solid
         self.has_obstacles = bool(self.solid_np.any())
+        # first order (LWR): v = v_e(rho) v0 everywhere, ghost cells included (direction padded by
+        # its edge values); only the mass equation evolves
+        self.first_order = bool(first_order)
+        # exit capacity: {side: the largest outward mass flux through that side, rho m/s per metre}
+        self.capacity = {side: float(v) for side, v in (capacity or {}).items()}
+        for side, cap in self.capacity.items():
+            if side not in SIDES or not cap > 0:
+                raise ValueError(f"capacity needs a side ({', '.join(SIDES)}) and a positive flux, got {side}: {cap}")
+        d = model.direction(self.X, self.Y)
+        self.direction_padded = torch.nn.functional.pad(torch.stack(d)[None], (2, 2, 2, 2), mode="replicate")[0]
 
     # ------------------------------------------------------------ ghost cells
     def side_series(self, series: dict) -> dict:
@@ -204,7 +221,9 @@ class FiniteVolumeSolver:
         FL = UL * WL[n]
         FR = UR * WR[n]
         law = self.model.pressure(WL[0], self.params) if self.model.effects else None
-        if law is None:
+        if self.first_order:  # the LWR characteristic speed q'(rho) = (v_e + rho v_e') v0_n bounds |v_n| too
+            s = torch.maximum(self.lwr_speed(WL, n), self.lwr_speed(WR, n))
+        elif law is None:
             s = torch.maximum(WL[n].abs(), WR[n].abs())
         else:
             pl, al = law
@@ -214,6 +233,17 @@ class FiniteVolumeSolver:
             FR[n] = FR[n] + pr
             s = torch.maximum(WL[n].abs() + al.clamp_min(0).sqrt(), WR[n].abs() + ar.clamp_min(0).sqrt())
         return 0.5 * (FL + FR) - 0.5 * s * (UR - UL)
+
+    def lwr_speed(self, W, n: int):
+        """A bound on |q'(rho)| along component n for q = rho v_e(rho) v0_n: q' = (v_e + rho v_e') v0_n
+        with v_e' = -v_max c exp(-c (1 - rho) / rho) / rho^2 and |v0_n| <= 1 (negative in a jam:
+        waves run upstream)."""
+        rho = W[0].clamp(RHO_FLOOR, 1.0)
+        c = self.params["c"]
+        decay = torch.exp(-c * (1.0 - rho) / rho)
+        ve = self.model.v_max * (1.0 - decay)
+        slope = -self.model.v_max * c * decay / rho
+        return torch.maximum((ve + slope).abs(), W[n].abs())
 
     def _directional(self, Wp, axis: int):
         """-(F_{i+1/2} - F_{i-1/2}) / h along one axis. Wp is padded (3, ny+4, nx+4).
@@ -235,11 +265,26 @@ class FiniteVolumeSolver:
         F = self._face_flux(WL, WR, axis)
         if self.has_obstacles:
             F = self._solid_faces(F, centre, axis, dim)
+        F = self.limit_capacity(F, axis, dim, N)
         h = self.grid.dx if axis == 0 else self.grid.dy
         face = self.grid.dy if axis == 0 else self.grid.dx  # length of a face normal to this axis
         # net mass outflow rate through the two domain sides normal to this axis
         self._outflow = self._outflow + face * float(F[0].narrow(dim - 1, N, 1).sum() - F[0].narrow(dim - 1, 0, 1).sum())
         return -(F.narrow(dim, 1, N) - F.narrow(dim, 0, N)) / h
+
+    def limit_capacity(self, F, axis: int, dim: int, N: int):
+        """Scale each boundary face's fluxes so that the outward mass flux through a side with a
+        capacity stays at most that capacity (a constricted exit passes at most J persons/(m s))."""
+        for side, cap in self.capacity.items():
+            if side_axis(side) != axis:
+                continue
+            at_max = side.endswith("max")
+            k = N if at_max else 0
+            face_flux = F.narrow(dim, k, 1)
+            outward = face_flux[0] if at_max else -face_flux[0]
+            scale = torch.where(outward > cap, cap / outward.clamp_min(1e-300), torch.ones_like(outward))
+            F = torch.cat([F.narrow(dim, 0, k), face_flux * scale[None], F.narrow(dim, k + 1, F.shape[dim] - k - 1)], dim=dim)
+        return F
 
     def _solid_faces(self, F, centre, axis, dim):
         """Replace fluxes on faces touching solid cells with reflecting-wall (mirror) fluxes."""
@@ -262,11 +307,25 @@ class FiniteVolumeSolver:
         Fw = torch.where((sL & sR)[None], torch.zeros_like(Fw), Fw)
         return Fw
 
+    def state(self, U: torch.Tensor) -> torch.Tensor:
+        """Primitive (rho, vx, vy) of U; in first-order mode the velocity is v_e(rho) v0."""
+        W = self.primitive(U)
+        return self.equilibrium(W, self.direction_padded[:, 2:-2, 2:-2]) if self.first_order else W
+
+    def equilibrium(self, W: torch.Tensor, direction: torch.Tensor) -> torch.Tensor:
+        speed = equilibrium_speed(W[0], self.params["c"], self.model.v_max)
+        return torch.stack([W[0], speed * direction[0], speed * direction[1]])
+
     def rhs(self, U: torch.Tensor) -> torch.Tensor:
         self._outflow = 0.0
-        W = self.primitive(U)
+        W = self.state(U)
         Wp = self.pad(W)
+        if self.first_order:  # the ghost cells' velocity follows their density too
+            Wp = self.equilibrium(Wp, self.direction_padded)
         dU = self._directional(Wp, 0) + self._directional(Wp, 1)
+        if self.first_order:
+            dU = torch.cat([dU[:1], torch.zeros_like(dU[1:])])
+            return torch.where(self.solid[None], torch.zeros_like(dU), dU)
         sx, sy = self.model.source(self.fields(W, Wp), self.params, skip_pressure=True)
         src = torch.stack([torch.zeros_like(sx), W[0] * sx, W[0] * sy])
         out = dU + src
@@ -295,9 +354,13 @@ class FiniteVolumeSolver:
         return m.fields(W[0], W[1], W[2], self.X, self.Y, self.params, **kw)
 
     def stable_dt(self, U) -> float:
-        W = self.primitive(U)
+        W = self.state(U)
         vx, vy = W[1].abs(), W[2].abs()
         law = self.model.pressure(W[0], self.params) if self.model.effects else None
+        if self.first_order:
+            vx, vy = self.lwr_speed(W, 1), self.lwr_speed(W, 2)
+            speed = max((vx / self.grid.dx + vy / self.grid.dy).max().item(), self.series_speed)
+            return self.cfl / max(speed, 1e-8)
         if law is not None:
             a = law[1].clamp_min(0).sqrt()
             vx, vy = vx + a, vy + a
@@ -333,7 +396,7 @@ class FiniteVolumeSolver:
         t, steps = float(times[0]), 0
         self.time = t
         self.mass_out = 0.0
-        snaps = [self.primitive(U).numpy().copy()]
+        snaps = [self.state(U).numpy().copy()]
         outflow = [0.0]
         rmin, rmax = float(U[0][~self.solid].min()), float(U[0][~self.solid].max())
         for target in times[1:]:
@@ -347,7 +410,7 @@ class FiniteVolumeSolver:
                 rmin, rmax = min(rmin, float(r.min())), max(rmax, float(r.max()))
                 if not torch.isfinite(U).all():
                     raise FloatingPointError(f"solver state became non-finite at t = {t:.3f} s")
-            snaps.append(self.primitive(U).numpy().copy())
+            snaps.append(self.state(U).numpy().copy())
             outflow.append(self.mass_out)
         sol = Solution(self.grid, times, np.stack(snaps), self.solid_np, rmin, rmax, steps, np.array(outflow))
         if rmin < 0.0 or rmax > 1.0:

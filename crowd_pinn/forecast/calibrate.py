@@ -1,0 +1,146 @@
+"""Calibration by simulation: the parameters that make the solver's forecasts match the
+measurement over the calibration window (multiple shooting).
+
+The calibration window is cut into shooting windows of ``horizon`` slices, one starting every
+``every`` slices. Each window is simulated from its own measured start state with its own
+measured boundary data (forecast/simulate.py) and compared with the measurement on the scored
+cells:
+
+    r = [ (forecast - measured)_field / scale_field ]   over windows, slices, cells, fields
+    theta* = argmin ||r||^2   (scipy least_squares, log-parameters inside the plausible range)
+
+Short windows keep the fit away from the long-horizon instabilities of a wrong model and use the
+whole window; the forecast itself then runs the held-out window in one piece. Each field is
+scaled by its spread over the calibration window, so density and speed count alike. The same
+residual over windows of several runs of one geometry (``runs``) fits shared parameters.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from crowd_pinn.core.errors import ConfigError
+from crowd_pinn.forecast.fields import GridFields
+from crowd_pinn.forecast.simulate import Window, simulate_windows
+from crowd_pinn.model import CrowdModel, get_effect
+
+__all__ = ["PLAUSIBLE", "Calibration", "ModelSpec", "calibrate", "shooting_windows"]
+
+# plausible range and unit of each calibrated parameter: the search stays inside it
+PLAUSIBLE = {
+    "alpha": (0.2, 10.0, "1/s"),           # relaxation time 0.1-5 s (pedestrian models: about 0.5 s)
+    "c": (0.05, 5.0, "1"),                 # shape of v_e (Weidmann: 0.354)
+    "v_max": (0.5, 2.0, "m/s"),            # free walking speed (Weidmann: 1.34)
+    "exit_capacity": (0.3, 3.0, "1/(m s)"),  # specific flow through the exit (measured: 1.3-1.9)
+    "kappa": (1e-3, 1.0, "m^2/s^2"),       # pressure p = kappa rho^gamma
+    "ell": (0.05, 3.0, "m"),               # anticipation look-ahead
+    "beta": (0.01, 3.0, "m"),              # gradient avoidance
+    "drag": (0.01, 3.0, "1/s"),
+    "eta": (0.01, 3.0, "1"),
+}
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """A model to calibrate: first order (LWR) or second order (Bellomo–Dogbé), library
+    effects, the parameters left free and the values of the others."""
+
+    name: str
+    first_order: bool = False
+    effects: tuple = ()
+    free: tuple = ("alpha", "c")
+    values: dict = field(default_factory=lambda: {"alpha": 2.0, "c": 0.354, "v_max": 1.34})
+
+    def build(self, theta: dict, v0, rho_max: float):
+        """(CrowdModel, solver parameters, capacity) for parameter values ``theta``."""
+        p = {**self.values, **theta}
+        model = CrowdModel(float(p["v_max"]), tuple(v0), list(self.effects))
+        params = {k: float(p[k]) for k in model.parameter_names if k in p}
+        missing = [k for k in model.parameter_names if k not in params]
+        if missing:
+            raise ConfigError(f"model '{self.name}' needs a value for {', '.join(missing)}")
+        params.setdefault("alpha", 1.0)
+        capacity = None
+        if "exit_capacity" in p:  # persons/(m s) -> the solver's normalized flux
+            side = "x_max" if v0[0] >= 0 else "x_min"
+            capacity = {side: float(p["exit_capacity"]) / rho_max}
+        return model, params, capacity
+
+
+@dataclass
+class Calibration:
+    spec: ModelSpec
+    theta: dict
+    cost: float           # mean squared scaled residual at theta
+    evaluations: int
+    at_bound: list = field(default_factory=list)  # free parameters that ended on their plausible range's edge
+
+
+def shooting_windows(runs: list[GridFields], ends: list[int], horizon: int, every: int) -> list[Window]:
+    """Windows of ``horizon`` slices starting every ``every`` slices inside each run's calibration
+    window [0, ends[r]) (the last slice a window reads is ends[r] - 1)."""
+    out = [Window(r, s, horizon) for r, end in enumerate(ends) for s in range(0, end - horizon, every)]
+    if not out:
+        raise ConfigError(f"forecast.calibration.horizon = {horizon} slices does not fit in the calibration window "
+                          f"({min(ends)} slices); lower it")
+    return out
+
+
+def field_scales(runs: list[GridFields], ends: list[int]) -> np.ndarray:
+    """(3,) spread of rho, vx, vy over the calibration windows' scored cells (floored)."""
+    parts = [f.values[:end][:, :, f.interior()] for f, end in zip(runs, ends)]
+    return np.maximum(np.array([np.nanstd(np.concatenate([p[:, k] for p in parts])) for k in range(3)]), 1e-3)
+
+
+def residuals(runs, windows, spec: ModelSpec, theta: dict, scales, exit: str) -> np.ndarray:
+    f0 = runs[0]
+    model, params, capacity = spec.build(theta, f0.scenario.v0, f0.scenario.rho_max or 1.0)
+    try:
+        sims = simulate_windows(runs, windows, model, params, exit, spec.first_order, capacity)
+    except FloatingPointError:
+        return np.full(sum(w.length * runs[w.run].interior().sum() * 3 for w in windows), 10.0)
+    out = []
+    for w, sim in zip(windows, sims):
+        f = runs[w.run]
+        truth = f.values[w.start + 1:w.start + w.length + 1][:, :, f.interior()]
+        err = (sim[1:][:, :, f.interior()] - truth) / scales[None, :, None]
+        out.append(np.where(np.isfinite(err), err, 0.0).ravel())
+    return np.concatenate(out)
+
+
+def calibrate(runs: list[GridFields], ends: list[int], spec: ModelSpec, horizon: int = 16, every: int = 8,
+              exit: str = "measured", max_evaluations: int = 40, windows: list[Window] | None = None) -> Calibration:
+    """Least-squares calibration of ``spec.free`` on the calibration windows of ``runs``."""
+    windows = windows or shooting_windows(runs, ends, horizon, every)
+    scales = field_scales(runs, ends)
+    if not spec.free:
+        r = residuals(runs, windows, spec, {}, scales, exit)
+        return Calibration(spec, {}, float(np.mean(r ** 2)), 1)
+    lo = np.log([PLAUSIBLE[k][0] for k in spec.free])
+    hi = np.log([PLAUSIBLE[k][1] for k in spec.free])
+    start = np.clip(np.log([spec.values.get(k, get_effect_init(k)) for k in spec.free]), lo + 1e-6, hi - 1e-6)
+    calls = [0]
+
+    def fun(z):
+        calls[0] += 1
+        return residuals(runs, windows, spec, dict(zip(spec.free, np.exp(z))), scales, exit)
+
+    fit = least_squares(fun, start, bounds=(lo, hi), diff_step=0.05, max_nfev=max_evaluations, x_scale=1.0)
+    theta = {k: float(v) for k, v in zip(spec.free, np.exp(fit.x))}
+    edge = [k for k, z, a, b in zip(spec.free, fit.x, lo, hi) if min(z - a, b - z) < 0.02]
+    return Calibration(spec, theta, float(np.mean(fit.fun ** 2)), calls[0], edge)
+
+
+def get_effect_init(name: str) -> float:
+    """A start value for a parameter the spec does not set: the effect's own initial value, else
+    the geometric middle of its plausible range."""
+    from crowd_pinn.model import EFFECTS
+
+    for effect in EFFECTS.names():
+        init = getattr(get_effect(effect), "init", None) or {}
+        if name in init:
+            return float(init[name])
+    lo, hi, _ = PLAUSIBLE[name]
+    return float(np.sqrt(lo * hi))
