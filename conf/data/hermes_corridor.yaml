@@ -30,7 +30,8 @@ min_density: 0.05           # persons/m^2: below it a cell carries no velocity (
 min_pedestrians: 5          # fewer pedestrians in the box and window: refused
 gaussian_width: 1.0         # m, PedPy's Gaussian kernel width (full width at half maximum)
 frame_step: 4               # individual velocities from positions 4 frames before and after
-rho_max: 5.4                # persons/m^2 at rho = 1: Weidmann's (1993) jam density
+rho_max: 7.0                # persons/m^2 at rho = 1 (the scale: kernel densities reach 5.7 /m^2 on
+                            # uo-180-180-095, above Weidmann's jam density 5.4)
 v_max: 1.34                 # m/s: Weidmann's free walking speed
 n_observations: null        # all converted cells
 heldout_fraction: 0.1

@@ -33,6 +33,7 @@ PLAUSIBLE = {
     "alpha": (0.2, 10.0, "1/s"),           # relaxation time 0.1-5 s (pedestrian models: about 0.5 s)
     "c": (0.05, 5.0, "1"),                 # shape of v_e (Weidmann: 0.354)
     "v_max": (0.5, 2.0, "m/s"),            # free walking speed (Weidmann: 1.34)
+    "rho_jam": (0.5, 1.0, "rho_max"),      # jam density over the data's density scale
     "exit_capacity": (0.3, 3.0, "1/(m s)"),  # specific flow through the exit (measured: 1.3-1.9)
     "kappa": (1e-3, 1.0, "m^2/s^2"),       # pressure p = kappa rho^gamma
     "ell": (0.05, 3.0, "m"),               # anticipation look-ahead
@@ -56,7 +57,7 @@ class ModelSpec:
     def build(self, theta: dict, v0, rho_max: float):
         """(CrowdModel, solver parameters, capacity) for parameter values ``theta``."""
         p = {**self.values, **theta}
-        model = CrowdModel(float(p["v_max"]), tuple(v0), list(self.effects))
+        model = CrowdModel(float(p["v_max"]), tuple(v0), list(self.effects), rho_jam=float(p.get("rho_jam", 1.0)))
         params = {k: float(p[k]) for k in model.parameter_names if k in p}
         missing = [k for k in model.parameter_names if k not in params]
         if missing:

@@ -10,15 +10,19 @@ import torch
 RHO_FLOOR = 1e-3  # v_e is evaluated on rho clamped to [RHO_FLOOR, 1]: finite value and gradient
 
 
-def equilibrium_speed(rho: torch.Tensor, c, v_max: float) -> torch.Tensor:
-    """v_e(rho) = v_max (1 - exp(-c (1 - rho)/rho)), v_e(0) = v_max, v_e(1) = 0.
+def equilibrium_speed(rho: torch.Tensor, c, v_max: float, rho_jam: float = 1.0) -> torch.Tensor:
+    """v_e(rho) = v_max (1 - exp(-c (1/rho - 1/rho_jam))), v_e(0) = v_max, v_e(rho_jam) = 0.
+
+    With the jam density at the scale (rho_jam = 1, the default) this is the model's
+    v_max (1 - exp(-c (1 - rho)/rho)); a jam density below the scale is Weidmann's diagram
+    v0 (1 - exp(-gamma (1/rho - 1/rho_jam))) in the model's units (c = gamma / rho_max).
 
     The network may output rho <= 0 or rho >= 1 during training, where the formula blows up
     (rho < 0) or turns negative (rho > 1). rho is clamped into [RHO_FLOOR, 1] first, so v_e stays in
     [0, v_max] with finite gradients everywhere (zero outside the physical range).
     """
-    r = rho.clamp(RHO_FLOOR, 1.0)
-    return v_max * (1.0 - torch.exp(-c * (1.0 - r) / r))
+    r = rho.clamp(RHO_FLOOR, rho_jam)
+    return v_max * (1.0 - torch.exp(-c * (1.0 / r - 1.0 / rho_jam)))
 
 
 @dataclass

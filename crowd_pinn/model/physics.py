@@ -42,6 +42,7 @@ class CrowdModel:
     effects: list[str] = field(default_factory=list)
     constants: dict = field(default_factory=dict)
     train_constants: tuple = ()
+    rho_jam: float = 1.0  # where v_e reaches 0, in units of the density scale (1: at rho_max)
 
     def __post_init__(self):
         self.effects = list(self.effects)
@@ -82,13 +83,13 @@ class CrowdModel:
 
     def fields(self, rho, vx, vy, x, y, params, rho_x=None, rho_y=None, lap_vx=None, lap_vy=None) -> Fields:
         dx, dy = self.direction(x, y)
-        ve = equilibrium_speed(rho, params["c"], self.v_max)
+        ve = equilibrium_speed(rho, params["c"], self.v_max, self.rho_jam)
         return Fields(rho, vx, vy, dx, dy, ve, rho_x, rho_y, lap_vx, lap_vy, self.v_max)
 
     def effect_source(self, name: str, f: Fields, params):
         """(S_x, S_y) of one effect (whether declared or not: the diagnosis evaluates candidates)."""
         p = {**{k: float(v) for k, v in get_effect(name).constants.items()}, **self.fixed(), **params}
-        return get_effect(name).source(f, p, lambda r: equilibrium_speed(r, params["c"], self.v_max))
+        return get_effect(name).source(f, p, lambda r: equilibrium_speed(r, params["c"], self.v_max, self.rho_jam))
 
     def source(self, f: Fields, params: Mapping[str, torch.Tensor], skip_pressure: bool = False):
         """S = alpha (v_e(rho) v0 - v) + the declared effects (the velocity-equation right side).

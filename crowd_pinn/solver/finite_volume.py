@@ -143,9 +143,11 @@ class FiniteVolumeSolver:
         self.solid = torch.from_numpy(self.solid_np)
         X, Y = grid.centres()
         self.X, self.Y = torch.from_numpy(X), torch.from_numpy(Y)
-        # faces touching a solid cell (interior obstacles): first-order, mirrored states
+        # faces touching a solid cell (interior obstacles): mirrored states; a cell with a solid
+        # neighbour along an axis reconstructs first order along that axis (only: a wall above a
+        # cell does not blur the flow along it)
         s = torch.nn.functional.pad(self.solid[None, None].double(), (1, 1, 1, 1), value=0.0)[0, 0] > 0
-        self.near_solid = (s[1:-1, :-2] | s[1:-1, 2:] | s[:-2, 1:-1] | s[2:, 1:-1]) & ~self.solid
+        self.near_solid = [(s[1:-1, :-2] | s[1:-1, 2:]) & ~self.solid, (s[:-2, 1:-1] | s[2:, 1:-1]) & ~self.solid]
         self.has_obstacles = bool(self.solid_np.any())
         # first order (LWR): v = v_e(rho) v0 everywhere, ghost cells included (direction padded by
         # its edge values); only the mass equation evolves
@@ -257,7 +259,7 @@ class FiniteVolumeSolver:
         slope = _limited_slope(d.narrow(dim, 0, N + 2), d.narrow(dim, 1, N + 2), self.limiter)
         if self.has_obstacles:
             padw = (2, 2, 0, 0) if axis == 0 else (0, 0, 2, 2)
-            first_order = torch.nn.functional.pad(self.near_solid[None].double(), padw)[0] > 0
+            first_order = torch.nn.functional.pad(self.near_solid[axis][None].double(), padw)[0] > 0
             slope = torch.where(first_order.narrow(dim - 1, 1, N + 2)[None], torch.zeros_like(slope), slope)
         centre = Wa.narrow(dim, 1, N + 2)
         WL = (centre + 0.5 * slope).narrow(dim, 0, N + 1)
@@ -313,7 +315,7 @@ class FiniteVolumeSolver:
         return self.equilibrium(W, self.direction_padded[:, 2:-2, 2:-2]) if self.first_order else W
 
     def equilibrium(self, W: torch.Tensor, direction: torch.Tensor) -> torch.Tensor:
-        speed = equilibrium_speed(W[0], self.params["c"], self.model.v_max)
+        speed = equilibrium_speed(W[0], self.params["c"], self.model.v_max, self.model.rho_jam)
         return torch.stack([W[0], speed * direction[0], speed * direction[1]])
 
     def rhs(self, U: torch.Tensor) -> torch.Tensor:

@@ -1,0 +1,37 @@
+# crowd-pinn-forecast: calibrate models by simulation on the first part of a measured run and
+# forecast the held-out last part from its measured start state and boundary data, beside the
+# baselines (persistence, per-cell mean, Weidmann's LWR). Writes forecast.json, forecast.md and
+# figures to the run directory and one MLflow run.
+#   crowd-pinn-forecast data=hermes_corridor data.run=uo-180-180-095.txt
+defaults:
+  - data: hermes_corridor
+  - tracking: sqlite
+  - _self_
+
+forecast:
+  heldout_share: 0.25          # the last quarter of the window is forecast
+  exit: measured               # measured (the exit sensor's state) | free (zero gradient)
+  min_gain: 0.05               # a ladder step is kept when it lowers the calibration cost by 5 %
+  calibration:
+    horizon: 16                # slices per shooting window (4 s at 0.25 s slices)
+    every: 16                  # a window starts every 16 slices
+    max_evaluations: 8         # least-squares iterations (each one simulation plus its Jacobian)
+  start: {alpha: 2.0, c: 0.354, v_max: 1.34, rho_jam: 0.771, kappa: 0.05, exit_capacity: 1.5}   # rho_jam: 5.4 / 7.0
+  models:                      # the ladder, in order: each step adds one piece to the one before
+    bellomo_dogbe: {free: [alpha, c]}
+    fundamental_diagram: {free: [alpha, c, v_max, rho_jam]}
+    pressure: {effects: [pressure], free: [alpha, c, v_max, rho_jam, kappa]}
+    exit_capacity: {effects: [pressure], free: [alpha, c, v_max, rho_jam, kappa, exit_capacity]}
+  calibrate_on: null           # [run files]: calibrate on these runs instead (transfer to data.run)
+  threads: 1
+
+debug: false
+
+hydra:
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  job:
+    chdir: false

@@ -1,0 +1,106 @@
+"""crowd-pinn-forecast: calibrate models by simulation on the first part of a measured run and
+forecast the held-out rest from its measured start state and boundary data, beside the baselines
+(persistence, per-cell mean, Weidmann's LWR). The method: crowd_pinn/forecast/.
+
+    crowd-pinn-forecast data=hermes_corridor data.run=uo-180-180-095.txt [forecast.exit=free]
+    crowd-pinn-forecast data=dataset data.path=DIR            # a converted data set (crowd-pinn-convert)
+"""
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from crowd_pinn.cli.entry import CONFIG_PATH, check_paths, entry, hydra_context, hydra_log, run_command, torch_threads
+from crowd_pinn.core.errors import ConfigError
+from crowd_pinn.core.owned_dir import claim_run_dir
+from crowd_pinn.core.runtime import configure
+from crowd_pinn.data.sources import open_source
+from crowd_pinn.forecast import GridFields
+from crowd_pinn.forecast.report import FORECAST_FILES, forecast_figures, forecast_record, markdown_table
+from crowd_pinn.forecast.study import ladder_specs, run_table
+from crowd_pinn.reporting.outputs import write_json
+from crowd_pinn.tracking.run import tracked_run
+from crowd_pinn.tracking.store import job_experiment
+
+__all__ = ["load_fields", "main", "run"]
+
+log = logging.getLogger("crowd_pinn")
+
+
+def load_fields(data: dict, run_file: str | None = None) -> GridFields:
+    """The data config's run (or ``run_file`` in its folder) on its grid."""
+    if run_file is not None:
+        data = {**data, "run": run_file}
+    ds, where, notes = open_source(data)
+    for n in notes:
+        log.info(n)
+    fields = GridFields.of(ds, where)
+    fields.name = Path(where).stem
+    return fields
+
+
+def calibration_runs(config: dict, target: GridFields):
+    """(runs, ends) to calibrate on: the target's own window, or forecast.calibrate_on."""
+    other = config["forecast"].get("calibrate_on")
+    if not other:
+        return None, None
+    if config["data"].get("kind") != "trajectories":
+        raise ConfigError("forecast.calibrate_on names trajectory files of data.root; use it with data=hermes_corridor")
+    share = float(config["forecast"]["heldout_share"])
+    runs = [load_fields(config["data"], name) for name in other]
+    return runs, [r.split_index(share) for r in runs]
+
+
+def run(cfg: DictConfig) -> dict:
+    # compose
+    config = OmegaConf.to_container(cfg, resolve=True)
+    settings = config["forecast"]
+    configure(torch_threads(settings.get("threads", 1)), "tuned")
+    out_dir, choices, _ = hydra_context()
+    check_paths(out_dir.resolve(), config["tracking"]["uri"])
+    claim_run_dir(out_dir, "crowd-pinn-forecast", FORECAST_FILES, hydra_log())
+    # build: the data and the models, checked before any run opens
+    fields = load_fields(config["data"])
+    split = fields.split_index(float(settings["heldout_share"]))
+    specs = ladder_specs(settings["models"], settings["start"])
+    runs, ends = calibration_runs(config, fields)
+    from mlflow.tracking import MlflowClient
+
+    exp_id, sweep_parent = job_experiment(config["tracking"]["uri"], config["tracking"]["experiment"])
+    client = MlflowClient(config["tracking"]["uri"])
+    tags = {**{k: str(v) for k, v in choices.items() if not k.startswith("hydra")}, "command": "forecast"}
+    if sweep_parent:
+        tags["mlflow.parentRunId"] = sweep_parent
+    # run
+    with tracked_run(client, exp_id, "forecast", tags, params=config) as tracked:
+        start = time.time()
+        rows, chosen = run_table(fields, split, specs, settings["exit"], settings["calibration"],
+                                 float(settings["min_gain"]), log.info, runs, ends)
+        record = {**forecast_record(fields, split, rows, chosen, settings), "wall_s": time.time() - start,
+                  "mlflow_run_id": tracked.run_id}
+        outputs = [write_json(out_dir / "forecast.json", record), out_dir / "forecast.md"]
+        outputs[1].write_text(markdown_table(record), encoding="utf-8")
+        outputs += forecast_figures(out_dir, fields, split, rows, chosen)
+        tracked.metrics.add({f"{r['name']}_rmse_{k}": r[f"rmse_{k}"] for r in record["rows"] for k in ("rho", "vx", "vy")}, 0)
+        tracked.set_tag("chosen", chosen or "none")
+        tracked.log_outputs(outputs)
+    # report
+    print(markdown_table(record))
+    log.info(f"forecast: {out_dir / 'forecast.json'}")
+    return record
+
+
+@hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="forecast")
+def _main(cfg: DictConfig) -> float:
+    record = run_command(run, cfg)
+    return float(min(r["rmse_rho"] for r in record["rows"]))
+
+
+main = entry(_main)
+
+if __name__ == "__main__":
+    main()

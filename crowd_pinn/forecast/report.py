@@ -1,0 +1,74 @@
+"""What a forecast writes: the table (markdown and a record), the forecast-against-measurement
+maps (width-averaged density over x and forecast time) and the error over forecast time."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from crowd_pinn.forecast.fields import GridFields
+from crowd_pinn.forecast.study import Row, best_baseline, over_time, plausible_note
+
+__all__ = ["FORECAST_FILES", "forecast_figures", "forecast_record", "markdown_table"]
+
+FORECAST_FILES = ["forecast.json", "forecast.md", "forecast_maps.png", "forecast_error.png", "config.yaml"]
+
+
+def forecast_record(f: GridFields, split: int, rows: list[Row], chosen: str | None, settings: dict) -> dict:
+    best = best_baseline(rows)
+    return {"dataset": f.name, "split_time": float(f.times[split]), "heldout_slices": int(len(f.times) - split),
+            "scored_cells": int(f.interior().sum()), "exit": settings["exit"], "chosen": chosen,
+            "best_baseline": best, "rows": [r.record(best) for r in rows],
+            "notes": [n for r in rows if r.calibration is not None for n in [plausible_note(r.calibration)] if n]}
+
+
+def markdown_table(record: dict) -> str:
+    lines = [f"# Forecast of {record['dataset']}: t >= {record['split_time']:.2f} s "
+             f"({record['heldout_slices']} slices, {record['scored_cells']} scored cells, exit {record['exit']})", "",
+             "| forecast | kind | rho | vx | vy | rho / best baseline | vx / best baseline | parameters |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in record["rows"]:
+        params = ", ".join(f"{k} {v:.3g}" for k, v in (r.get("parameters") or {}).items())
+        mark = " (chosen)" if r["name"] == record["chosen"] else ""
+        lines.append(f"| {r['name']}{mark} | {r['kind']} | {r['rmse_rho']:.4f} | {r['rmse_vx']:.4f} | {r['rmse_vy']:.4f} "
+                     f"| {r.get('ratio_rho', float('nan')):.3f} | {r.get('ratio_vx', float('nan')):.3f} | {params} |")
+    lines += [""] + [f"- {n}" for n in record["notes"]]
+    return "\n".join(lines) + "\n"
+
+
+def forecast_figures(out_dir: Path, f: GridFields, split: int, rows: list[Row], chosen: str | None) -> list[Path]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    truth = f.values[split - 1:]
+    show = [r for r in rows if r.kind != "calibrated" or r.name == chosen]
+    extent = [f.x[0], f.x[-1], f.times[-1], f.times[split - 1]]
+    fig, axes = plt.subplots(1, len(show) + 1, figsize=(3 * (len(show) + 1), 4), sharey=True)
+    for ax, (name, values) in zip(axes, [("measured", truth)] + [(r.name, r.forecast) for r in show]):
+        with np.errstate(invalid="ignore"):
+            import warnings
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                profile = np.nanmean(values[:, 0], axis=1)  # width-averaged rho (t, x)
+        ax.imshow(profile, aspect="auto", extent=extent, vmin=0, vmax=max(0.1, float(np.nanmax(truth[:, 0]))), cmap="viridis")
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("x (m)")
+    axes[0].set_ylabel("t (s)")
+    fig.suptitle(f"{f.name}: width-averaged density, forecast window")
+    fig.tight_layout()
+    maps = out_dir / "forecast_maps.png"
+    fig.savefig(maps, dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    tau = f.times[split - 1:] - f.times[split - 1]
+    for name, err in over_time(rows, f, split).items():
+        ax.plot(tau[1:], err[1:], label=name, lw=2 if name == chosen else 1)
+    ax.set_xlabel("forecast time (s)")
+    ax.set_ylabel("rho RMSE (scored cells)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    error = out_dir / "forecast_error.png"
+    fig.savefig(error, dpi=110)
+    plt.close(fig)
+    return [maps, error]

@@ -1,0 +1,131 @@
+"""The forecast table of one run: the baselines, Weidmann's LWR and the calibrated models, each
+forecasting the held-out window from the same measured start state, scored on the same cells.
+
+Rows:
+    persistence        every cell keeps its last calibration-window value
+    per_cell_mean      every cell keeps its mean over the calibration window
+    weidmann           LWR with Weidmann's published diagram (gamma = 1.913 1/m^2, jam density
+                       5.4 1/m^2, v0 = 1.34 m/s; in the model's units c = gamma / rho_max and
+                       rho_jam = 5.4 / rho_max),
+                       simulated by the same solver with the same initial and boundary data
+    the model ladder   the calibrated models in order (forecast.models): each adds one piece
+                       (v_max free, a pressure law, an exit capacity, ...) to the one before;
+                       a piece is kept when it lowers the calibration cost by at least
+                       ``min_gain`` (the held-out window is never used to choose)
+
+A model row is a claim only against the baseline rows: the table gives each row's RMSE over
+the best baseline's.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from crowd_pinn.core.registry import Registry
+from crowd_pinn.forecast.calibrate import PLAUSIBLE, Calibration, ModelSpec, calibrate
+from crowd_pinn.forecast.fields import GridFields
+from crowd_pinn.forecast.scoring import FIELD_NAMES, error_over_time, rmse
+from crowd_pinn.forecast.simulate import Window, simulate_windows
+
+__all__ = ["BASELINES", "WEIDMANN", "Row", "baseline_rows", "ladder_specs", "model_forecast", "run_table"]
+
+BASELINES = Registry("forecast baseline")
+WEIDMANN_GAMMA, WEIDMANN_RHO_MAX, WEIDMANN_SPEED = 1.913, 5.4, 1.34
+WEIDMANN = ModelSpec("weidmann", True, (), (), {"alpha": 1.0, "c": WEIDMANN_GAMMA / WEIDMANN_RHO_MAX,
+                                                 "v_max": WEIDMANN_SPEED})
+
+
+@dataclass
+class Row:
+    name: str
+    kind: str                    # baseline | published | calibrated
+    forecast: np.ndarray         # (L + 1, 3, ny, nx) from the last calibration slice
+    scores: dict = field(default_factory=dict)
+    calibration: Calibration | None = None
+    kept: bool = True
+
+    def record(self, best: dict) -> dict:
+        out = {"name": self.name, "kind": self.kind, **{f"rmse_{k}": v for k, v in self.scores.items()},
+               **{f"ratio_{k}": self.scores[k] / best[k] for k in ("rho", "vx") if best.get(k)}}
+        if self.calibration is not None:
+            cal = self.calibration
+            out.update(parameters=cal.theta, calibration_cost=cal.cost, evaluations=cal.evaluations,
+                       at_bound=cal.at_bound, kept=self.kept,
+                       effects=list(cal.spec.effects), first_order=cal.spec.first_order)
+        return out
+
+
+@BASELINES.register("persistence")
+def persistence(f: GridFields, split: int) -> np.ndarray:
+    return np.repeat(f.values[split - 1:split], len(f.times) - split + 1, axis=0)
+
+
+@BASELINES.register("per_cell_mean")
+def per_cell_mean(f: GridFields, split: int) -> np.ndarray:
+    with np.errstate(invalid="ignore"):
+        import warnings
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a cell never observed stays NaN
+            mean = np.nanmean(f.values[:split], axis=0)
+    return np.repeat(mean[None], len(f.times) - split + 1, axis=0)
+
+
+def model_forecast(f: GridFields, split: int, spec: ModelSpec, theta: dict, exit: str) -> np.ndarray:
+    """The held-out forecast of ``spec`` at ``theta``: one simulation from slice split - 1."""
+    model, params, capacity = spec.build(theta, f.scenario.v0, f.scenario.rho_max or 1.0)
+    window = Window(0, split - 1, len(f.times) - split)
+    return simulate_windows([f], [window], model, params, exit, spec.first_order, capacity)[0]
+
+
+def baseline_rows(f: GridFields, split: int, exit: str) -> list[Row]:
+    rows = [Row(name, "baseline", BASELINES.get(name)(f, split)) for name in BASELINES.names()]
+    scale = f.scenario.rho_max or WEIDMANN_RHO_MAX
+    weidmann = ModelSpec(WEIDMANN.name, True, (), (), {**WEIDMANN.values, "c": WEIDMANN_GAMMA / scale,
+                                                       "rho_jam": min(1.0, WEIDMANN_RHO_MAX / scale)})
+    rows.append(Row("weidmann_lwr", "published", model_forecast(f, split, weidmann, {}, exit)))
+    return rows
+
+
+def ladder_specs(models: dict, start: dict) -> list[ModelSpec]:
+    """forecast.models ({name: {first_order, effects, free}}) as specs, in order."""
+    return [ModelSpec(name, bool(m.get("first_order", False)), tuple(m.get("effects") or ()), tuple(m.get("free") or ()),
+                      dict(start)) for name, m in models.items()]
+
+
+def run_table(f: GridFields, split: int, specs: list[ModelSpec], exit: str, calibration: dict, min_gain: float,
+              progress=print, runs: list[GridFields] | None = None, ends: list[int] | None = None) -> tuple[list[Row], str]:
+    """All rows scored on the held-out window; returns (rows, the name of the chosen model).
+    ``runs``/``ends`` calibrate on other runs instead (leave-one-run-out)."""
+    truth, mask = f.values[split - 1:], f.interior()
+    rows = baseline_rows(f, split, exit)
+    chosen, best_cost = None, np.inf
+    for spec in specs:
+        cal = calibrate(runs or [f], ends or [split], spec, exit=exit, **calibration)
+        row = Row(spec.name, "calibrated", model_forecast(f, split, spec, cal.theta, exit), calibration=cal)
+        row.kept = cal.cost <= (1.0 - min_gain) * best_cost
+        if row.kept:
+            chosen, best_cost = spec.name, cal.cost
+        rows.append(row)
+        progress(f"{f.name}: {spec.name} calibrated in {cal.evaluations} simulations, cost {cal.cost:.4f}, "
+                 + ", ".join(f"{k} = {v:.3g}" for k, v in cal.theta.items()))
+    for row in rows:
+        row.scores = rmse(row.forecast[1:], truth[1:], mask)
+    return rows, chosen
+
+
+def best_baseline(rows: list[Row]) -> dict:
+    base = [r for r in rows if r.kind != "calibrated"]
+    return {k: min(r.scores[k] for r in base) for k in FIELD_NAMES}
+
+
+def over_time(rows: list[Row], f: GridFields, split: int) -> dict:
+    truth, mask = f.values[split - 1:], f.interior()
+    return {r.name: error_over_time(r.forecast, truth, mask) for r in rows}
+
+
+def plausible_note(cal: Calibration) -> str:
+    if not cal.at_bound:
+        return ""
+    return "; ".join(f"{k} = {cal.theta[k]:.3g} {PLAUSIBLE[k][2]} sits on the edge of its plausible range "
+                     f"[{PLAUSIBLE[k][0]:g}, {PLAUSIBLE[k][1]:g}]: not identified inside it" for k in cal.at_bound)

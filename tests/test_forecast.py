@@ -1,0 +1,214 @@
+"""Forecasts by simulation (crowd_pinn/forecast), the kernel-flux converter (data/kernel.py) and the
+solver's first-order and capacity modes, each against an independent evaluation."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from crowd_pinn.core.errors import DataError
+from crowd_pinn.data.dataset import Dataset, Scenario
+from crowd_pinn.data.kernel import fwhm_to_sigma, kernel_fields
+from crowd_pinn.forecast import GridFields, ModelSpec, Window, forecast_boundaries, rmse, simulate_windows
+from crowd_pinn.forecast.study import run_table
+from crowd_pinn.model import BoundarySeries, CrowdModel
+from crowd_pinn.solver.finite_volume import FiniteVolumeSolver, Grid
+
+WIDTH, LENGTH = 1.8, 8.0
+CORRIDOR = {"x_min": "open", "x_max": "open", "y_min": "wall", "y_max": "wall"}
+
+
+# ---------------------------------------------------------------- kernel fields
+def walkers(n=40, fps=16.0, frames=400, seed=0):
+    """Pedestrians entering at x = -6 at random times, walking +x at their own speed with a lateral
+    sway, staying inside the corridor 0 < y < WIDTH: per frame (frame, px, py, vx, vy) with the
+    exact derivative of the position."""
+    rng = np.random.default_rng(seed)
+    t_in = rng.uniform(0, frames / fps * 0.6, n)
+    speed = rng.uniform(0.6, 1.4, n)
+    lane = rng.uniform(0.3, WIDTH - 0.3, n)
+    amp, omega = rng.uniform(0.0, 0.15, n), rng.uniform(2.0, 5.0, n)
+    out = []
+    for f in range(frames):
+        t = f / fps
+        on = t >= t_in
+        px = -6.0 + speed[on] * (t - t_in[on])
+        py = lane[on] + amp[on] * np.sin(omega[on] * (t - t_in[on]))
+        vx, vy = speed[on], amp[on] * omega[on] * np.cos(omega[on] * (t - t_in[on]))
+        keep = px < 6.0  # tracked from x = -6 to x = 6 (the box is [-4, 4])
+        out.append((f, px[keep], py[keep], vx[keep], vy[keep]))
+    return out, t_in, speed
+
+
+def corridor_fields(frames, slice_frames=2):
+    x = -4 + (np.arange(40) + 0.5) * 0.2
+    y = (np.arange(9) + 0.5) * 0.2
+    walls = [(1, 0.0), (1, WIDTH)]
+    return kernel_fields(frames, 16.0, slice_frames, x, y, ((-4.0, 4.0), (0.0, WIDTH)), fwhm_to_sigma(1.0), walls,
+                         ("x_min", "x_max"), min_density=0.0)
+
+
+def test_kernel_fields_satisfy_the_continuity_equation():
+    """rho_t + div q = 0 of the trajectories, by central differences on the converted grid: the
+    residual is small against each of its terms (a product of separately smoothed fields is not)."""
+    frames, _, _ = walkers()
+    kf = corridor_fields(frames)
+    rho, qx, qy = kf.density, np.nan_to_num(kf.density * kf.vx), np.nan_to_num(kf.density * kf.vy)
+    dt, h = kf.times[1] - kf.times[0], 0.2
+    rho_t = (rho[2:, 1:-1, 1:-1] - rho[:-2, 1:-1, 1:-1]) / (2 * dt)
+    div = (qx[1:-1, 1:-1, 2:] - qx[1:-1, 1:-1, :-2]) / (2 * h) + (qy[1:-1, 2:, 1:-1] - qy[1:-1, :-2, 1:-1]) / (2 * h)
+    rms = lambda a: float(np.sqrt(np.mean(a ** 2)))
+    assert rms(rho_t + div) < 0.08 * rms(rho_t) and rms(rho_t) > 0.05
+    # the same density with a velocity smoothed without the density weighting breaks it
+    smooth_vx = np.nan_to_num(np.nanmean(kf.vx, axis=(1, 2), keepdims=True)) * np.ones_like(kf.vx)
+    div_bad = (rho * smooth_vx)[1:-1, 1:-1, 2:] - (rho * smooth_vx)[1:-1, 1:-1, :-2]
+    assert rms(rho_t + div_bad / (2 * h) + div - (qx[1:-1, 1:-1, 2:] - qx[1:-1, 1:-1, :-2]) / (2 * h)) > 3 * rms(rho_t + div)
+
+
+def test_kernel_flux_counts_the_pedestrians_crossing_a_line():
+    """The flux through x = 0 (kernel q_x integrated over the width and over time, walls mirrored)
+    equals the number of pedestrians who crossed it, counted from the trajectories."""
+    frames, t_in, speed = walkers(frames=480)
+    kf = corridor_fields(frames, slice_frames=1)
+    col = np.argmin(np.abs(kf.x - 0.1))  # the cells either side of x = 0 are at -0.1 and 0.1
+    flux = np.nan_to_num(kf.density * kf.vx)  # no one near: no flux
+    q = 0.5 * flux[:, :, col] + 0.5 * flux[:, :, col - 1]
+    through = float(np.sum(q) * 0.2 * (kf.times[1] - kf.times[0]))
+    t_end = 479 / 16.0
+    crossed = int(np.sum(-6.0 + speed * (t_end - t_in) > 0.0))
+    assert crossed > 10 and abs(through - crossed) < 0.05 * crossed + 0.5
+
+
+def test_mirrored_walls_carry_no_flux_and_keep_the_head_count():
+    frames, _, _ = walkers()
+    x = np.linspace(-3, 3, 61)
+    y = np.linspace(0, WIDTH, 37)
+    kf = kernel_fields(frames[100:102], 16.0, 1, x, y, ((-3, 3), (0, WIDTH)), fwhm_to_sigma(1.0), [(1, 0.0), (1, WIDTH)])
+    qy = np.nan_to_num(kf.density * kf.vy)[0]
+    assert np.abs(qy[[0, -1]]).max() < 1e-3 * np.abs(qy).max()  # on the wall lines (images of images: e^-9)
+    _, px, py, _, _ = frames[100]
+    inside = np.sum((px > -2) & (px < 2))
+    mass = kf.density[0][:, (x > -2) & (x < 2)].sum() * (x[1] - x[0]) * (y[1] - y[0])
+    assert abs(mass - inside) < 0.15 * inside + 1.0
+
+
+# ---------------------------------------------------------------- solver modes
+def pulse_solver(first_order=True, capacity=None, nx=200):
+    grid = Grid((0.0, 20.0), (0.0, 1.0), nx, 2)
+    solver = FiniteVolumeSolver(CrowdModel(1.34), grid, {"alpha": 1.0, "c": 0.354},
+                                {"x_min": "open", "x_max": "open", "y_min": "wall", "y_max": "wall"},
+                                first_order=first_order, capacity=capacity)
+    return solver, grid
+
+
+def test_first_order_pulse_travels_at_the_lwr_characteristic_speed():
+    """A small bump on rho0 = 0.3 moves at q'(rho0) = v_e + rho v_e' (evaluated independently
+    by autograd), and mass is conserved to round-off with the outflow."""
+    solver, grid = pulse_solver()
+    X, _ = grid.centres()
+    rho0 = 0.3 + 0.01 * np.exp(-((X - 5.0) / 0.8) ** 2)
+    sol = solver.run(rho0, 0 * X, 0 * X, [0.0, 6.0])
+    r = torch.tensor(0.3, dtype=torch.float64, requires_grad=True)
+    q = r * 1.34 * (1 - torch.exp(-0.354 * (1 - r) / r))
+    (speed,) = torch.autograd.grad(q, r)
+    bump = sol.states[-1, 0, 0] - 0.3  # (uniform across the width)
+    centre = float(np.sum(X[0] * bump) / np.sum(bump))
+    assert centre == pytest.approx(5.0 + 6.0 * float(speed), abs=0.1)
+    assert np.allclose(sol.states[-1, 1, 0], 1.34 * (1 - np.exp(-0.354 * (1 - sol.states[-1, 0, 0]) / sol.states[-1, 0, 0])))
+    assert sol.mass()[0] - sol.mass()[-1] == pytest.approx(sol.outflow[-1], abs=1e-10)
+
+
+def test_exit_capacity_caps_the_outflow():
+    """A dense block draining through x_max passes at most the capacity per unit width; without
+    the cap it passes more."""
+    rates = {}
+    for cap in (None, 0.05):
+        solver, grid = pulse_solver(capacity=None if cap is None else {"x_max": cap}, nx=100)
+        X, _ = grid.centres()
+        sol = solver.run(np.where(X > 12, 0.4, 0.0), 0 * X, 0 * X, np.linspace(0.0, 4.0, 9))
+        rates[cap] = np.diff(sol.outflow) / np.diff(sol.times)  # per metre of width (width 1 m)
+        assert sol.mass()[0] - sol.mass()[-1] == pytest.approx(sol.outflow[-1], abs=1e-10)
+    assert rates[0.05].max() <= 0.05 + 1e-9 and rates[0.05][-1] == pytest.approx(0.05, rel=1e-6)
+    assert rates[None].max() > 0.1
+
+
+# ---------------------------------------------------------------- forecasts on known truth
+def inflow(times, ny, rho_of_t):
+    s = (np.arange(ny) + 0.5) * (WIDTH / ny)
+    values = np.stack([np.stack([np.full(ny, rho_of_t(t)), np.full(ny, 0.9), np.zeros(ny)]) for t in times])
+    return BoundarySeries(times, s, values)
+
+
+def truth_fields(model, params, nx=20, ny=3, duration=8.0, slices=33):
+    """A simulated 'measurement' on a grid: inflow series at x_min (on the slice times), free
+    outflow, and the fields the forecast reads."""
+    grid = Grid((0.0, LENGTH), (0.0, WIDTH), nx, ny)
+    times = np.linspace(0.0, duration, slices)
+    series = {"x_min": inflow(times, ny, lambda t: 0.3 + 0.15 * np.sin(0.8 * t))}
+    kinds = {**CORRIDOR, "x_min": "inflow"}
+    X, _ = grid.centres()
+    solver = FiniteVolumeSolver(model, grid, params, kinds, series=series)
+    sol = solver.run(0.2 + 0.1 * np.exp(-(X - 3) ** 2), np.full_like(X, 0.8), 0 * X, times)
+    xc, yc = X[0], grid.centres()[1][:, 0]
+    sc = Scenario("truth", {"x": [0.0, LENGTH], "y": [0.0, WIDTH], "t": [0.0, duration]}, model.v_max, (1.0, 0.0),
+                  dict(CORRIDOR), 1.0)
+    return GridFields(times, xc, yc, sol.states, sc, series, "truth"), sol
+
+
+def test_forecast_from_the_true_model_reproduces_the_heldout_truth():
+    model, params = CrowdModel(1.34), {"alpha": 1.5, "c": 0.8}
+    fields, _ = truth_fields(model, params)
+    split = fields.split_index(0.25)
+    assert forecast_boundaries(fields, "free") == {**CORRIDOR, "x_min": "inflow"}
+    window = Window(0, split - 1, len(fields.times) - split)
+    forecast = simulate_windows([fields], [window], model, params, exit="free")[0]
+    assert np.max(np.abs(forecast - fields.values[split - 1:])) < 1e-9
+    scores = rmse(forecast[1:], fields.values[split:], fields.interior())
+    assert max(scores.values()) < 1e-9
+
+
+def test_stacked_windows_reproduce_separate_runs():
+    """Windows stacked along y (one wall row between strips, a shared time step that lands on the
+    same snapshot times) give each window's separate forecast to round-off, with a pressure law
+    (gradients near the separators) too."""
+    for effects, params in (((), {"alpha": 1.5, "c": 0.8}), (("pressure",), {"alpha": 1.5, "c": 0.8, "kappa": 0.8})):
+        model = CrowdModel(1.34, effects=list(effects))
+        fields, _ = truth_fields(model, params)
+        windows = [Window(0, s, 8) for s in (0, 4, 8, 16)]
+        stacked = simulate_windows([fields], windows, model, params, exit="free")
+        for w, forecast in zip(windows, stacked):
+            assert np.abs(forecast - fields.values[w.start:w.start + 9]).max() < 1e-9
+
+
+def test_a_model_missing_an_effect_loses_to_the_right_one():
+    """Truth with a pressure law; calibrated on the first three quarters, the model without it
+    forecasts the held-out quarter worse than the model with it, in the same table."""
+    truth_model = CrowdModel(1.34, effects=["pressure"])
+    fields, _ = truth_fields(truth_model, {"alpha": 1.5, "c": 0.8, "kappa": 0.8})
+    split = fields.split_index(0.25)
+    start = {"alpha": 1.0, "c": 0.5, "v_max": 1.34, "kappa": 0.05}
+    specs = [ModelSpec("without_pressure", False, (), ("alpha", "c"), start),
+             ModelSpec("with_pressure", False, ("pressure",), ("alpha", "c", "kappa"), start)]
+    rows, chosen = run_table(fields, split, specs, "free", {"horizon": 8, "every": 4, "max_evaluations": 10}, 0.05,
+                             progress=lambda msg: None)
+    by = {r.name: r for r in rows}
+    assert set(by) >= {"persistence", "per_cell_mean", "weidmann_lwr", "without_pressure", "with_pressure"}
+    assert by["with_pressure"].scores["rho"] < 0.5 * by["without_pressure"].scores["rho"]
+    assert chosen == "with_pressure"
+    assert by["with_pressure"].calibration.theta["kappa"] == pytest.approx(0.8, rel=0.1)
+
+
+# ---------------------------------------------------------------- bad input
+def test_scattered_observations_are_refused_in_one_sentence():
+    rng = np.random.default_rng(0)
+    table = np.column_stack([rng.uniform(0, 5, 200), rng.uniform(0, 8, 200), rng.uniform(0, 1.8, 200),
+                             rng.uniform(0, 1, (200, 3))])
+    sc = Scenario("s", {"x": [0, 8], "y": [0, 1.8], "t": [0, 5]}, 1.34, (1.0, 0.0), dict(CORRIDOR), 1.0)
+    with pytest.raises(DataError, match="not evenly spaced; a forecast needs fields on a grid"):
+        GridFields.of(Dataset(sc, table), "obs.csv")
+
+
+def test_an_open_side_without_a_series_is_refused():
+    fields, _ = truth_fields(CrowdModel(1.34), {"alpha": 1.5, "c": 0.8})
+    with pytest.raises(DataError, match="side x_max is open but has no measured series"):
+        forecast_boundaries(fields, "measured")
