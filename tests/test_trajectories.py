@@ -14,7 +14,8 @@ BASE = {"name": "t", "run": SLICE.name, "unit": "cm", "fps": 16, "walking_direct
         "box": {"x": [0.0, 1.8], "y": [-3.6, 3.6]},
         "boundaries": {"x_min": "open", "x_max": "open", "y_min": "wall", "y_max": "wall"},
         "frames": [800, 831], "slice_frames": 8, "grid_size": 0.9, "density_method": "classic",
-        "gaussian_width": 1.0, "frame_step": 2, "rho_max": 5.4, "v_max": 1.34}
+        "gaussian_width": 1.0, "frame_step": 2, "rho_max": 5.4, "v_max": 1.34, "flux_method": "profiles"}
+KERNEL = {**BASE, "flux_method": "kernel", "grid_size": 0.2, "slice_frames": 4, "min_pedestrians": 3}
 
 
 def test_reading_the_slice():
@@ -75,8 +76,26 @@ def test_convert_command_writes_a_data_set_that_reads_back(tmp_path):
                 tmp_path, tmp_path / "cache")
     assert r.returncode == 0, r.stderr[-2000:]
     ds = read_dataset(out)
-    assert ds.scenario.rho_max == 5.4 and ds.scenario.boundaries["y_min"] == "wall" and len(ds.observations) > 100
+    assert ds.scenario.rho_max == 7.0 and ds.scenario.boundaries["y_min"] == "wall" and len(ds.observations) > 100
     assert ds.initial is not None and np.all(ds.initial[:, 0] == 0)
+    # the kernel converter writes the measured state along both open ends, and it reads back
+    assert set(ds.series) == {"x_min", "x_max"} and ds.series["x_min"].values.shape[1:] == (3, 9)
+
+
+def test_kernel_converter_series_match_the_fields_next_to_the_open_ends():
+    """The series along x_min is the kernel evaluated on that line: between the first cell column
+    and its mirror beyond the side, so it lies within the spread of the first two columns' density."""
+    ds = to_dataset(KERNEL, SLICE.parent)
+    assert ds.scenario.extra["flux_method"] == "kernel" and ds.series["x_min"].values.shape == (8, 3, 9)
+    t0 = ds.observations[:, 0] == 0.0
+    first = ds.observations[t0 & (ds.observations[:, 1] < ds.scenario.domain["x"][0] + 0.2)]
+    edge = ds.series["x_min"].values[0, 0]
+    assert abs(edge.mean() - first[:, 3].mean()) < 0.5 * first[:, 3].mean() + 0.02
+
+
+def test_kernel_converter_refuses_too_few_pedestrians(tmp_path):
+    with pytest.raises(DataError, match="only 1 pedestrians inside data.box .* too few for density fields"):
+        to_dataset({**KERNEL, "run": _walker(tmp_path).name, "frames": None}, tmp_path)
 
 
 @pytest.mark.parametrize("content,change,match", [
