@@ -4,7 +4,7 @@ held-out last quarter, for the steady window (the default data.frames) and for t
 (data.frames=null: filling and emptying included); then leave-one-run-out: the chosen model
 calibrated on the six other runs forecasts the seventh from its own start state and boundary data.
 
-    python benchmarks/forecast_study.py [--jobs 2] [--out benchmarks/results/forecast] [--runs uo-050-180-180 ...]
+    python benchmarks/forecast_study.py [--jobs 2] [--max-evaluations 4] [--out DIR] [--runs uo-050-180-180 ...]
 
 Runs as at most two 1-thread processes (the cores are shared). Writes one JSON per run and
 window, and table.md.
@@ -20,15 +20,17 @@ from pathlib import Path
 
 import numpy as np
 
-RUNS = ["uo-050-180-180", "uo-060-180-180", "uo-070-180-180", "uo-145-180-180", "uo-180-180-070", "uo-180-180-095",
-        "uo-180-180-180"]
+RUNS = ["uo-180-180-070", "uo-180-180-095", "uo-050-180-180", "uo-060-180-180", "uo-070-180-180", "uo-145-180-180",
+        "uo-180-180-180"]  # the longest first: two workers finish together
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def settings():
     from omegaconf import OmegaConf
-    cfg = OmegaConf.load(ROOT / "conf" / "forecast.yaml")
-    return OmegaConf.to_container(cfg.forecast)
+    cfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "forecast.yaml").forecast)
+    if os.environ.get("FORECAST_MAX_EVALUATIONS"):  # --max-evaluations, passed to the worker processes
+        cfg["calibration"]["max_evaluations"] = int(os.environ["FORECAST_MAX_EVALUATIONS"])
+    return cfg
 
 
 def fields_of(run: str, frames, data_root: str):
@@ -90,10 +92,13 @@ def main():
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "forecast"))
     ap.add_argument("--runs", nargs="*", default=RUNS)
     ap.add_argument("--windows", nargs="*", default=["steady", "full"])
+    ap.add_argument("--max-evaluations", type=int, default=None, help="least-squares iterations (conf: 8)")
     ap.add_argument("--transfer", default="pressure", help="the ladder model for leave-one-run-out ('' skips it)")
     ap.add_argument("--data-root", default=os.environ.get("CROWD_PINN_REAL_DATA", str(
         ROOT.parent / "shared" / "data" / "real" / "hermes-2009-unidirectional-corridor")))
     a = ap.parse_args()
+    if a.max_evaluations:
+        os.environ["FORECAST_MAX_EVALUATIONS"] = str(a.max_evaluations)
     Path(a.out).mkdir(parents=True, exist_ok=True)
     jobs = [(r, w, a.data_root, a.out) for w in a.windows for r in a.runs]
     with Pool(a.jobs) as pool:

@@ -22,7 +22,10 @@ forecast:
     fundamental_diagram: {free: [alpha, c, v_max, rho_jam]}
     pressure: {effects: [pressure], free: [alpha, c, v_max, rho_jam, kappa]}
     exit_capacity: {effects: [pressure], free: [alpha, c, v_max, rho_jam, kappa, exit_capacity]}
+  bootstrap: 8                 # block-bootstrap replicates for the chosen model's 90 % intervals (0: none)
   calibrate_on: null           # [run files]: calibrate on these runs instead (transfer to data.run)
+  pinn_run: null               # a crowd-pinn-train run dir on the same data that held out the forecast
+                               # window (data.heldout_window): adds the PINN's extrapolation row
   threads: 1
 
 debug: false

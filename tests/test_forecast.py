@@ -2,10 +2,14 @@
 solver's first-order and capacity modes, each against an independent evaluation."""
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
 
+from conftest import run_cli
 from crowd_pinn.core.errors import DataError
 from crowd_pinn.data.dataset import Dataset, Scenario
 from crowd_pinn.data.kernel import fwhm_to_sigma, kernel_fields
@@ -212,3 +216,43 @@ def test_an_open_side_without_a_series_is_refused():
     fields, _ = truth_fields(CrowdModel(1.34), {"alpha": 1.5, "c": 0.8})
     with pytest.raises(DataError, match="side x_max is open but has no measured series"):
         forecast_boundaries(fields, "measured")
+
+
+# ---------------------------------------------------------------- the command
+SLICE_DIR = Path(__file__).parent / "data" / "hermes"
+SMALL = ["data=hermes_corridor", f"data.root={SLICE_DIR}", "data.run=uo-180-180-070-frames-800-831.txt",
+         "data.frames=[800,831]", "data.frame_step=2", "forecast.calibration.horizon=2", "forecast.calibration.every=2",
+         "forecast.calibration.max_evaluations=1", "forecast.bootstrap=2"]
+
+
+def run_states(tmp_path):
+    from mlflow.tracking import MlflowClient
+    client = MlflowClient(f"sqlite:///{tmp_path}/mlflow.db")
+    return [r.info.status for e in client.search_experiments() for r in client.search_runs([e.experiment_id])]
+
+
+def test_forecast_command_writes_the_table_figures_and_one_run(tmp_path):
+    out = tmp_path / "run"
+    r = run_cli(["crowd-pinn-forecast", *SMALL, f"hydra.run.dir={out}"], tmp_path, tmp_path / "cache")
+    assert r.returncode == 0, r.stderr[-2000:]
+    record = json.loads((out / "forecast.json").read_text())
+    names = [row["name"] for row in record["rows"]]
+    assert names[:3] == ["per_cell_mean", "persistence", "weidmann_lwr"] and "pressure" in names
+    assert all(np.isfinite(row["rmse_rho"]) for row in record["rows"]) and record["chosen"] in names
+    assert set(record["intervals"]) == set(next(r for r in record["rows"] if r["name"] == record["chosen"])["parameters"])
+    assert (out / "forecast_maps.png").stat().st_size > 0 and (out / "forecast_error.png").stat().st_size > 0
+    assert "| weidmann_lwr | published |" in (out / "forecast.md").read_text()
+    assert run_states(tmp_path) == ["FINISHED"]
+
+
+def test_forecast_command_refuses_a_data_set_without_its_boundary_series(tmp_path):
+    ds_dir = tmp_path / "ds"
+    r = run_cli(["crowd-pinn-convert", *SMALL[:5], f"+out={ds_dir}", f"hydra.run.dir={tmp_path / 'c'}"], tmp_path,
+                tmp_path / "cache")
+    assert r.returncode == 0, r.stderr[-2000:]
+    (ds_dir / "boundary_x_max.csv").unlink()
+    r = run_cli(["crowd-pinn-forecast", "data=dataset", f"data.path={ds_dir}", f"hydra.run.dir={tmp_path / 'f'}"],
+                tmp_path, tmp_path / "cache")
+    assert r.returncode == 2 and "side x_max is open but has no measured series" in r.stderr
+    assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert "RUNNING" not in run_states(tmp_path)

@@ -4,6 +4,7 @@ forecast the held-out rest from its measured start state and boundary data, besi
 
     crowd-pinn-forecast data=hermes_corridor data.run=uo-180-180-095.txt [forecast.exit=free]
     crowd-pinn-forecast data=dataset data.path=DIR            # a converted data set (crowd-pinn-convert)
+    crowd-pinn-forecast ... forecast.pinn_run=RUN_DIR          # adds the PINN's extrapolation row
 """
 from __future__ import annotations
 
@@ -19,9 +20,10 @@ from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.core.owned_dir import claim_run_dir
 from crowd_pinn.core.runtime import configure
 from crowd_pinn.data.sources import open_source
-from crowd_pinn.forecast import GridFields
+from crowd_pinn.forecast import GridFields, forecast_boundaries
+from crowd_pinn.forecast.pinn_row import pinn_extrapolation
 from crowd_pinn.forecast.report import FORECAST_FILES, forecast_figures, forecast_record, markdown_table
-from crowd_pinn.forecast.study import ladder_specs, run_table
+from crowd_pinn.forecast.study import chosen_intervals, ladder_specs, run_table
 from crowd_pinn.reporting.outputs import write_json
 from crowd_pinn.tracking.run import tracked_run
 from crowd_pinn.tracking.store import job_experiment
@@ -66,8 +68,12 @@ def run(cfg: DictConfig) -> dict:
     # build: the data and the models, checked before any run opens
     fields = load_fields(config["data"])
     split = fields.split_index(float(settings["heldout_share"]))
+    forecast_boundaries(fields, settings["exit"])  # an open side without its series: refused before any run
     specs = ladder_specs(settings["models"], settings["start"])
     runs, ends = calibration_runs(config, fields)
+    extra = {}
+    if settings.get("pinn_run"):
+        extra["pinn_extrapolation"] = pinn_extrapolation(settings["pinn_run"], fields, split)
     from mlflow.tracking import MlflowClient
 
     exp_id, sweep_parent = job_experiment(config["tracking"]["uri"], config["tracking"]["experiment"])
@@ -79,9 +85,11 @@ def run(cfg: DictConfig) -> dict:
     with tracked_run(client, exp_id, "forecast", tags, params=config) as tracked:
         start = time.time()
         rows, chosen = run_table(fields, split, specs, settings["exit"], settings["calibration"],
-                                 float(settings["min_gain"]), log.info, runs, ends)
-        record = {**forecast_record(fields, split, rows, chosen, settings), "wall_s": time.time() - start,
-                  "mlflow_run_id": tracked.run_id}
+                                 float(settings["min_gain"]), log.info, runs, ends, extra)
+        intervals = chosen_intervals(rows, chosen, runs or [fields], ends or [split], int(settings.get("bootstrap", 0)),
+                                     settings["calibration"], settings["exit"])
+        record = {**forecast_record(fields, split, rows, chosen, settings), "intervals": intervals,
+                  "wall_s": time.time() - start, "mlflow_run_id": tracked.run_id}
         outputs = [write_json(out_dir / "forecast.json", record), out_dir / "forecast.md"]
         outputs[1].write_text(markdown_table(record), encoding="utf-8")
         outputs += forecast_figures(out_dir, fields, split, rows, chosen)

@@ -26,7 +26,7 @@ from crowd_pinn.forecast.fields import GridFields
 from crowd_pinn.forecast.simulate import Window, simulate_windows
 from crowd_pinn.model import CrowdModel, get_effect
 
-__all__ = ["PLAUSIBLE", "Calibration", "ModelSpec", "calibrate", "shooting_windows"]
+__all__ = ["PLAUSIBLE", "Calibration", "Interval", "ModelSpec", "bootstrap", "calibrate", "shooting_windows"]
 
 # plausible range and unit of each calibrated parameter: the search stays inside it
 PLAUSIBLE = {
@@ -145,3 +145,37 @@ def get_effect_init(name: str) -> float:
             return float(init[name])
     lo, hi, _ = PLAUSIBLE[name]
     return float(np.sqrt(lo * hi))
+
+
+@dataclass
+class Interval:
+    low: float
+    high: float
+    identified: bool
+    why: str = ""
+
+
+def bootstrap(runs: list[GridFields], ends: list[int], cal: Calibration, replicates: int, horizon: int = 16,
+              every: int = 8, exit: str = "measured", max_evaluations: int = 3, seed: int = 0,
+              level: float = 0.9) -> dict[str, Interval]:
+    """``level`` intervals of the free parameters from a block bootstrap over time: the shooting
+    windows (time blocks of ``horizon`` slices) are drawn with replacement and the model refitted
+    from ``cal.theta``. A parameter is *not identified* when its interval spans more than a
+    factor 2 or reaches the edge of its plausible range."""
+    windows = shooting_windows(runs, ends, horizon, every)
+    rng = np.random.default_rng(seed)
+    spec = ModelSpec(cal.spec.name, cal.spec.first_order, cal.spec.effects, cal.spec.free, {**cal.spec.values, **cal.theta})
+    draws = []
+    for _ in range(int(replicates)):
+        pick = [windows[i] for i in rng.integers(0, len(windows), len(windows))]
+        draws.append(calibrate(runs, ends, spec, exit=exit, max_evaluations=max_evaluations, windows=pick).theta)
+    out = {}
+    tail = 50 * (1 - level)
+    for name in cal.spec.free:
+        values = np.array([d[name] for d in draws])
+        low, high = (float(v) for v in np.percentile(values, [tail, 100 - tail]))
+        lo_edge, hi_edge, _ = PLAUSIBLE[name]
+        why = ("reaches the edge of its plausible range" if low <= lo_edge * 1.02 or high >= hi_edge / 1.02 else
+               "spans more than a factor 2" if high > 2 * low else "")
+        out[name] = Interval(low, high, not why, why)
+    return out

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from crowd_pinn.forecast.calibrate import PLAUSIBLE
 from crowd_pinn.forecast.fields import GridFields
 from crowd_pinn.forecast.study import Row, best_baseline, over_time, plausible_note
 
@@ -33,6 +34,12 @@ def markdown_table(record: dict) -> str:
         lines.append(f"| {r['name']}{mark} | {r['kind']} | {r['rmse_rho']:.4f} | {r['rmse_vx']:.4f} | {r['rmse_vy']:.4f} "
                      f"| {r.get('ratio_rho', float('nan')):.3f} | {r.get('ratio_vx', float('nan')):.3f} | {params} |")
     lines += [""] + [f"- {n}" for n in record["notes"]]
+    spans = record.get("intervals") or {}
+    if spans:
+        lines += ["", f"90 % block-bootstrap intervals of {record['chosen']}:", ""]
+        for name, v in spans.items():
+            verdict = "identified" if v["identified"] else f"NOT identified ({v['why']})"
+            lines.append(f"- {name}: [{v['low']:.3g}, {v['high']:.3g}] {PLAUSIBLE[name][2]}, {verdict}")
     return "\n".join(lines) + "\n"
 
 

@@ -23,12 +23,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from crowd_pinn.core.registry import Registry
-from crowd_pinn.forecast.calibrate import PLAUSIBLE, Calibration, ModelSpec, calibrate
+from crowd_pinn.forecast.calibrate import PLAUSIBLE, Calibration, ModelSpec, bootstrap, calibrate
 from crowd_pinn.forecast.fields import GridFields
 from crowd_pinn.forecast.scoring import FIELD_NAMES, error_over_time, rmse
 from crowd_pinn.forecast.simulate import Window, simulate_windows
 
-__all__ = ["BASELINES", "WEIDMANN", "Row", "baseline_rows", "ladder_specs", "model_forecast", "run_table"]
+__all__ = ["BASELINES", "WEIDMANN", "Row", "baseline_rows", "best_baseline", "chosen_intervals", "ladder_specs", "model_forecast",
+           "over_time", "plausible_note", "run_table"]
 
 BASELINES = Registry("forecast baseline")
 WEIDMANN_GAMMA, WEIDMANN_RHO_MAX, WEIDMANN_SPEED = 1.913, 5.4, 1.34
@@ -94,11 +95,13 @@ def ladder_specs(models: dict, start: dict) -> list[ModelSpec]:
 
 
 def run_table(f: GridFields, split: int, specs: list[ModelSpec], exit: str, calibration: dict, min_gain: float,
-              progress=print, runs: list[GridFields] | None = None, ends: list[int] | None = None) -> tuple[list[Row], str]:
+              progress=print, runs: list[GridFields] | None = None, ends: list[int] | None = None,
+              extra: dict | None = None) -> tuple[list[Row], str]:
     """All rows scored on the held-out window; returns (rows, the name of the chosen model).
-    ``runs``/``ends`` calibrate on other runs instead (leave-one-run-out)."""
+    ``runs``/``ends`` calibrate on other runs instead (leave-one-run-out); ``extra`` adds
+    forecasts made elsewhere ({name: array}, e.g. the PINN's extrapolation)."""
     truth, mask = f.values[split - 1:], f.interior()
-    rows = baseline_rows(f, split, exit)
+    rows = baseline_rows(f, split, exit) + [Row(name, "extrapolation", a) for name, a in (extra or {}).items()]
     chosen, best_cost = None, np.inf
     for spec in specs:
         cal = calibrate(runs or [f], ends or [split], spec, exit=exit, **calibration)
@@ -115,7 +118,7 @@ def run_table(f: GridFields, split: int, specs: list[ModelSpec], exit: str, cali
 
 
 def best_baseline(rows: list[Row]) -> dict:
-    base = [r for r in rows if r.kind != "calibrated"]
+    base = [r for r in rows if r.kind in ("baseline", "published")]
     return {k: min(r.scores[k] for r in base) for k in FIELD_NAMES}
 
 
@@ -129,3 +132,13 @@ def plausible_note(cal: Calibration) -> str:
         return ""
     return "; ".join(f"{k} = {cal.theta[k]:.3g} {PLAUSIBLE[k][2]} sits on the edge of its plausible range "
                      f"[{PLAUSIBLE[k][0]:g}, {PLAUSIBLE[k][1]:g}]: not identified inside it" for k in cal.at_bound)
+
+
+def chosen_intervals(rows: list[Row], chosen: str | None, runs: list[GridFields], ends: list[int], replicates: int,
+                     calibration: dict, exit: str) -> dict:
+    """{parameter: {low, high, identified, why}}: the block-bootstrap intervals of the chosen model."""
+    row = next((r for r in rows if r.name == chosen), None)
+    if row is None or not replicates:
+        return {}
+    spans = bootstrap(runs, ends, row.calibration, replicates, calibration["horizon"], calibration["every"], exit)
+    return {k: {"low": v.low, "high": v.high, "identified": v.identified, "why": v.why} for k, v in spans.items()}
