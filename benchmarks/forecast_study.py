@@ -6,8 +6,9 @@ calibrated on the six other runs forecasts the seventh from its own start state 
 
     python benchmarks/forecast_study.py [--jobs 2] [--max-evaluations 4] [--out DIR] [--runs uo-050-180-180 ...]
 
-Runs as at most two 1-thread processes (the cores are shared). Writes one JSON per run and
-window, and table.md.
+Runs as at most two 1-thread processes (the cores are shared). Phases (--phases): tables, transfer
+(leave-one-run-out with --transfer MODEL), intervals (the chosen model's block bootstrap), report
+(table.md from the JSON files, one per run and window).
 """
 from __future__ import annotations
 
@@ -18,7 +19,6 @@ import time
 from multiprocessing import Pool
 from pathlib import Path
 
-import numpy as np
 
 RUNS = ["uo-180-180-070", "uo-180-180-095", "uo-050-180-180", "uo-060-180-180", "uo-070-180-180", "uo-145-180-180",
         "uo-180-180-180"]  # the longest first: two workers finish together
@@ -86,6 +86,73 @@ def transfer(job):
     return rec
 
 
+def intervals(job):
+    """The chosen model's 90 % block-bootstrap intervals, refitted from its calibrated values."""
+    import torch
+    torch.set_num_threads(1)
+    from crowd_pinn.forecast.calibrate import Calibration, ModelSpec, bootstrap
+    run, window, data_root, out, replicates = job
+    rec = json.loads((Path(out) / f"{run}_{window}.json").read_text())
+    row = next(r for r in rec["rows"] if r["name"] == rec["chosen"])
+    s = settings()
+    t0 = time.time()
+    f = fields_of(run, "steady" if window == "steady" else None, data_root)
+    split = f.split_index(s["heldout_share"])
+    spec = ModelSpec(row["name"], row["first_order"], tuple(row["effects"]), tuple(row["parameters"]), dict(s["start"]))
+    cal = Calibration(spec, row["parameters"], row["calibration_cost"], row["evaluations"])
+    spans = bootstrap([f], [split], cal, replicates, s["calibration"]["horizon"], s["calibration"]["every"], s["exit"])
+    rec["intervals"] = {k: vars(v) for k, v in spans.items()}
+    rec["intervals_wall_s"] = time.time() - t0
+    (Path(out) / f"{run}_{window}.json").write_text(json.dumps(rec, indent=1))
+    print(f"{run} {window} intervals: {time.time() - t0:.0f} s", flush=True)
+
+
+def fmt_ratio(row, key):
+    return f"{row[f'rmse_{key}']:.4f} ({row.get(f'ratio_{key}', float('nan')):.2f})"
+
+
+def report(out: Path, window: str) -> str:
+    """The markdown tables of docs/real-data.md from the JSON files."""
+    recs = [json.loads((out / f"{r}_{window}.json").read_text()) for r in RUNS if (out / f"{r}_{window}.json").exists()]
+    lines = [f"### Forecast of the held-out last quarter ({window} window): rho and vx RMSE (ratio to the best baseline)", "",
+             "| run | persistence | per-cell mean | Weidmann LWR | chosen model | chosen |",
+             "|---|---|---|---|---|---|"]
+    for rec in recs:
+        by = {r["name"]: r for r in rec["rows"]}
+        best = by[rec["chosen"]]
+        cells = [f"{by[n]['rmse_rho']:.4f} / {by[n]['rmse_vx']:.3f}" for n in ("persistence", "per_cell_mean", "weidmann_lwr")]
+        lines.append(f"| {rec['run']} | " + " | ".join(cells) +
+                     f" | **{best['rmse_rho']:.4f}** ({best['ratio_rho']:.2f}) / {best['rmse_vx']:.3f} ({best['ratio_vx']:.2f}) | {rec['chosen']} |")
+    lines += ["", "### The loop on each run: calibration cost (residual) and held-out rho RMSE, step by step", "",
+              "| run | " + " | ".join(n for n in ("bellomo_dogbe", "fundamental_diagram", "pressure", "exit_capacity")) + " | kept |",
+              "|---|---|---|---|---|---|"]
+    for rec in recs:
+        steps = [r for r in rec["rows"] if r["kind"] == "calibrated"]
+        lines.append(f"| {rec['run']} | " + " | ".join(f"{r['calibration_cost']:.3f} / {r['rmse_rho']:.4f}" for r in steps)
+                     + " | " + ", ".join(r["name"] for r in steps if r["kept"]) + " |")
+    lines += ["", "### Parameters of the chosen model, with 90 % block-bootstrap intervals", "",
+              "| run | model | parameters (interval) | not identified |", "|---|---|---|---|"]
+    for rec in recs:
+        row = next(r for r in rec["rows"] if r["name"] == rec["chosen"])
+        spans = rec.get("intervals", {})
+        par = ", ".join(f"{k} {v:.3g}" + (f" [{spans[k]['low']:.3g}, {spans[k]['high']:.3g}]" if k in spans else "")
+                        for k, v in row["parameters"].items())
+        bad = ", ".join(f"{k} ({v['why']})" for k, v in spans.items() if not v["identified"]) or ("-" if spans else "not run")
+        lines.append(f"| {rec['run']} | {rec['chosen']} | {par} | {bad} |")
+    transfers = [json.loads((out / f"{r}_{window}_transfer.json").read_text()) for r in RUNS
+                 if (out / f"{r}_{window}_transfer.json").exists()]
+    if transfers:
+        lines += ["", "### Leave-one-run-out: calibrated on the six other runs, forecasting this one", "",
+                  "| run | best baseline rho / vx | transferred model rho (ratio) / vx (ratio) | parameters |",
+                  "|---|---|---|---|"]
+        for rec in transfers:
+            row = next(r for r in rec["rows"] if r["kind"] == "calibrated")
+            par = ", ".join(f"{k} {v:.3g}" for k, v in row["parameters"].items())
+            lines.append(f"| {rec['run']} | {rec['best_baseline']['rho']:.4f} / {rec['best_baseline']['vx']:.3f} | "
+                         f"{fmt_ratio(row, 'rho')} / {fmt_ratio(row, 'vx')} | {par} |")
+    return "\n".join(lines) + "\n"
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--jobs", type=int, default=2)
@@ -93,6 +160,8 @@ def main():
     ap.add_argument("--runs", nargs="*", default=RUNS)
     ap.add_argument("--windows", nargs="*", default=["steady", "full"])
     ap.add_argument("--max-evaluations", type=int, default=None, help="least-squares iterations (conf: 8)")
+    ap.add_argument("--phases", nargs="*", default=["tables", "transfer", "intervals", "report"])
+    ap.add_argument("--replicates", type=int, default=8, help="bootstrap replicates (intervals)")
     ap.add_argument("--transfer", default="pressure", help="the ladder model for leave-one-run-out ('' skips it)")
     ap.add_argument("--data-root", default=os.environ.get("CROWD_PINN_REAL_DATA", str(
         ROOT.parent / "shared" / "data" / "real" / "hermes-2009-unidirectional-corridor")))
@@ -102,9 +171,16 @@ def main():
     Path(a.out).mkdir(parents=True, exist_ok=True)
     jobs = [(r, w, a.data_root, a.out) for w in a.windows for r in a.runs]
     with Pool(a.jobs) as pool:
-        pool.map(one, jobs, chunksize=1)
-        if a.transfer:
+        if "tables" in a.phases:
+            pool.map(one, jobs, chunksize=1)
+        if "transfer" in a.phases and a.transfer:
             pool.map(transfer, [(r, w, a.data_root, a.out, a.transfer) for w in a.windows[:1] for r in a.runs], chunksize=1)
+        if "intervals" in a.phases:
+            pool.map(intervals, [(*j, a.replicates) for j in jobs], chunksize=1)
+    if "report" in a.phases:
+        text = "".join(report(Path(a.out), w) for w in a.windows)
+        (Path(a.out) / "table.md").write_text(text)
+        print(text)
 
 
 if __name__ == "__main__":

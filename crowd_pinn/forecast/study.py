@@ -11,7 +11,8 @@ Rows:
     the model ladder   the calibrated models in order (forecast.models): each adds one piece
                        (v_max free, a pressure law, an exit capacity, ...) to the one before;
                        a piece is kept when it lowers the calibration cost by at least
-                       ``min_gain`` (the held-out window is never used to choose)
+                       ``min_gain`` (the held-out window is never used to choose); each step
+                       starts from the values of the last kept one
 
 A model row is a claim only against the baseline rows: the table gives each row's RMSE over
 the best baseline's.
@@ -102,13 +103,14 @@ def run_table(f: GridFields, split: int, specs: list[ModelSpec], exit: str, cali
     forecasts made elsewhere ({name: array}, e.g. the PINN's extrapolation)."""
     truth, mask = f.values[split - 1:], f.interior()
     rows = baseline_rows(f, split, exit) + [Row(name, "extrapolation", a) for name, a in (extra or {}).items()]
-    chosen, best_cost = None, np.inf
-    for spec in specs:
+    chosen, best_cost, warm = None, np.inf, {}
+    for spec in specs:  # each step starts from the last kept step's values: a nested step can only gain
+        spec = ModelSpec(spec.name, spec.first_order, spec.effects, spec.free, {**spec.values, **warm})
         cal = calibrate(runs or [f], ends or [split], spec, exit=exit, **calibration)
         row = Row(spec.name, "calibrated", model_forecast(f, split, spec, cal.theta, exit), calibration=cal)
         row.kept = cal.cost <= (1.0 - min_gain) * best_cost
         if row.kept:
-            chosen, best_cost = spec.name, cal.cost
+            chosen, best_cost, warm = spec.name, cal.cost, dict(cal.theta)
         rows.append(row)
         progress(f"{f.name}: {spec.name} calibrated in {cal.evaluations} simulations, cost {cal.cost:.4f}, "
                  + ", ".join(f"{k} = {v:.3g}" for k, v in cal.theta.items()))
