@@ -12,7 +12,8 @@ Rows:
                        (v_max free, a pressure law, an exit capacity, ...) to the one before;
                        a piece is kept when it lowers the calibration cost by at least
                        ``min_gain`` (the held-out window is never used to choose); each step
-                       starts from the values of the last kept one
+                       is fitted from the configured start and from the last kept step's
+                       values, and the lower calibration cost wins
 
 A model row is a claim only against the baseline rows: the table gives each row's RMSE over
 the best baseline's.
@@ -95,6 +96,19 @@ def ladder_specs(models: dict, start: dict) -> list[ModelSpec]:
                       dict(start)) for name, m in models.items()]
 
 
+def calibrate_twice(runs, ends, spec: ModelSpec, warm: dict, exit: str, calibration: dict) -> Calibration:
+    """The better (lower calibration cost) of two fits: from the configured start and from the
+    last kept step's values (so a nested step cannot end worse than the step it extends, and a
+    poor local minimum of the last step is not inherited)."""
+    fits = [calibrate(runs, ends, spec, exit=exit, **calibration)]
+    if warm and any(abs(value - spec.values.get(name, 0.0)) > 1e-12 for name, value in warm.items()):
+        warmed = ModelSpec(spec.name, spec.first_order, spec.effects, spec.free, {**spec.values, **warm})
+        fits.append(calibrate(runs, ends, warmed, exit=exit, **calibration))
+    best = min(fits, key=lambda c: c.cost)
+    best.evaluations = sum(c.evaluations for c in fits)
+    return best
+
+
 def run_table(f: GridFields, split: int, specs: list[ModelSpec], exit: str, calibration: dict, min_gain: float,
               progress=print, runs: list[GridFields] | None = None, ends: list[int] | None = None,
               extra: dict | None = None) -> tuple[list[Row], str]:
@@ -104,9 +118,8 @@ def run_table(f: GridFields, split: int, specs: list[ModelSpec], exit: str, cali
     truth, mask = f.values[split - 1:], f.interior()
     rows = baseline_rows(f, split, exit) + [Row(name, "extrapolation", a) for name, a in (extra or {}).items()]
     chosen, best_cost, warm = None, np.inf, {}
-    for spec in specs:  # each step starts from the last kept step's values: a nested step can only gain
-        spec = ModelSpec(spec.name, spec.first_order, spec.effects, spec.free, {**spec.values, **warm})
-        cal = calibrate(runs or [f], ends or [split], spec, exit=exit, **calibration)
+    for spec in specs:
+        cal = calibrate_twice(runs or [f], ends or [split], spec, warm, exit, calibration)
         row = Row(spec.name, "calibrated", model_forecast(f, split, spec, cal.theta, exit), calibration=cal)
         row.kept = cal.cost <= (1.0 - min_gain) * best_cost
         if row.kept:
