@@ -44,67 +44,62 @@ def fields_of(run: str, frames, data_root: str):
     return f
 
 
-def one(job):
+def start(run: str, window: str, data_root: str):
+    """A worker's set-up: one torch thread, the settings, the run's fields and its split."""
     import torch
     torch.set_num_threads(1)
+    s = settings()
+    f = fields_of(run, "steady" if window == "steady" else None, data_root)
+    return s, f, f.split_index(s["heldout_share"]), time.time()
+
+
+def save(out: str, name: str, rec: dict, t0: float, what: str) -> dict:
+    rec["wall_s"] = time.time() - t0
+    (Path(out) / name).write_text(json.dumps(rec, indent=1))
+    print(f"{name}: {what}, {rec['wall_s']:.0f} s", flush=True)
+    return rec
+
+
+def one(job):
     from crowd_pinn.forecast.study import best_baseline, ladder_specs, run_table
     run, window, data_root, out = job
-    s = settings()
-    frames = "steady" if window == "steady" else None
-    t0 = time.time()
-    f = fields_of(run, frames, data_root)
-    split = f.split_index(s["heldout_share"])
+    s, f, split, t0 = start(run, window, data_root)
     rows, chosen = run_table(f, split, ladder_specs(s["models"], s["start"]), s["exit"], s["calibration"], s["min_gain"])
     best = best_baseline(rows)
-    rec = {"run": run, "window": window, "chosen": chosen, "best_baseline": best, "wall_s": time.time() - t0,
-           "rows": [r.record(best) for r in rows]}
-    (Path(out) / f"{run}_{window}.json").write_text(json.dumps(rec, indent=1))
-    print(f"{run} {window}: chosen {chosen}, {time.time() - t0:.0f} s", flush=True)
-    return rec
+    rec = {"run": run, "window": window, "chosen": chosen, "best_baseline": best, "rows": [r.record(best) for r in rows]}
+    return save(out, f"{run}_{window}.json", rec, t0, f"chosen {chosen}")
 
 
 def transfer(job):
     """Leave-one-run-out: calibrate the named model on the other runs, forecast ``run``."""
-    import torch
-    torch.set_num_threads(1)
     from crowd_pinn.forecast.study import best_baseline, ladder_specs, run_table
     run, window, data_root, out, model = job
-    s = settings()
-    frames = "steady" if window == "steady" else None
-    t0 = time.time()
-    target = fields_of(run, frames, data_root)
-    others = [fields_of(r, frames, data_root) for r in RUNS if r != run]
-    split = target.split_index(s["heldout_share"])
+    s, target, split, t0 = start(run, window, data_root)
+    others = [fields_of(r, "steady" if window == "steady" else None, data_root) for r in RUNS if r != run]
     ends = [o.split_index(s["heldout_share"]) for o in others]
     spec = [sp for sp in ladder_specs(s["models"], s["start"]) if sp.name == model]
     rows, _ = run_table(target, split, spec, s["exit"], s["calibration"], 0.0, runs=others, ends=ends)
     best = best_baseline(rows)
     rec = {"run": run, "window": window, "model": model, "calibrated_on": [r for r in RUNS if r != run],
-           "best_baseline": best, "wall_s": time.time() - t0, "rows": [r.record(best) for r in rows]}
-    (Path(out) / f"{run}_{window}_transfer.json").write_text(json.dumps(rec, indent=1))
-    print(f"{run} {window} transfer: {time.time() - t0:.0f} s", flush=True)
-    return rec
+           "best_baseline": best, "rows": [r.record(best) for r in rows]}
+    return save(out, f"{run}_{window}_transfer.json", rec, t0, "transfer")
 
 
 def intervals(job):
     """The chosen model's 90 % block-bootstrap intervals, refitted from its calibrated values."""
-    import torch
-    torch.set_num_threads(1)
     from crowd_pinn.forecast.calibrate import Calibration, ModelSpec, bootstrap
     run, window, data_root, out, replicates = job
     rec = json.loads((Path(out) / f"{run}_{window}.json").read_text())
     row = next(r for r in rec["rows"] if r["name"] == rec["chosen"])
-    s = settings()
-    t0 = time.time()
-    f = fields_of(run, "steady" if window == "steady" else None, data_root)
-    split = f.split_index(s["heldout_share"])
+    s, f, split, t0 = start(run, window, data_root)
     spec = ModelSpec(row["name"], row["first_order"], tuple(row["effects"]), tuple(row["parameters"]), dict(s["start"]))
     cal = Calibration(spec, row["parameters"], row["calibration_cost"], row["evaluations"])
     spans = bootstrap([f], [split], cal, replicates, s["calibration"]["horizon"], s["calibration"]["every"], s["exit"])
     rec["intervals"] = {k: vars(v) for k, v in spans.items()}
-    rec["intervals_wall_s"] = time.time() - t0
+    wall = rec["wall_s"]
+    rec = save(out, f"{run}_{window}.json", rec, t0, "intervals")
+    rec["intervals_wall_s"], rec["wall_s"] = rec["wall_s"], wall
     (Path(out) / f"{run}_{window}.json").write_text(json.dumps(rec, indent=1))
-    print(f"{run} {window} intervals: {time.time() - t0:.0f} s", flush=True)
 
 
 def fmt_ratio(row, key):
