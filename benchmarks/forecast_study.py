@@ -168,10 +168,10 @@ def main():
     with Pool(a.jobs) as pool:
         if "tables" in a.phases:
             pool.map(one, jobs, chunksize=1)
-        if "transfer" in a.phases and a.transfer:
-            pool.map(transfer, [(r, w, a.data_root, a.out, a.transfer) for w in a.windows[:1] for r in a.runs], chunksize=1)
         if "intervals" in a.phases:
             pool.map(intervals, [(*j, a.replicates) for j in jobs], chunksize=1)
+        if "transfer" in a.phases and a.transfer:
+            pool.map(transfer, [(r, w, a.data_root, a.out, a.transfer) for w in a.windows[:1] for r in a.runs], chunksize=1)
     if "report" in a.phases:
         text = "".join(report(Path(a.out), w) for w in a.windows)
         (Path(a.out) / "table.md").write_text(text)
