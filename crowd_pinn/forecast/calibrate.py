@@ -98,15 +98,16 @@ def field_scales(runs: list[GridFields], ends: list[int]) -> np.ndarray:
 def residuals(runs, windows, spec: ModelSpec, theta: dict, scales, exit: str) -> np.ndarray:
     f0 = runs[0]
     model, params, capacity = spec.build(theta, f0.scenario.v0, f0.scenario.rho_max or 1.0)
+    masks = {r: runs[r].interior() for r in {w.run for w in windows}}  # once per evaluation, not per window
     try:
         sims = simulate_windows(runs, windows, model, params, exit, spec.first_order, capacity)
     except FloatingPointError:
-        return np.full(sum(w.length * runs[w.run].interior().sum() * 3 for w in windows), 10.0)
+        return np.full(sum(w.length * masks[w.run].sum() * 3 for w in windows), 10.0)
     out = []
     for w, sim in zip(windows, sims):
-        f = runs[w.run]
-        truth = f.values[w.start + 1:w.start + w.length + 1][:, :, f.interior()]
-        err = (sim[1:][:, :, f.interior()] - truth) / scales[None, :, None]
+        mask = masks[w.run]
+        truth = runs[w.run].values[w.start + 1:w.start + w.length + 1][:, :, mask]
+        err = (sim[1:][:, :, mask] - truth) / scales[None, :, None]
         out.append(np.where(np.isfinite(err), err, 0.0).ravel())
     return np.concatenate(out)
 

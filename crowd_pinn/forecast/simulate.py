@@ -16,6 +16,7 @@ dominated by per-step overhead on grids this small, hardly grows with the number
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -109,7 +110,6 @@ def run_strips(runs, windows, model, params, exit, first_order, capacity=None) -
     tau = f0.times[windows[0].start:windows[0].start + length + 1] - f0.times[windows[0].start]
     solver = FiniteVolumeSolver(model, grid, params, kinds, obstacles=obstacles, series=series, first_order=first_order,
                                 capacity=capacity)
-    import warnings
     with warnings.catch_warnings():  # a forecast leaving [0, 1] is scored as it is, not warned about per window
         warnings.simplefilter("ignore")
         sol = solver.run(start[0], start[1], start[2], tau)

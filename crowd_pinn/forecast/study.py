@@ -20,6 +20,7 @@ the best baseline's.
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -66,11 +67,9 @@ def persistence(f: GridFields, split: int) -> np.ndarray:
 
 @BASELINES.register("per_cell_mean")
 def per_cell_mean(f: GridFields, split: int) -> np.ndarray:
-    with np.errstate(invalid="ignore"):
-        import warnings
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # a cell never observed stays NaN
-            mean = np.nanmean(f.values[:split], axis=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a cell never observed stays NaN
+        mean = np.nanmean(f.values[:split], axis=0)
     return np.repeat(mean[None], len(f.times) - split + 1, axis=0)
 
 
