@@ -19,6 +19,8 @@ import time
 from multiprocessing import Pool
 from pathlib import Path
 
+import numpy as np
+
 
 RUNS = ["uo-180-180-070", "uo-180-180-095", "uo-050-180-180", "uo-060-180-180", "uo-070-180-180", "uo-145-180-180",
         "uo-180-180-180"]  # the longest first: two workers finish together
@@ -70,18 +72,41 @@ def one(job):
     return save(out, f"{run}_{window}.json", rec, t0, f"chosen {chosen}")
 
 
+# The joint fit over six runs costs six single-run fits per simulation. It starts from the
+# median of the six runs' own calibrated values of the model (the left-out run's never enters)
+# and uses every second shooting window of each run: six runs give 3x the windows of one.
+TRANSFER_SPACING, TRANSFER_EVALUATIONS = 2, 4
+
+
+def others_median(out: str, names: list[str], window: str, model: str) -> dict:
+    """The median over ``names`` of their single-run calibrated values of ``model`` (tables phase)."""
+    values: dict[str, list[float]] = {}
+    for name in names:
+        path = Path(out) / f"{name}_{window}.json"
+        if not path.exists():
+            continue
+        row = next((r for r in json.loads(path.read_text())["rows"] if r["name"] == model), None)
+        for key, value in (row or {}).get("parameters", {}).items():
+            values.setdefault(key, []).append(value)
+    return {key: float(np.median(v)) for key, v in values.items()}
+
+
 def transfer(job):
     """Leave-one-run-out: calibrate the named model on the other runs, forecast ``run``."""
     from crowd_pinn.forecast.study import best_baseline, ladder_specs, run_table
     run, window, data_root, out, model = job
     s, target, split, t0 = start(run, window, data_root)
-    others = [fields_of(r, "steady" if window == "steady" else None, data_root) for r in RUNS if r != run]
+    names = [r for r in RUNS if r != run]
+    others = [fields_of(r, "steady" if window == "steady" else None, data_root) for r in names]
     ends = [o.split_index(s["heldout_share"]) for o in others]
-    spec = [sp for sp in ladder_specs(s["models"], s["start"]) if sp.name == model]
-    rows, _ = run_table(target, split, spec, s["exit"], s["calibration"], 0.0, runs=others, ends=ends)
+    start_values = {**s["start"], **others_median(out, names, window, model)}
+    spec = [sp for sp in ladder_specs(s["models"], start_values) if sp.name == model]
+    calibration = {**s["calibration"], "every": s["calibration"]["every"] * TRANSFER_SPACING,
+                   "max_evaluations": TRANSFER_EVALUATIONS}
+    rows, _ = run_table(target, split, spec, s["exit"], calibration, 0.0, runs=others, ends=ends)
     best = best_baseline(rows)
-    rec = {"run": run, "window": window, "model": model, "calibrated_on": [r for r in RUNS if r != run],
-           "best_baseline": best, "rows": [r.record(best) for r in rows]}
+    rec = {"run": run, "window": window, "model": model, "calibrated_on": names, "start": start_values,
+           "calibration": calibration, "best_baseline": best, "rows": [r.record(best) for r in rows]}
     return save(out, f"{run}_{window}_transfer.json", rec, t0, "transfer")
 
 

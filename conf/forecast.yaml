@@ -16,12 +16,14 @@ forecast:
     horizon: 16                # slices per shooting window (4 s at 0.25 s slices)
     every: 16                  # a window starts every 16 slices
     max_evaluations: 8         # least-squares iterations (each one simulation plus its Jacobian)
-  start: {alpha: 2.0, c: 0.354, v_max: 1.34, rho_jam: 0.771, kappa: 0.05, exit_capacity: 1.5}   # rho_jam: 5.4 / 7.0
+  start: {alpha: 2.0, c: 0.354, v_max: 1.34, rho_jam: 0.771, kappa: 0.05, exit_capacity: 1.5, wall_drop: 0.1,
+          wall_width: 0.3}   # rho_jam: 5.4 / 7.0
   models:                      # the ladder, in order: each step adds one piece to the one before
-    bellomo_dogbe: {free: [alpha, c]}
-    fundamental_diagram: {free: [alpha, c, v_max, rho_jam]}
+    bellomo_dogbe: {free: [alpha, c]}                                  # (exit_capacity and wall_slowdown
+    fundamental_diagram: {free: [alpha, c, v_max, rho_jam]}            #  each add theirs to pressure)
     pressure: {effects: [pressure], free: [alpha, c, v_max, rho_jam, kappa]}
     exit_capacity: {effects: [pressure], free: [alpha, c, v_max, rho_jam, kappa, exit_capacity]}
+    wall_slowdown: {effects: [pressure, wall_slowdown], free: [alpha, c, v_max, rho_jam, kappa, wall_drop, wall_width]}
   bootstrap: 8                 # block-bootstrap replicates for the chosen model's 90 % intervals (0: none)
   calibrate_on: null           # [run files]: calibrate on these runs instead (transfer to data.run)
   pinn_run: null               # a crowd-pinn-train run dir on the same data that held out the forecast

@@ -15,7 +15,24 @@ from test_physics import _field  # the manufactured field (rho, vx, vy)(x, y, t)
 torch.set_default_dtype(torch.float64)
 V_MAX, ALPHA, C = 1.4, 2.0, 1.5
 V0 = (0.8, 0.6)
-PARAMS = {"kappa": 0.3, "gamma": 2.0, "beta": 0.7, "mu": 0.2, "eta": 0.8, "ell": 0.9, "drag": 0.4}
+PARAMS = {"kappa": 0.3, "gamma": 2.0, "beta": 0.7, "mu": 0.2, "eta": 0.8, "ell": 0.9, "drag": 0.4,
+          "wall_drop": 0.3, "wall_width": 2.0}
+Y_WALLS = 10.0  # the geometry effects see walls at y = 0 and y = 10 (the tests' domain is 20 x 10)
+
+
+def _walls(x, y):
+    """The distance to the walls y = 0 and y = 10, by hand."""
+    return torch.minimum(torch.as_tensor(y), Y_WALLS - torch.as_tensor(y))
+
+
+def _model(names):
+    return CrowdModel(V_MAX, V0, list(names), wall_distance=_walls)
+
+
+def _sides(name):
+    """All open, except the y sides of an effect of the geometry (it needs walls to see)."""
+    walls = "wall_distance" in EFFECTS[name].needs
+    return dict(x_min="open", x_max="open", y_min="wall" if walls else "open", y_max="wall" if walls else "open")
 
 
 def _ve(r):
@@ -56,6 +73,9 @@ def _expected_source(name, x, y, t, h=1e-4):
         return k * V0[0], k * V0[1]
     if name == "linear_drag":
         return -P["drag"] * vx, -P["drag"] * vy
+    if name == "wall_slowdown":  # target v_e (1 - drop exp(-d / width)) v0, d = min(y, 10 - y)
+        k = -ALPHA * P["wall_drop"] * np.exp(-np.minimum(y, Y_WALLS - y) / P["wall_width"]) * ve
+        return k * V0[0], k * V0[1]
     raise AssertionError(f"no independent formula for effect {name}: add one here")
 
 
@@ -68,7 +88,7 @@ def _params(model):
 
 @pytest.mark.parametrize("name", sorted(EFFECTS))
 def test_pinn_residual_of_each_effect_matches_its_equation(name):
-    model = CrowdModel(V_MAX, V0, [name])
+    model = _model([name])
     base = CrowdModel(V_MAX, V0)
     rng = np.random.default_rng(1)
     P = rng.uniform([1, 1, 0], [19, 9, 3], (40, 3))
@@ -86,12 +106,12 @@ def test_pinn_residual_of_each_effect_matches_its_equation(name):
 
 @pytest.mark.parametrize("name", sorted(EFFECTS))
 def test_solver_sees_the_same_term_on_its_grid_second_order(name):
-    model = CrowdModel(V_MAX, V0, [name])
+    model = _model([name])
     params = {"alpha": ALPHA, "c": C, **{k: PARAMS[k] for k in model.parameter_names[2:]}}
     errs = []
     for n in (40, 80):
         g = Grid((0, 20), (0, 10), 2 * n, n)
-        s = FiniteVolumeSolver(model, g, params, dict.fromkeys(("x_min", "x_max", "y_min", "y_max"), "open"))
+        s = FiniteVolumeSolver(model, g, params, _sides(name))
         X, Y = g.centres()
         W = _field(torch.tensor(np.stack([X.ravel(), Y.ravel(), np.full(X.size, 1.0)], 1))).T.reshape(3, *X.shape)
         sx, sy = model.source(s.fields(W, s.pad(W)), s.params)
@@ -163,3 +183,46 @@ def test_constants_and_unknown_names():
     assert m.parameter_names == ("alpha", "c", "kappa", "gamma") and m.fixed() == {}
     with pytest.raises(KeyError, match="not a constant of the declared effects"):
         CrowdModel(V_MAX, V0, ["viscosity"], {"gamma": 3.0})
+
+
+def test_wall_slowdown_profile_is_the_exact_steady_state():
+    """Uniform density in a corridor with walls at y = 0, 2 and open ends: rho stays uniform,
+    vy = 0, and each row relaxes at rate alpha to its own target v_e(rho) (1 - drop exp(-d/w)),
+    d the distance of the row's centre to the nearer wall (by hand: min(y, 2 - y))."""
+    drop, width, rho0, alpha = 0.4, 0.3, 0.3, 3.0
+    model = CrowdModel(V_MAX, (1.0, 0.0), ["wall_slowdown"])
+    g = Grid((0, 4), (0, 2), 8, 20)
+    s = FiniteVolumeSolver(model, g, {"alpha": alpha, "c": C, "wall_drop": drop, "wall_width": width},
+                           dict(x_min="open", x_max="open", y_min="wall", y_max="wall"))
+    _, Y = g.centres()
+    assert np.allclose(s.wall_distance.numpy(), np.minimum(Y, 2 - Y), atol=1e-12)
+    sol = s.run(np.full_like(Y, rho0), np.full_like(Y, _ve(rho0)), np.zeros_like(Y), [0.0, 6.0])
+    target = _ve(rho0) * (1 - drop * np.exp(-np.minimum(Y, 2 - Y) / width))
+    assert np.abs(sol.states[-1, 1] - target).max() < 1e-6 * _ve(rho0)  # exp(-18) of the start gap left
+    assert np.abs(sol.states[-1, 0] - rho0).max() < 1e-12 and np.abs(sol.states[-1, 2]).max() < 1e-12
+    assert target[0, 0] < 0.7 * _ve(rho0)  # the walls' rows really are slower
+
+
+def test_wall_distance_on_the_grid_and_from_the_scenario_agree_with_hand_geometry():
+    from crowd_pinn.model import wall_distance_function
+
+    box = ((4.0, 5.0), (1.0, 2.0))  # on cell faces of the 0.25 m grid
+    sides = dict(x_min="wall", x_max="open", y_min="wall", y_max="open")
+    g = Grid((0, 8), (0, 4), 32, 16)
+    grid_d = g.wall_distance(sides, g.solid_mask([box]))
+    X, Y = g.centres()
+    gap_x = np.maximum(np.maximum(4.0 - X, X - 5.0), 0)
+    gap_y = np.maximum(np.maximum(1.0 - Y, Y - 2.0), 0)
+    by_hand = np.minimum(np.minimum(X, Y), np.hypot(gap_x, gap_y))
+    fluid = ~g.solid_mask([box])
+    assert np.allclose(grid_d[fluid], by_hand[fluid], atol=1e-12)
+    pinn_d = wall_distance_function({"x": (0, 8), "y": (0, 4)}, sides, [box])(torch.tensor(X), torch.tensor(Y))
+    assert np.allclose(pinn_d[fluid], by_hand[fluid], atol=1e-12)
+    assert np.isinf(g.wall_distance(dict.fromkeys(sides, "open"), np.zeros_like(fluid))).all()
+
+
+def test_an_effect_of_the_geometry_without_walls_given_is_one_sentence():
+    model = CrowdModel(V_MAX, V0, ["wall_slowdown"])
+    x = torch.zeros(3)
+    with pytest.raises(ValueError, match="needs the model's wall_distance"):
+        model.fields(x + 0.3, x, x, x, x, {"alpha": 1.0, "c": 1.0})

@@ -136,6 +136,16 @@ def test_exit_capacity_caps_the_outflow():
     assert rates[None].max() > 0.1
 
 
+def test_only_a_model_that_frees_the_exit_capacity_caps_the_exit():
+    """forecast.start holds an exit_capacity value for every model: it caps the exit only where
+    the model calibrates it (a start value alone once capped every model of the ladder)."""
+    start = {"alpha": 2.0, "c": 0.354, "v_max": 1.34, "exit_capacity": 1.5}
+    free = ModelSpec("fd", False, (), ("alpha", "c", "v_max"), start).build({}, (1.0, 0.0), 7.0)
+    capped = ModelSpec("cap", False, (), ("alpha", "c", "exit_capacity"), start).build({"exit_capacity": 1.4}, (1.0, 0.0), 7.0)
+    assert free[2] is None
+    assert capped[2] == {"x_max": pytest.approx(1.4 / 7.0)}
+
+
 # ---------------------------------------------------------------- forecasts on known truth
 def inflow(times, ny, rho_of_t):
     s = (np.arange(ny) + 0.5) * (WIDTH / ny)

@@ -97,7 +97,7 @@ def fit_parameters(model: CrowdModel, s: State, init: dict, floor: dict, max_poi
 def with_effects(base: CrowdModel, effects) -> CrowdModel:
     """The base model with ``effects`` added."""
     return CrowdModel(base.v_max, base.v0, list(base.effects) + list(effects), dict(base.constants),
-                      tuple(base.train_constants))
+                      tuple(base.train_constants), base.rho_jam, base.wall_distance)
 
 
 def effect_init(name: str) -> dict:

@@ -40,6 +40,8 @@ PLAUSIBLE = {
     "beta": (0.01, 3.0, "m"),              # gradient avoidance
     "drag": (0.01, 3.0, "1/s"),
     "eta": (0.01, 3.0, "1"),
+    "wall_drop": (0.01, 0.9, "1"),        # speed lost at the wall, a fraction of v_e
+    "wall_width": (0.05, 1.0, "m"),       # how far from the wall the slow-down reaches
 }
 
 
@@ -64,7 +66,8 @@ class ModelSpec:
             raise ConfigError(f"model '{self.name}' needs a value for {', '.join(missing)}")
         params.setdefault("alpha", 1.0)
         capacity = None
-        if "exit_capacity" in p:  # persons/(m s) -> the solver's normalized flux
+        if "exit_capacity" in self.free:  # persons/(m s) -> the solver's normalized flux; a start value
+            # alone (forecast.start holds one for every model) is no capacity
             side = "x_max" if v0[0] >= 0 else "x_min"
             capacity = {side: float(p["exit_capacity"]) / rho_max}
         return model, params, capacity

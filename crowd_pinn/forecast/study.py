@@ -31,7 +31,7 @@ from crowd_pinn.forecast.fields import GridFields
 from crowd_pinn.forecast.scoring import FIELD_NAMES, error_over_time, rmse
 from crowd_pinn.forecast.simulate import Window, simulate_windows
 
-__all__ = ["BASELINES", "WEIDMANN", "Row", "baseline_rows", "best_baseline", "chosen_intervals", "ladder_specs", "model_forecast",
+__all__ = ["BASELINES", "WEIDMANN", "Row", "baseline_rows", "best_baseline", "chosen_intervals", "ladder_specs", "ladder_step", "model_forecast",
            "over_time", "plausible_note", "run_table"]
 
 BASELINES = Registry("forecast baseline")
@@ -118,17 +118,26 @@ def run_table(f: GridFields, split: int, specs: list[ModelSpec], exit: str, cali
     rows = baseline_rows(f, split, exit) + [Row(name, "extrapolation", a) for name, a in (extra or {}).items()]
     chosen, best_cost, warm = None, np.inf, {}
     for spec in specs:
-        cal = calibrate_twice(runs or [f], ends or [split], spec, warm, exit, calibration)
-        row = Row(spec.name, "calibrated", model_forecast(f, split, spec, cal.theta, exit), calibration=cal)
-        row.kept = cal.cost <= (1.0 - min_gain) * best_cost
+        row = ladder_step(f, split, spec, exit, calibration, min_gain, best_cost, warm, runs, ends)
         if row.kept:
-            chosen, best_cost, warm = spec.name, cal.cost, dict(cal.theta)
+            chosen, best_cost, warm = spec.name, row.calibration.cost, dict(row.calibration.theta)
         rows.append(row)
-        progress(f"{f.name}: {spec.name} calibrated in {cal.evaluations} simulations, cost {cal.cost:.4f}, "
-                 + ", ".join(f"{k} = {v:.3g}" for k, v in cal.theta.items()))
+        progress(f"{f.name}: {spec.name} calibrated in {row.calibration.evaluations} simulations, cost "
+                 f"{row.calibration.cost:.4f}, " + ", ".join(f"{k} = {v:.3g}" for k, v in row.calibration.theta.items()))
     for row in rows:
         row.scores = rmse(row.forecast[1:], truth[1:], mask)
     return rows, chosen
+
+
+def ladder_step(f: GridFields, split: int, spec: ModelSpec, exit: str, calibration: dict, min_gain: float,
+                best_cost: float, warm: dict, runs=None, ends=None) -> Row:
+    """One step of the ladder: ``spec`` calibrated (from its start and from ``warm``, the last kept
+    step's values), its held-out forecast, and whether it is kept: its calibration cost is at
+    least ``min_gain`` below ``best_cost``, the last kept step's. Not scored here."""
+    cal = calibrate_twice(runs or [f], ends or [split], spec, warm, exit, calibration)
+    row = Row(spec.name, "calibrated", model_forecast(f, split, spec, cal.theta, exit), calibration=cal)
+    row.kept = cal.cost <= (1.0 - min_gain) * best_cost
+    return row
 
 
 def best_baseline(rows: list[Row]) -> dict:

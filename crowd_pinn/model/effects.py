@@ -21,7 +21,7 @@ class Effect:
 
     ``source(f, p, c)`` returns (S_x, S_y) from a :class:`Fields` f, the parameter dict p and the
     model's v_e function c(rho) (for effects that re-evaluate v_e). ``needs`` lists the derivatives
-    it reads ("grad_rho", "lap_v"). ``constants`` are parameters held fixed unless declared
+    it reads ("grad_rho", "lap_v", "wall_distance"). ``constants`` are parameters held fixed unless declared
     trainable (identify.train_constants). ``pressure(rho, p)`` -> (p(rho), p'(rho)) marks a pressure
     law: the solver puts p in its flux and S in none of its sources. ``diffusivity(p)`` bounds the
     solver's explicit time step for a diffusive term. ``units`` names each parameter's unit and
@@ -98,6 +98,14 @@ def _linear_drag(f: Fields, p, ve_fn):
     return -p["drag"] * f.vx, -p["drag"] * f.vy
 
 
+def _wall_slowdown(f: Fields, p, ve_fn):
+    # target speed v_e (1 - drop exp(-d / width)) at distance d from the nearest wall:
+    # S = -alpha drop exp(-d / width) v_e v0 (drop clamped to 1: the target never reverses)
+    drop = torch.as_tensor(p["wall_drop"]).clamp(max=1.0)
+    k = -p["alpha"] * drop * torch.exp(-f.wall_distance / p["wall_width"]) * f.ve
+    return k * f.dx, k * f.dy
+
+
 register_effect(Effect("pressure", ("kappa", "gamma"), _pressure, ("grad_rho",), {"gamma": 2.0},
                        pressure=_pressure_law, units={"kappa": "m^2/s^2", "gamma": "1"}, init={"kappa": 0.05},
                        doc="S = -(1/rho) grad p, p = kappa rho^gamma (gamma fixed at 2 unless trained)"))
@@ -109,6 +117,9 @@ register_effect(Effect("density_relaxation", ("eta",), _density_relaxation, unit
                        doc="relaxation rate alpha (1 + eta rho): denser crowds adapt faster"))
 register_effect(Effect("anticipation", ("ell",), _anticipation, ("grad_rho",), units={"ell": "m"}, init={"ell": 0.1},
                        doc="target speed v_e(rho + ell v0.grad rho): walkers slow for density ahead"))
+register_effect(Effect("wall_slowdown", ("wall_drop", "wall_width"), _wall_slowdown, ("wall_distance",),
+                       units={"wall_drop": "1", "wall_width": "m"}, init={"wall_drop": 0.1, "wall_width": 0.3},
+                       doc="target speed v_e (1 - wall_drop exp(-d / wall_width)), d the distance to the nearest wall"))
 register_effect(Effect("linear_drag", ("drag",), _linear_drag, units={"drag": "1/s"}, init={"drag": 0.1}, doc="S = -drag v"))
 
 

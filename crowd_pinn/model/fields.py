@@ -28,8 +28,9 @@ def equilibrium_speed(rho: torch.Tensor, c, v_max: float, rho_jam: float = 1.0) 
 @dataclass
 class Fields:
     """What an effect may read at a set of points: the state, the desired direction v0, the
-    equilibrium speed v_e(rho), grad rho and (for second-order effects) lap v. The PINN fills it
-    from its jet, the solver from central differences on its grid."""
+    equilibrium speed v_e(rho), grad rho, (for second-order effects) lap v and (for effects of
+    the geometry) the distance to the nearest wall. The PINN fills it from its jet and the
+    scenario's walls, the solver from central differences and the solid cells of its grid."""
 
     rho: torch.Tensor
     vx: torch.Tensor
@@ -42,6 +43,7 @@ class Fields:
     lap_vx: torch.Tensor | None = None
     lap_vy: torch.Tensor | None = None
     v_max: float = 1.0
+    wall_distance: torch.Tensor | None = None  # to the nearest wall or obstacle, m (effects that need it)
 
 
 __all__ = ["RHO_FLOOR", "Fields", "equilibrium_speed"]

@@ -43,6 +43,9 @@ class CrowdModel:
     constants: dict = field(default_factory=dict)
     train_constants: tuple = ()
     rho_jam: float = 1.0  # where v_e reaches 0, in units of the density scale (1: at rho_max)
+    # (x, y) -> distance to the nearest wall (tensors), for effects of the geometry (wall_slowdown);
+    # the solver measures it on its own grid instead
+    wall_distance: Callable | None = None
 
     def __post_init__(self):
         self.effects = list(self.effects)
@@ -81,10 +84,19 @@ class CrowdModel:
             return self.v0(x, y)
         return (torch.full_like(x, float(self.v0[0])), torch.full_like(x, float(self.v0[1])))
 
-    def fields(self, rho, vx, vy, x, y, params, rho_x=None, rho_y=None, lap_vx=None, lap_vy=None) -> Fields:
+    def fields(self, rho, vx, vy, x, y, params, rho_x=None, rho_y=None, lap_vx=None, lap_vy=None,
+               wall_distance=None) -> Fields:
         dx, dy = self.direction(x, y)
         ve = equilibrium_speed(rho, params["c"], self.v_max, self.rho_jam)
-        return Fields(rho, vx, vy, dx, dy, ve, rho_x, rho_y, lap_vx, lap_vy, self.v_max)
+        if wall_distance is None and self.needs("wall_distance"):
+            wall_distance = self.distance_to_walls(x, y)
+        return Fields(rho, vx, vy, dx, dy, ve, rho_x, rho_y, lap_vx, lap_vy, self.v_max, wall_distance)
+
+    def distance_to_walls(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        if self.wall_distance is None:
+            raise ValueError("an effect of the geometry (wall_slowdown) needs the model's wall_distance "
+                             "(CrowdModel(..., wall_distance=f), f(x, y) -> distance to the nearest wall)")
+        return torch.as_tensor(self.wall_distance(x, y), dtype=x.dtype, device=x.device)
 
     def effect_source(self, name: str, f: Fields, params):
         """(S_x, S_y) of one effect (whether declared or not: the diagnosis evaluates candidates)."""
@@ -124,13 +136,25 @@ class CrowdModel:
 
     def pressure(self, rho, params):
         """(p, p') summed over the declared pressure laws, or None when there is none."""
-        out = None
-        for name in self.effects:
-            law = get_effect(name).pressure
-            if law is not None:
-                p = {**get_effect(name).constants, **self.fixed(), **params}
+        law = self.pressure_law(params)
+        return None if law is None else law(rho)
+
+    def pressure_law(self, params):
+        """rho -> (p, p') summed over the declared pressure laws at fixed ``params``, or None when
+        there is none (the solver evaluates it on every face of every stage: the parameter
+        dictionaries are merged once, here)."""
+        laws = [(get_effect(name).pressure, {**get_effect(name).constants, **self.fixed(), **params})
+                for name in self.effects if get_effect(name).pressure is not None]
+        if not laws:
+            return None
+
+        def summed(rho):
+            out = None
+            for law, p in laws:
                 pp = law(rho, p)
                 out = pp if out is None else (out[0] + pp[0], out[1] + pp[1])
-        return out
+            return out
+
+        return summed
 
 

@@ -62,6 +62,26 @@ class Grid:
         X, Y = self.centres()
         return inside_boxes(X, Y, obstacles)
 
+    def wall_distance(self, boundaries: dict, solid: np.ndarray) -> np.ndarray:
+        """(ny, nx) distance from each cell centre to the nearest wall: the faces of the solid
+        cells and of the sides of kind ``wall`` (a ghost row of solid cells beyond each).
+        The nearest solid cell comes from scipy's Euclidean distance transform; the distance
+        is then to that cell's box, so a wall face next to a cell is half a cell away."""
+        from scipy.ndimage import distance_transform_edt
+
+        walls = {side: boundaries.get(side) == "wall" for side in SIDES}
+        fluid = np.pad(~solid, 1, constant_values=True)
+        fluid[:, 0], fluid[:, -1] = not walls["x_min"], not walls["x_max"]
+        fluid[0, :] &= not walls["y_min"]
+        fluid[-1, :] &= not walls["y_max"]
+        if fluid.all():
+            return np.full(solid.shape, np.inf)
+        _, (jj, ii) = distance_transform_edt(fluid, sampling=(self.dy, self.dx), return_indices=True)
+        near_j, near_i = jj[1:-1, 1:-1] - 1, ii[1:-1, 1:-1] - 1  # the nearest solid cell, real indices
+        gap_x = np.maximum(np.abs(np.arange(self.nx)[None, :] - near_i) * self.dx - 0.5 * self.dx, 0.0)
+        gap_y = np.maximum(np.abs(np.arange(self.ny)[:, None] - near_j) * self.dy - 0.5 * self.dy, 0.0)
+        return np.where(solid, 0.0, np.hypot(gap_x, gap_y))
+
 
 @dataclass
 class Solution:
@@ -137,6 +157,7 @@ class FiniteVolumeSolver:
         if missing:
             raise ValueError(f"the solver needs a value for {', '.join(missing)} (the declared effects' parameters)")
         self.cfl, self.limiter = float(cfl), limiter
+        self.pressure_of = model.pressure_law(self.params)  # rho -> (p, p'), or None
         self.diffusivity = sum(get_effect(e).diffusivity({**model.fixed(), **params}) for e in model.effects
                                if get_effect(e).diffusivity is not None)
         self.solid_np = grid.solid_mask(obstacles)
@@ -149,6 +170,7 @@ class FiniteVolumeSolver:
         s = torch.nn.functional.pad(self.solid[None, None].double(), (1, 1, 1, 1), value=0.0)[0, 0] > 0
         self.near_solid = [(s[1:-1, :-2] | s[1:-1, 2:]) & ~self.solid, (s[:-2, 1:-1] | s[2:, 1:-1]) & ~self.solid]
         self.has_obstacles = bool(self.solid_np.any())
+        self.solid_faces = [self.solid_face_masks(axis) for axis in (0, 1)] if self.has_obstacles else None
         # first order (LWR): v = v_e(rho) v0 everywhere, ghost cells included (direction padded by
         # its edge values); only the mass equation evolves
         self.first_order = bool(first_order)
@@ -157,6 +179,9 @@ class FiniteVolumeSolver:
         for side, cap in self.capacity.items():
             if side not in SIDES or not cap > 0:
                 raise ValueError(f"capacity needs a side ({', '.join(SIDES)}) and a positive flux, got {side}: {cap}")
+        # distance to the nearest wall, for effects of the geometry (model/effects.py: wall_slowdown)
+        self.wall_distance = torch.from_numpy(grid.wall_distance(self.boundaries, self.solid_np)) \
+            if model.needs("wall_distance") else None
         d = model.direction(self.X, self.Y)
         self.direction_padded = torch.nn.functional.pad(torch.stack(d)[None], (2, 2, 2, 2), mode="replicate")[0]
 
@@ -222,14 +247,14 @@ class FiniteVolumeSolver:
         UL, UR = self.conservative(WL), self.conservative(WR)
         FL = UL * WL[n]
         FR = UR * WR[n]
-        law = self.model.pressure(WL[0], self.params) if self.model.effects else None
+        law = self.pressure_of(WL[0]) if self.pressure_of is not None else None
         if self.first_order:  # the LWR characteristic speed q'(rho) = (v_e + rho v_e') v0_n bounds |v_n| too
             s = torch.maximum(self.lwr_speed(WL, n), self.lwr_speed(WR, n))
         elif law is None:
             s = torch.maximum(WL[n].abs(), WR[n].abs())
         else:
             pl, al = law
-            pr, ar = self.model.pressure(WR[0], self.params)
+            pr, ar = self.pressure_of(WR[0])
             FL = FL.clone(); FR = FR.clone()
             FL[n] = FL[n] + pl
             FR[n] = FR[n] + pr
@@ -258,8 +283,7 @@ class FiniteVolumeSolver:
         d = torch.diff(Wa, dim=dim)
         slope = _limited_slope(d.narrow(dim, 0, N + 2), d.narrow(dim, 1, N + 2), self.limiter)
         if self.has_obstacles:
-            padw = (2, 2, 0, 0) if axis == 0 else (0, 0, 2, 2)
-            first_order = torch.nn.functional.pad(self.near_solid[axis][None].double(), padw)[0] > 0
+            first_order = self.solid_faces[axis]["first_order"]
             slope = torch.where(first_order.narrow(dim - 1, 1, N + 2)[None], torch.zeros_like(slope), slope)
         centre = Wa.narrow(dim, 1, N + 2)
         WL = (centre + 0.5 * slope).narrow(dim, 0, N + 1)
@@ -288,14 +312,31 @@ class FiniteVolumeSolver:
             F = torch.cat([F.narrow(dim, 0, k), face_flux * scale[None], F.narrow(dim, k + 1, F.shape[dim] - k - 1)], dim=dim)
         return F
 
-    def _solid_faces(self, F, centre, axis, dim):
-        """Replace fluxes on faces touching solid cells with reflecting-wall (mirror) fluxes."""
-        n = 1 + axis
-        solid = self.solid
+    def solid_face_masks(self, axis: int) -> dict:
+        """The faces normal to ``axis`` (domain edges included) with a solid cell on the left
+        only, on the right only, and on both sides; and the slope masks of :meth:`_directional`
+        (cells next to a solid cell along the axis: first order), computed once."""
+        dim = 2 if axis == 0 else 1
         padw = (1, 1, 0, 0) if axis == 0 else (0, 0, 1, 1)
-        sp = torch.nn.functional.pad(solid[None].double(), padw)[0] > 0  # one extra cell per side
+        sp = torch.nn.functional.pad(self.solid[None].double(), padw)[0] > 0  # one extra cell per side
         m = sp.shape[dim - 1]
-        sL, sR = sp.narrow(dim - 1, 0, m - 1), sp.narrow(dim - 1, 1, m - 1)  # faces along axis incl. domain edges
+        sL, sR = sp.narrow(dim - 1, 0, m - 1), sp.narrow(dim - 1, 1, m - 1)
+        slope_pad = (2, 2, 0, 0) if axis == 0 else (0, 0, 2, 2)
+        near = torch.nn.functional.pad(self.near_solid[axis][None].double(), slope_pad)[0] > 0
+        interior_mixed = (sL ^ sR).narrow(dim - 1, 1, m - 3)  # a fluid cell beside a solid one
+        return {"left": (sL & ~sR)[None], "right": (sR & ~sL)[None], "both": (sL & sR)[None],
+                "any": (sL | sR)[None], "mixed": bool(interior_mixed.any()), "first_order": near}
+
+    def _solid_faces(self, F, centre, axis, dim):
+        """Replace fluxes on faces touching solid cells with reflecting-wall (mirror) fluxes.
+        Along an axis where no fluid cell borders a solid one (rows of wall cells spanning the
+        domain, seen along x) every face of a solid cell is zeroed: the fluid cells see no
+        change, and a mirror flux at a domain edge carries no mass either."""
+        n = 1 + axis
+        masks = self.solid_faces[axis]
+        if not masks["mixed"]:
+            return torch.where(masks["any"], torch.zeros_like(F), F)
+        m = masks["both"].shape[dim] + 1  # cells with one extra per side
         Wc = centre.narrow(dim, 1, centre.shape[dim] - 2)  # real cells (3, ..)
         Wpad = torch.cat([Wc.narrow(dim, 0, 1), Wc, Wc.narrow(dim, Wc.shape[dim] - 1, 1)], dim=dim)
         WLc, WRc = Wpad.narrow(dim, 0, m - 1), Wpad.narrow(dim, 1, m - 1)
@@ -304,10 +345,9 @@ class FiniteVolumeSolver:
         flip = flip.view(3, *([1] * (F.dim() - 1)))
         F_leftsolid = self._face_flux(WRc * flip, WRc, axis)
         F_rightsolid = self._face_flux(WLc, WLc * flip, axis)
-        Fw = torch.where((sL & ~sR)[None], F_leftsolid, F)
-        Fw = torch.where((sR & ~sL)[None], F_rightsolid, Fw)
-        Fw = torch.where((sL & sR)[None], torch.zeros_like(Fw), Fw)
-        return Fw
+        Fw = torch.where(masks["left"], F_leftsolid, F)
+        Fw = torch.where(masks["right"], F_rightsolid, Fw)
+        return torch.where(masks["both"], torch.zeros_like(Fw), Fw)
 
     def state(self, U: torch.Tensor) -> torch.Tensor:
         """Primitive (rho, vx, vy) of U; in first-order mode the velocity is v_e(rho) v0."""
@@ -353,12 +393,14 @@ class FiniteVolumeSolver:
         if m.needs("lap_v"):
             lap = (E[1:] - 2 * W[1:] + Wn[1:]) / g.dx ** 2 + (N[1:] - 2 * W[1:] + S[1:]) / g.dy ** 2
             kw["lap_vx"], kw["lap_vy"] = lap[0], lap[1]
+        if self.wall_distance is not None:
+            kw["wall_distance"] = self.wall_distance
         return m.fields(W[0], W[1], W[2], self.X, self.Y, self.params, **kw)
 
     def stable_dt(self, U) -> float:
         W = self.state(U)
         vx, vy = W[1].abs(), W[2].abs()
-        law = self.model.pressure(W[0], self.params) if self.model.effects else None
+        law = self.pressure_of(W[0]) if self.pressure_of is not None else None
         if self.first_order:
             vx, vy = self.lwr_speed(W, 1), self.lwr_speed(W, 2)
             speed = max((vx / self.grid.dx + vy / self.grid.dy).max().item(), self.series_speed)

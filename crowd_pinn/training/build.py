@@ -16,7 +16,7 @@ from crowd_pinn.data.noise import NOISE
 from crowd_pinn.data.observe import OBSERVATIONS, observed_share
 from crowd_pinn.optim.weighting import WEIGHTINGS
 from crowd_pinn.optim.base import build_optimizer
-from crowd_pinn.model import CrowdModel, get_effect
+from crowd_pinn.model import CrowdModel, get_effect, wall_distance_function
 from crowd_pinn.pinn.problem import PinnProblem
 from crowd_pinn.core.runtime import resolve_device
 from crowd_pinn.pinn.samplers import SAMPLERS
@@ -135,7 +135,8 @@ def declared_model(ident: dict, sc, effects=None) -> CrowdModel:
     effects = list(ident.get("effects") or []) if effects is None else list(effects)
     try:
         return CrowdModel(sc.v_max, sc.v0, effects, dict(ident.get("constants") or {}),
-                          tuple(ident.get("train_constants") or ()))
+                          tuple(ident.get("train_constants") or ()),
+                          wall_distance=wall_distance_function(sc.domain, sc.boundaries, sc.obstacles))
     except KeyError as e:
         raise ConfigError(f"identify: {e.args[0]}") from None
 
