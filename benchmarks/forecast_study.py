@@ -134,6 +134,8 @@ def fmt_ratio(row, key):
 def report(out: Path, window: str) -> str:
     """The markdown tables of docs/real-data.md from the JSON files."""
     recs = [json.loads((out / f"{r}_{window}.json").read_text()) for r in RUNS if (out / f"{r}_{window}.json").exists()]
+    if not recs:
+        return ""
     lines = [f"### Forecast of the held-out last quarter ({window} window): rho and vx RMSE (ratio to the best baseline)", "",
              "| run | persistence | per-cell mean | Weidmann LWR | chosen model | chosen |",
              "|---|---|---|---|---|---|"]
@@ -143,13 +145,18 @@ def report(out: Path, window: str) -> str:
         cells = [f"{by[n]['rmse_rho']:.4f} / {by[n]['rmse_vx']:.3f}" for n in ("persistence", "per_cell_mean", "weidmann_lwr")]
         lines.append(f"| {rec['run']} | " + " | ".join(cells) +
                      f" | **{best['rmse_rho']:.4f}** ({best['ratio_rho']:.2f}) / {best['rmse_vx']:.3f} ({best['ratio_vx']:.2f}) | {rec['chosen']} |")
-    lines += ["", "### The loop on each run: calibration cost (residual) and held-out rho RMSE, step by step", "",
-              "| run | " + " | ".join(n for n in ("bellomo_dogbe", "fundamental_diagram", "pressure", "exit_capacity")) + " | kept |",
-              "|---|---|---|---|---|---|"]
+    names = list(dict.fromkeys(r["name"] for rec in recs for r in rec["rows"] if r["kind"] == "calibrated"))
+    lines += ["", "### The loop on each run: calibration cost (residual) / held-out rho RMSE, step by step; "
+              "before (the base model, bellomo_dogbe) and after (the chosen model)", "",
+              "| run | " + " | ".join(names) + " | kept | residual before → after | rho RMSE before → after |",
+              "|---|" + "---|" * (len(names) + 3)]
     for rec in recs:
-        steps = [r for r in rec["rows"] if r["kind"] == "calibrated"]
-        lines.append(f"| {rec['run']} | " + " | ".join(f"{r['calibration_cost']:.3f} / {r['rmse_rho']:.4f}" for r in steps)
-                     + " | " + ", ".join(r["name"] for r in steps if r["kept"]) + " |")
+        by = {r["name"]: r for r in rec["rows"] if r["kind"] == "calibrated"}
+        cells = [f"{by[n]['calibration_cost']:.3f} / {by[n]['rmse_rho']:.4f}" if n in by else "-" for n in names]
+        base, chosen = by[names[0]], by.get(rec["chosen"], by[names[0]])
+        lines.append(f"| {rec['run']} | " + " | ".join(cells) + " | " + ", ".join(n for n in names if n in by and by[n]["kept"])
+                     + f" | {base['calibration_cost']:.3f} → {chosen['calibration_cost']:.3f} | "
+                       f"{base['rmse_rho']:.4f} → {chosen['rmse_rho']:.4f} |")
     lines += ["", "### Parameters of the chosen model, with 90 % block-bootstrap intervals", "",
               "| run | model | parameters (interval) | not identified |", "|---|---|---|---|"]
     for rec in recs:

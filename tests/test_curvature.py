@@ -18,7 +18,7 @@ DOM = {"x": [0.0, 2.0], "y": [0.0, 1.0], "t": [0.0, 1.0]}
 SIDES = {"x_min": "open", "x_max": "open", "y_min": "wall", "y_max": "wall"}
 
 
-def tiny(n_obs=4, n_col=3, n_bc=2, n_ic=3, depth=2, width=5, weights=None, sides=SIDES, seed=0):
+def tiny(n_obs=4, n_col=3, n_bc=2, n_ic=3, depth=2, width=5, weights=None, sides=SIDES, seed=0, effects=(), net=None):
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
 
@@ -27,10 +27,11 @@ def tiny(n_obs=4, n_col=3, n_bc=2, n_ic=3, depth=2, width=5, weights=None, sides
         return np.column_stack([tt, rng.uniform(0, 2, n), rng.uniform(0, 1, n), rng.uniform(0.1, 0.7, n),
                                 rng.normal(1, 0.2, n), rng.normal(0, 0.1, n)])
 
-    net = MLP([0, 0, 0], [2, 1, 1], depth, width).double()
-    return PinnProblem(net, CrowdModel(1.4), rows(n_obs), rows(n_ic, 0.0), BoxSampler("uniform", n_col, 0, n_bc, seed),
-                       DOM, sides, weights or {k: 1.0 for k in ("data", "pde", "ic", "bc")},
-                       {"alpha": 0.7, "c": 0.9}, dtype=torch.float64)
+    net = (net or MLP([0, 0, 0], [2, 1, 1], depth, width)).double()
+    init = {"alpha": 0.7, "c": 0.9, **({"mu": 0.05} if "viscosity" in effects else {})}
+    return PinnProblem(net, CrowdModel(1.4, effects=list(effects)), rows(n_obs), rows(n_ic, 0.0),
+                       BoxSampler("uniform", n_col, 0, n_bc, seed), DOM, sides,
+                       weights or {k: 1.0 for k in ("data", "pde", "ic", "bc")}, init, dtype=torch.float64)
 
 
 def exact_jacobian(problem):
@@ -50,8 +51,19 @@ def layer_order(problem, linears, l):
     return [sw.start + o * inp + i if i < inp else sb.start + o for o in range(out) for i in range(inp + 1)]
 
 
-def test_jacobian_rows_columns_and_gramian_match_jacrev():
-    pb = tiny()
+def viscous_nets():
+    """Networks with the Laplacian stream, for a model that reads lap v (viscosity)."""
+    from crowd_pinn.pinn.networks import FourierMLP, ResMLP
+
+    return {"mlp": MLP([0, 0, 0], [2, 1, 1], 2, 5), "resmlp": ResMLP([0, 0, 0], [2, 1, 1], 3, 5),
+            "fourier": FourierMLP([0, 0, 0], [2, 1, 1], 2, 5, n_features=3)}
+
+
+@pytest.mark.parametrize("effects,net", [((), None)] + [(("viscosity",), n) for n in ("mlp", "resmlp", "fourier")])
+def test_jacobian_rows_columns_and_gramian_match_jacrev(effects, net):
+    """Exact rows and columns, for a first-order model and for one that reads lap v (the
+    Laplacian stream of the forward Laplacian is a fourth stream of every layer)."""
+    pb = tiny(effects=effects, net=None if net is None else viscous_nets()[net])
     J = exact_jacobian(pb)
     ev = evaluate(pb.net, pb.residuals, pb.weights)
     P = sum(p.numel() for p in pb.net.parameters())
@@ -112,6 +124,20 @@ def test_kfac_exact_for_one_derivative_stream():
     idx = layer_order(pb, ev.linears, 0)
     assert G[np.ix_(idx, idx)].abs().max() > 0.1
     assert torch.allclose(torch.kron(*fac[0]), G[np.ix_(idx, idx)], atol=1e-12, rtol=0)
+
+
+def test_kfac_exact_for_one_point_of_a_model_with_viscosity():
+    """One collocation point, the PDE term only, viscosity declared: the Gramian block of the
+    last layer (the streams' gradients are then the residual components' weights, shared by
+    every stream) is exactly Gq (x) Aq summed over the point's streams -- and the Laplacian
+    stream is among them."""
+    pb = tiny(n_obs=1, n_col=1, n_bc=1, n_ic=1, effects=("viscosity",), weights={"data": 0.0, "pde": 1.0, "ic": 0.0, "bc": 0.0})
+    J = exact_jacobian(pb)
+    ev = evaluate(pb.net, pb.residuals, pb.weights)
+    assert all(r.al is not None for r in ev.calls[1])  # the tape saw the Laplacian stream
+    P = sum(p.numel() for p in pb.net.parameters())
+    rows, index = jacobian_rows(ev, pb.net, ev.linears)
+    assert torch.allclose(rows, J[index, :P], atol=1e-12, rtol=0)
 
 
 def test_kfac_general_case_is_the_expand_formula():
@@ -199,8 +225,9 @@ def test_infinite_damping_gives_the_scaled_gradient(name):
 
 
 @pytest.mark.parametrize("name", sorted(SECOND_ORDER))
-def test_each_method_decreases_the_loss_on_a_small_identification(name):
-    pb = tiny(n_obs=30, n_col=20, n_bc=5, n_ic=10)
+@pytest.mark.parametrize("effects", [(), ("viscosity",)])
+def test_each_method_decreases_the_loss_on_a_small_identification(name, effects):
+    pb = tiny(n_obs=30, n_col=20, n_bc=5, n_ic=10, effects=effects)
     opt = _build(name, pb, damping=1e-3)
     L0 = float(weighted_loss(pb.residuals(), pb.weights)[0])
     losses = [opt.step(pb.residuals)[0] for _ in range(15)]

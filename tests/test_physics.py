@@ -115,6 +115,43 @@ def test_forward_mode_jet_equals_nested_reverse_mode(name, act):
     assert all(torch.allclose(a, b, atol=1e-10) for a, b in zip(g1, g2))
 
 
+@pytest.mark.parametrize("name,act", [("mlp", "tanh"), ("mlp", "sin"), ("mlp", "silu"), ("mlp", "softplus"),
+                                      ("resmlp", "tanh"), ("resmlp", "silu"), ("fourier", "tanh")])
+def test_forward_laplacian_equals_nested_reverse_mode(name, act):
+    """The Laplacian stream (Taylor mode) against second derivatives by reverse mode over the
+    reverse-mode gradient, and the parameter gradients of a loss on it."""
+    from crowd_pinn.pinn.networks import NETWORKS, supports_jet
+    from crowd_pinn.pinn.problem import laplacian_v, reverse_jet
+
+    torch.manual_seed(0)
+    net = NETWORKS.build({"name": name, "depth": 3, "width": 16, "activation": act}, lo=[0, 0, 0], hi=[20, 10, 3]).double()
+    assert supports_jet(net, laplacian=True)
+    X = torch.rand(64, 3, dtype=torch.float64) * torch.tensor([20.0, 10.0, 3.0])
+    u1, d1, lap1 = net.forward_jet(X, laplacian=True)
+    Xr = X.clone().requires_grad_(True)
+    u2, d2 = reverse_jet(net, Xr)
+    lap2 = laplacian_v(Xr, d2)  # (lap vx, lap vy)
+    rho_lap = sum(torch.autograd.grad(d2[:, 0, j].sum(), Xr, create_graph=True)[0][:, j] for j in (0, 1))
+    assert torch.allclose(u1, u2, atol=1e-13) and torch.allclose(d1, d2, atol=1e-12)
+    assert torch.allclose(lap1[:, 1:], lap2, atol=1e-11) and torch.allclose(lap1[:, 0], rho_lap, atol=1e-11)
+    assert lap2.abs().max() > 1e-4  # not trivially zero
+    ps = list(net.parameters())  # the output bias does not reach a second derivative: unused, zero
+
+    def grads(loss):
+        return [torch.zeros_like(p) if g is None else g for p, g in zip(ps, torch.autograd.grad(loss, ps, allow_unused=True))]
+
+    g1, g2 = grads(lap1.pow(2).sum()), grads(lap2.pow(2).sum() + rho_lap.pow(2).sum())
+    assert all(torch.allclose(a, b, atol=1e-9) for a, b in zip(g1, g2))
+
+
+def test_networks_without_a_laplacian_stream_say_so():
+    from crowd_pinn.pinn.networks import NETWORKS, supports_jet
+
+    rbf = NETWORKS.build({"name": "rbf", "depth": 2, "width": 8, "n_centres": 8}, lo=[0, 0, 0], hi=[1, 1, 1])
+    gelu = NETWORKS.build({"name": "mlp", "depth": 2, "width": 8, "activation": "gelu"}, lo=[0, 0, 0], hi=[1, 1, 1])
+    assert supports_jet(rbf) and not supports_jet(rbf, laplacian=True) and not supports_jet(gelu, laplacian=True)
+
+
 def test_gelu_falls_back_to_reverse_mode():
     from crowd_pinn.pinn.networks import NETWORKS, supports_jet
 

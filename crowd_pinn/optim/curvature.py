@@ -8,7 +8,8 @@ The loss is L = sum_k w_k/N_k ||r_k||^2 (N_k rows in term k), so its Gauss–New
 
 Every residual row depends on one point only. At that point a linear layer z = W a + b is used by
 S streams: the value (a, z) and, for the PDE and boundary terms, the three input tangents
-(a_j, z_j = W a_j) of the forward-mode jet. With a_bar = (a, 1) for the value and (a_j, 0) for a
+(a_j, z_j = W a_j) of the forward-mode jet, and for a model that reads lap v the Laplacian stream
+(a_L, z_L = W a_L) of the forward Laplacian (networks.act_jet: Taylor mode to second order). With a_bar = (a, 1) for the value and (a_j, 0) for a
 tangent, the row's Jacobian block of the layer, as an (out, in+1) matrix [dW db], is
 
     dr/d[W b] = sum_s g_s a_bar_s^T,      g_s = dr/dz_s.
@@ -37,7 +38,7 @@ from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.pinn.networks import supports_jet
 from crowd_pinn.pinn.losses import weighted_loss
 
-__all__ = ["GROUPS", "Evaluation", "KroneckerSumInverse", "Record", "Tape", "check_network", "ekfac_diagonal", "evaluate", "input_streams", "jacobian_rows", "kfac_factors", "layer_slices", "output_grads", "param_block", "param_columns", "per_point", "row_scales"]
+__all__ = ["GROUPS", "Evaluation", "KroneckerSumInverse", "Record", "Tape", "check_network", "ekfac_diagonal", "evaluate", "input_streams", "jacobian_rows", "kfac_factors", "layer_slices", "output_grads", "param_block", "param_columns", "per_point", "record_streams", "row_scales"]
 
 GROUPS = {"data": "value", "ic": "value", "pde": "derivative", "bc": "derivative"}
 
@@ -50,6 +51,8 @@ class Record:
     z: torch.Tensor                    # (N, out)
     at: torch.Tensor | None = None     # (N, 3, in)
     zt: torch.Tensor | None = None     # (N, 3, out)
+    al: torch.Tensor | None = None     # (N, in): the Laplacian stream (effects that read lap v)
+    zl: torch.Tensor | None = None     # (N, out)
 
 
 def check_network(net: nn.Module, who: str = "the curvature optimizers (natgrad, lm, kfac, ekfac)"):
@@ -94,10 +97,10 @@ class Tape:
     def _value(self, layer, inputs, output):
         self.records.append(Record(layer, inputs[0], output))
 
-    def _tangent(self, layer, T, Tz):
+    def _tangent(self, layer, T, Tz, L=None, Lz=None):
         rec = self.records[-1]
         assert rec.layer is layer, "tangent step without its value step"
-        rec.at, rec.zt = T, Tz
+        rec.at, rec.zt, rec.al, rec.zl = T, Tz, L, Lz
 
     def calls(self) -> list[list[Record]]:
         """The records split into network evaluations, each using every linear layer once, in order."""
@@ -141,23 +144,36 @@ def input_streams(rec: Record, off: int, n: int) -> torch.Tensor:
     if rec.at is not None:
         at = rec.at[off:off + n]
         rows.append(torch.cat([at, torch.zeros_like(at[..., :1])], dim=2))
+    if rec.al is not None:  # the Laplacian stream z_L = W a_L: no bias, like a tangent
+        al = rec.al[off:off + n]
+        rows.append(torch.cat([al, torch.zeros_like(al[:, :1])], dim=1).unsqueeze(1))
     return torch.cat(rows, dim=1).detach()
+
+
+def record_streams(rec: Record) -> list[tuple[torch.Tensor, bool]]:
+    """The layer outputs of ``rec``'s streams in input_streams' order: (z, one stream?) of the
+    value, the tangents (three streams) and the Laplacian stream, where recorded."""
+    out = [(rec.z, True)]
+    if rec.zt is not None:
+        out.append((rec.zt, False))
+    if rec.zl is not None:
+        out.append((rec.zl, True))
+    return out
 
 
 def output_grads(R: torch.Tensor, c: int, recs: list[Record], off: int) -> list[torch.Tensor]:
     """Per layer (n, S, out): d R[i, c] / d z_s at each point i of the block, for every stream s."""
     n = len(R)
-    outs = [r.z for r in recs] + [r.zt for r in recs if r.zt is not None]
-    gs = torch.autograd.grad(R[:, c].sum(), outs, retain_graph=True, allow_unused=True)
-    gz, gzt = gs[:len(recs)], iter(gs[len(recs):])
+    streams = [record_streams(rec) for rec in recs]
+    outs = [z for layer in streams for z, _ in layer]
+    gs = iter(torch.autograd.grad(R[:, c].sum(), outs, retain_graph=True, allow_unused=True))
     res = []
-    for rec, g in zip(recs, gz):
-        g = torch.zeros_like(rec.z) if g is None else g
-        parts = [g[off:off + n].unsqueeze(1)]
-        if rec.zt is not None:
-            gt = next(gzt)
-            gt = torch.zeros_like(rec.zt) if gt is None else gt
-            parts.append(gt[off:off + n])
+    for layer in streams:
+        parts = []
+        for z, single in layer:
+            g = next(gs)
+            g = (torch.zeros_like(z) if g is None else g)[off:off + n]
+            parts.append(g.unsqueeze(1) if single else g)
         res.append(torch.cat(parts, dim=1))
     return res
 

@@ -28,6 +28,7 @@ from crowd_pinn.optim.curvature import (KroneckerSumInverse, check_network, ekfa
                         param_block, param_columns)
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.optim.base import OPTIMIZERS, as_floats
+from crowd_pinn.pinn.networks import supports_jet
 from crowd_pinn.pinn.losses import weighted_loss
 
 
@@ -38,10 +39,10 @@ class _SecondOrder:
                  damping_min=1e-12, seed=0, armijo=1e-4, max_backtracks=12):
         if problem is None:
             raise ConfigError("this optimizer needs the PINN problem (build it with build_optimizer)")
-        if problem.model.needs("lap_v"):  # the tape sees first-order tangents only
-            raise ConfigError("the curvature optimizers build their per-point Jacobians from first-order tangents, "
-                              "and a declared effect needs lap v (viscosity); use optimizer=adam or optimizer=lbfgs")
         check_network(problem.net)
+        if problem.model.needs("lap_v") and not supports_jet(problem.net, laplacian=True):
+            raise ConfigError("a declared effect needs lap v (viscosity), and this network's jet has no Laplacian "
+                              "stream for the curvature optimizers; use model=mlp, fourier or resmlp, or optimizer=adam")
         if not float(damping) > 0:
             raise ConfigError(f"optimizer.damping must be positive, got {damping}")
         self.problem, self.weights = problem, weights

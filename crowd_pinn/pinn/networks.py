@@ -30,6 +30,11 @@ class Tanh(nn.Module):
         h = torch.tanh(a)
         return h, 1 - h * h
 
+    def value_slope_curvature(self, a):
+        h = torch.tanh(a)
+        slope = 1 - h * h
+        return h, slope, -2 * h * slope
+
 
 @ACTIVATIONS.register("sin")
 class Sin(nn.Module):
@@ -38,6 +43,10 @@ class Sin(nn.Module):
 
     def value_and_slope(self, a):
         return torch.sin(a), torch.cos(a)
+
+    def value_slope_curvature(self, a):
+        value = torch.sin(a)
+        return value, torch.cos(a), -value
 
 
 @ACTIVATIONS.register("silu")
@@ -49,6 +58,10 @@ class SiLU(nn.Module):
         s = torch.sigmoid(a)
         return a * s, s * (1 + a * (1 - s))
 
+    def value_slope_curvature(self, a):
+        s = torch.sigmoid(a)  # (a s)'' = s (1 - s) (2 + a (1 - 2 s))
+        return a * s, s * (1 + a * (1 - s)), s * (1 - s) * (2 + a * (1 - 2 * s))
+
 
 @ACTIVATIONS.register("softplus")
 class Softplus(nn.Module):
@@ -58,18 +71,24 @@ class Softplus(nn.Module):
     def value_and_slope(self, a):
         return nn.functional.softplus(a), torch.sigmoid(a)
 
+    def value_slope_curvature(self, a):
+        s = torch.sigmoid(a)
+        return nn.functional.softplus(a), s, s * (1 - s)
+
 
 ACTIVATIONS.register("gelu")(nn.GELU)  # no closed-form jet: reverse-mode derivatives only
 
 
-def linear_jet(layer: nn.Linear, h, T):
-    """Values and tangents through y = W h + b: (W h + b, W T). A layer being recorded by a
-    curvature tape (optim/curvature.py) carries ``tangent_hook``, called with (layer, T, W T)."""
+def linear_jet(layer: nn.Linear, h, T, L=None):
+    """Values, tangents and (optionally) the Laplacian stream through y = W h + b:
+    (W h + b, W T, W L). A layer being recorded by a curvature tape (optim/curvature.py) carries
+    ``tangent_hook``, called with (layer, T, W T, L, W L)."""
     z, Tz = layer(h), T @ layer.weight.T
+    Lz = None if L is None else L @ layer.weight.T
     hook = getattr(layer, "tangent_hook", None)
     if hook is not None:
-        hook(layer, T, Tz)
-    return z, Tz
+        hook(layer, T, Tz, L, Lz)
+    return z, Tz, Lz
 
 
 def is_taped(net: nn.Module) -> bool:
@@ -77,12 +96,21 @@ def is_taped(net: nn.Module) -> bool:
     return any(getattr(m, "tangent_hook", None) is not None for m in net.modules() if isinstance(m, nn.Linear))
 
 
-def act_jet(act: nn.Module, a, T):
-    """Values and tangents through an elementwise activation: (s(a), s'(a) T)."""
-    if not hasattr(act, "value_and_slope"):
-        raise NotImplementedError
-    value, slope = act.value_and_slope(a)
-    return value, slope.unsqueeze(1) * T
+# the tangents whose second derivatives the Laplacian stream sums: d/dx and d/dy (not d/dt)
+SPATIAL = slice(0, 2)
+
+
+def act_jet(act: nn.Module, a, T, L=None):
+    """Values, tangents and (optionally) the Laplacian stream through an elementwise activation:
+    (s(a), s'(a) T, s''(a) sum_j T_j^2 + s'(a) L), j over the spatial tangents (the chain rule
+    for d^2 s(a) / dx_j^2 = s'' (da/dx_j)^2 + s' d^2 a / dx_j^2, summed: forward Laplacian)."""
+    if L is None:
+        if not hasattr(act, "value_and_slope"):
+            raise NotImplementedError
+        value, slope = act.value_and_slope(a)
+        return value, slope.unsqueeze(1) * T, None
+    value, slope, curvature = act.value_slope_curvature(a)
+    return value, slope.unsqueeze(1) * T, curvature * T[:, SPATIAL].pow(2).sum(1) + slope * L
 
 
 def _activation(name: str) -> nn.Module:
@@ -127,6 +155,8 @@ def _body(n_in: int, depth, width, activation) -> nn.Sequential:
 class MLP(nn.Module):
     """Fully connected: depth hidden layers of width units, then a linear layer to 3 outputs."""
 
+    laplacian_jet = True  # forward_jet(X, laplacian=True) carries the Laplacian stream
+
     def __init__(self, lo, hi, depth=3, width=64, activation="tanh"):
         super().__init__()
         self.normalize = Normalize(lo, hi)
@@ -135,30 +165,38 @@ class MLP(nn.Module):
     def forward(self, X):
         return self.body(self.normalize(X))
 
-    def forward_jet(self, X):
+    def forward_jet(self, X, laplacian: bool = False):
         """u (N, 3) and du/dX (N, 3, 3) in one forward pass, propagating the three input tangents
-        through each layer (forward mode); the graph for the parameter gradient is first order."""
+        through each layer (forward mode); the graph for the parameter gradient is first order.
+        With ``laplacian``, also (N, 3) d^2u/dx^2 + d^2u/dy^2 from a fourth stream (Taylor
+        mode: the input normalization is linear, so that stream starts at zero)."""
         h = self.normalize(X)
         T = torch.diag_embed(self.normalize.scale.expand_as(X))  # (N, 3 tangents, 3)
-        return _sequential_jet(self.body, h, T)
+        return _sequential_jet(self.body, h, T, torch.zeros_like(h) if laplacian else None)
 
 
-def _sequential_jet(body, h, T):
+def _sequential_jet(body, h, T, L=None):
+    """(u, du) through a Sequential of linear layers and activations; (u, du, lap) when the
+    Laplacian stream L is given."""
     for layer in body:
-        if isinstance(layer, nn.Linear):
-            h, T = linear_jet(layer, h, T)
-        else:
-            h, T = act_jet(layer, h, T)
-    return h, T.transpose(1, 2)  # du[:, i, j] = d u_i / d X_j
+        step = linear_jet if isinstance(layer, nn.Linear) else act_jet
+        h, T, L = step(layer, h, T, L)
+    du = T.transpose(1, 2)  # du[:, i, j] = d u_i / d X_j
+    return (h, du) if L is None else (h, du, L)
 
 
-def supports_jet(net) -> bool:
-    """True when every activation of ``net`` has a closed-form slope (forward-mode jets apply)."""
+def supports_jet(net, laplacian: bool = False) -> bool:
+    """True when every activation of ``net`` has a closed-form slope (forward-mode jets apply);
+    with ``laplacian``, also a closed-form second derivative and a network whose jet carries
+    the Laplacian stream (MLP, Fourier, ResMLP: the curvature optimizers' networks)."""
     if not hasattr(net, "forward_jet"):
+        return False
+    if laplacian and not getattr(net, "laplacian_jet", False):
         return False
     acts = [m for m in net.modules() if not isinstance(m, (nn.Linear, nn.Sequential, nn.ModuleList, Normalize))
             and m is not net]
-    return all(hasattr(a, "value_and_slope") for a in acts)
+    need = "value_slope_curvature" if laplacian else "value_and_slope"
+    return all(hasattr(a, need) for a in acts)
 
 
 class FourierMLP(nn.Module):
@@ -176,14 +214,20 @@ class FourierMLP(nn.Module):
         p = 2 * math.pi * self.normalize(X) @ self.B
         return self.body(torch.cat([torch.sin(p), torch.cos(p)], dim=-1))
 
-    def forward_jet(self, X):
+    laplacian_jet = True
+
+    def forward_jet(self, X, laplacian: bool = False):
         z = self.normalize(X)
         T = torch.diag_embed(self.normalize.scale.expand_as(X))
         p, Tp = 2 * math.pi * z @ self.B, 2 * math.pi * T @ self.B
         sp, cp = torch.sin(p), torch.cos(p)
         h = torch.cat([sp, cp], dim=-1)
         Th = torch.cat([cp.unsqueeze(1) * Tp, -sp.unsqueeze(1) * Tp], dim=-1)
-        return _sequential_jet(self.body, h, Th)
+        L = None
+        if laplacian:  # p is linear in X: lap sin p = -sin p |grad p|^2, lap cos p = -cos p |grad p|^2
+            square = Tp[:, SPATIAL].pow(2).sum(1)
+            L = torch.cat([-sp * square, -cp * square], dim=-1)
+        return _sequential_jet(self.body, h, Th, L)
 
 
 class ResMLP(nn.Module):
@@ -204,14 +248,17 @@ class ResMLP(nn.Module):
             h = h + self.act(blk(h))
         return self.head(h)
 
-    def forward_jet(self, X):
+    laplacian_jet = True
+
+    def forward_jet(self, X, laplacian: bool = False):
         T = torch.diag_embed(self.normalize.scale.expand_as(X))
-        h, T = act_jet(self.act, *linear_jet(self.lift, self.normalize(X), T))
+        h = self.normalize(X)
+        h, T, L = act_jet(self.act, *linear_jet(self.lift, h, T, torch.zeros_like(h) if laplacian else None))
         for blk in self.blocks:
-            a, Ta = act_jet(self.act, *linear_jet(blk, h, T))
-            h, T = h + a, T + Ta
-        u, Tu = linear_jet(self.head, h, T)
-        return u, Tu.transpose(1, 2)
+            a, Ta, La = act_jet(self.act, *linear_jet(blk, h, T, L))
+            h, T, L = h + a, T + Ta, None if L is None else L + La
+        u, Tu, Lu = linear_jet(self.head, h, T, L)
+        return (u, Tu.transpose(1, 2)) if Lu is None else (u, Tu.transpose(1, 2), Lu)
 
 
 class RBFNet(nn.Module):
@@ -253,7 +300,7 @@ class RBFNet(nn.Module):
         # d phi_j / d z = -phi_j (z - c_j) / s_j^2  ->  tangent k: sum_i T[k, i] d phi_j / d z_i
         grad = -(phi / s2)[:, :, None] * diff  # (N, m, 3)
         Tphi = torch.einsum("nki,nmi->nkm", T, grad)
-        return _sequential_jet(self.body, phi, Tphi)
+        return _sequential_jet(self.body, phi, Tphi)  # first order only (laplacian_jet is not set)
 
 
 NETWORKS.register("mlp")(MLP)

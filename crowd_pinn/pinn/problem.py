@@ -51,10 +51,15 @@ def laplacian_v(X: torch.Tensor, du: torch.Tensor) -> torch.Tensor:
 
 
 def pde_jet(net: nn.Module, X: torch.Tensor, second: bool):
-    """(u, du, lap) at X; lap is None unless ``second`` (an effect reads lap v)."""
+    """(u, du, lap) at X; lap is None unless ``second`` (an effect reads lap v). lap v comes from
+    the network's forward Laplacian stream where it has one (one pass, and a first-order graph
+    the curvature tape records), else from nested reverse mode."""
     if not second:
         u, du = jet(net, X)
         return u, du, None
+    if supports_jet(net, laplacian=True):
+        u, du, lap = net.forward_jet(X, laplacian=True)
+        return u, du, lap[:, 1:]
     X = X.detach().requires_grad_(True)
     u, du = jet(net, X)
     return u, du, laplacian_v(X, du)
