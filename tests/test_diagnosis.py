@@ -167,6 +167,8 @@ def test_diagnose_command_writes_the_report_and_the_runs(tmp_path):
     parent = db.execute("select run_uuid from runs where name='diagnose'").fetchone()[0]
     kids = db.execute("select count(*) from tags where key='mlflow.parentRunId' and value=?", (parent,)).fetchone()[0]
     assert kids == 2 + bool(rep["selected"])
+    if rep["selected"]:  # the refit ran; it is the "after" only if it passed its test
+        assert (rep["augmented"] is not None) == rep["refit_test"]["kept"] == bool(rep["kept"])
 
 
 @pytest.mark.parametrize("override,message", [
@@ -186,3 +188,28 @@ def test_diagnose_rejects_bad_input_before_any_run_opens(tmp_path, override, mes
         db = sqlite3.connect(f"{tmp_path}/mlflow.db")
         tables = {row[0] for row in db.execute("select name from sqlite_master where type='table'")}
         assert "runs" not in tables or db.execute("select count(*) from runs").fetchone()[0] == 0
+
+
+# ------------------------------------------------------------------ the refit as a test
+def test_the_refit_is_kept_only_when_it_predicts_the_held_out_better_with_plausible_values():
+    from crowd_pinn.diagnosis.refit_test import heldout_gain, refit_test
+
+    rng = np.random.default_rng(3)
+    n = 400
+    truth = np.column_stack([rng.uniform(0.1, 0.8, n), rng.normal(1.0, 0.2, n), rng.normal(0.0, 0.1, n)])
+    heldout = np.column_stack([rng.uniform(size=(n, 3)), truth])
+    scale = truth.std(axis=0)
+    close = truth + rng.normal(0, 0.05, (n, 3)) * scale
+    far = truth + rng.normal(0, 0.3, (n, 3)) * scale
+    # the paired gain, by hand
+    e_far, e_close = (((far - truth) / scale) ** 2).sum(1), (((close - truth) / scale) ** 2).sum(1)
+    gain, se, mse_base, mse_after = heldout_gain(far, close, truth)
+    assert gain == pytest.approx((e_far - e_close).mean()) and mse_after == pytest.approx(e_close.mean())
+    assert se == pytest.approx((e_far - e_close).std(ddof=1) / np.sqrt(n))
+    assert refit_test(["pressure"], {"kappa": 0.3}, far, close, heldout).kept  # better, plausible
+    worse = refit_test(["pressure"], {"kappa": 0.3}, close, far, heldout)
+    assert not worse.kept and "does not predict the held-out observations better" in worse.why
+    twin = close + rng.normal(0, 1e-3, (n, 3)) * scale  # as good as the base: inside the noise band
+    assert not refit_test(["pressure"], {"kappa": 0.3}, close, twin, heldout).kept
+    wild = refit_test(["density_relaxation"], {"eta": 13.7}, far, close, heldout)  # better but implausible
+    assert not wild.kept and "eta = 13.7 lies outside its plausible range [0.01, 3]" in wild.why

@@ -20,5 +20,7 @@ twin:
 map_times: 3            # x-y residual maps at this many interior times
 region_share: 0.5       # the unexplained region holds this share of the excess residual energy
 unexplained_warn: 0.3   # the report says the model still lacks an effect above this unexplained fraction
+refit_z: 2.0            # the refit is kept when its held-out error is lower by this many standard errors
+                        # (paired over held-out points) and its values are plausible (refit_test.py)
 floor_excess: 1.0       # a base residual less than this many noise floors above the twin's counts as at the floor
                         # (a fit's residual energy varies by tens of per cent between seeds)

@@ -46,6 +46,8 @@ def print_table(r: dict, stream=sys.stdout):
         w(f"  {row['effect']:20s}{row['explained_fraction']:8.3f}{row['null_explained_fraction']:10.3f}"
           f"{row['removed_floor_units']:14.3g}  {row['significant']}\n")
     w(f"selected      {r['selected'] or 'nothing'}\n")
+    if r.get("refit_test"):
+        w(f"refit test    {r['refit_test']['why']}\n")
     w(f"unexplained   {r['unexplained_fraction']:.3f} of the excess residual; region {r['unexplained_region']}\n")
     if "rel_error" in r:
         for k in ("base", "augmented"):

@@ -15,7 +15,9 @@ model lacks, add that effect, and report the error before and after.
 3. trace: least-squares fits of each library candidate (the effects registry) on the state, and the
    configured selector (selection.py, ``diagnosis.selector``).
 4. refit: the PINN again with the selected effects' parameters trainable, warm-started from the base
-   fit and the regression's parameter estimates.
+   fit and the regression's parameter estimates; kept only if it predicts the held-out
+   observations better than the base fit and its values are plausible (refit_test.py), else
+   reported as tried and rejected, the base model staying the result.
 5. report: the record written as diagnosis.json, residual maps, parameter trajectories and the
    candidate ranking; in MLflow one child run per fit (base, twin, augmented) under the command's.
 """
@@ -37,6 +39,7 @@ from crowd_pinn.training.build import RunData, build_problem, build_stages, decl
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.diagnosis import attribution as A
 from crowd_pinn.diagnosis import plots as dplots
+from crowd_pinn.diagnosis.refit_test import RefitTest, refit_test
 from crowd_pinn.diagnosis.selection import SELECTORS
 from crowd_pinn.diagnosis.twin import scatter_noise, twin_dataset
 from crowd_pinn.model import EFFECTS, get_effect, inside_boxes
@@ -237,13 +240,32 @@ def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, p
     null = {r["effect"]: r["explained_fraction"] for r in null_rows}
     ranking, selected, reg_params = selector.select(base.model, base.state, base.problem.values(), dg["candidates"],
                                                     floor, null)
-    final = refit(fits, c, data, base, selected, reg_params, points) if selected else base
-    report = report_record(data, dg, base, base_summary, final if selected else None, twin, twin_info, floor,
+    augmented, test = None, None
+    if selected:
+        tried = refit(fits, c, data, base, selected, reg_params, points)
+        test = held_out_test(dg, data, base, tried, selected)
+        augmented = tried if test.kept else None
+    report = report_record(data, dg, base, base_summary, augmented, twin, twin_info, floor,
                            ranking, selected, reg_params, selector.rule, points)
-    figs = report_figures(out_dir, dg, sc, base, final if selected else None, floor, ranking, selector.rule)
+    if test is not None:
+        report["refit_test"] = test.record()
+        report["kept"] = list(selected) if test.kept else []
+        if not test.kept:
+            report["verdict"] = (f"{', '.join(selected)} explained part of the residual but the refit was "
+                                 f"{test.why}; the model stays the base model, and what the residual shows "
+                                 "lies outside the library (see unexplained_region)")
+    figs = report_figures(out_dir, dg, sc, base, augmented, floor, ranking, selector.rule)
     report["wall_s"] = time.perf_counter() - prepared.started
     report["figures"] = [p.name for p in figs]
     return report, figs
+
+
+def held_out_test(dg, data: RunData, base: Fitted, tried: Fitted, selected) -> RefitTest:
+    """The refit as a test (diagnosis/refit_test.py): the augmented fit against the base fit on
+    the held-out observations, and its parameters against their plausible ranges."""
+    rows = data.heldout
+    preds = [None, None] if rows is None or not len(rows) else [f.problem.predict(rows[:, :3]) for f in (base, tried)]
+    return refit_test(selected, tried.problem.values(), preds[0], preds[1], rows, float(dg.get("refit_z", 2.0)))
 
 
 def unexplained_share(dg, base: Fitted, final: Fitted | None, floor: dict) -> tuple[float, float, bool]:

@@ -24,24 +24,20 @@ from scipy.optimize import least_squares
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.forecast.fields import GridFields
 from crowd_pinn.forecast.simulate import Window, simulate_windows
-from crowd_pinn.model import CrowdModel, get_effect
+from crowd_pinn.model import EFFECTS, CrowdModel, get_effect
 
 __all__ = ["PLAUSIBLE", "Calibration", "Interval", "ModelSpec", "bootstrap", "calibrate", "shooting_windows"]
 
-# plausible range and unit of each calibrated parameter: the search stays inside it
+# plausible range and unit of each calibrated parameter: the search stays inside it. The
+# model's own; each library effect's come from its registry entry (Effect.plausible).
 PLAUSIBLE = {
     "alpha": (0.2, 10.0, "1/s"),           # relaxation time 0.1-5 s (pedestrian models: about 0.5 s)
     "c": (0.05, 5.0, "1"),                 # shape of v_e (Weidmann: 0.354)
     "v_max": (0.5, 2.0, "m/s"),            # free walking speed (Weidmann: 1.34)
     "rho_jam": (0.5, 1.0, "rho_max"),      # jam density over the data's density scale
     "exit_capacity": (0.3, 3.0, "1/(m s)"),  # specific flow through the exit (measured: 1.3-1.9)
-    "kappa": (1e-3, 1.0, "m^2/s^2"),       # pressure p = kappa rho^gamma
-    "ell": (0.05, 3.0, "m"),               # anticipation look-ahead
-    "beta": (0.01, 3.0, "m"),              # gradient avoidance
-    "drag": (0.01, 3.0, "1/s"),
-    "eta": (0.01, 3.0, "1"),
-    "wall_drop": (0.01, 0.9, "1"),        # speed lost at the wall, a fraction of v_e
-    "wall_width": (0.05, 1.0, "m"),       # how far from the wall the slow-down reaches
+    **{k: (*get_effect(name).plausible[k], get_effect(name).units.get(k, ""))
+       for name in EFFECTS.names() for k in get_effect(name).plausible},
 }
 
 

@@ -24,8 +24,9 @@ class Effect:
     it reads ("grad_rho", "lap_v", "wall_distance"). ``constants`` are parameters held fixed unless declared
     trainable (identify.train_constants). ``pressure(rho, p)`` -> (p(rho), p'(rho)) marks a pressure
     law: the solver puts p in its flux and S in none of its sources. ``diffusivity(p)`` bounds the
-    solver's explicit time step for a diffusive term. ``units`` names each parameter's unit and
-    ``init`` a small positive starting value for a fit (parameters are trained as exp(s) > 0).
+    solver's explicit time step for a diffusive term. ``units`` names each parameter's unit,
+    ``init`` a small positive starting value for a fit (parameters are trained as exp(s) > 0) and
+    ``plausible`` the range of values a crowd can have.
     """
 
     name: str
@@ -38,6 +39,9 @@ class Effect:
     units: Mapping[str, str] = field(default_factory=dict)
     init: Mapping[str, float] = field(default_factory=dict)
     doc: str = ""
+    # (low, high) of each parameter a crowd can plausibly have, in its unit: a fitted value
+    # outside counts against the effect (the diagnosis's refit test, the forecast's search range)
+    plausible: Mapping[str, tuple[float, float]] = field(default_factory=dict)
 
 
 EFFECTS = Registry("effect")  # the candidate library of the diagnosis, too
@@ -108,18 +112,24 @@ def _wall_slowdown(f: Fields, p, ve_fn):
 
 register_effect(Effect("pressure", ("kappa", "gamma"), _pressure, ("grad_rho",), {"gamma": 2.0},
                        pressure=_pressure_law, units={"kappa": "m^2/s^2", "gamma": "1"}, init={"kappa": 0.05},
+                       plausible={"kappa": (1e-3, 1.0), "gamma": (0.5, 4.0)},
                        doc="S = -(1/rho) grad p, p = kappa rho^gamma (gamma fixed at 2 unless trained)"))
 register_effect(Effect("gradient_avoidance", ("beta",), _gradient_avoidance, ("grad_rho",), units={"beta": "m"}, init={"beta": 0.1},
+                       plausible={"beta": (0.01, 3.0)},
                        doc="relaxation target v_e d, d = unit(v0 - beta grad rho / sqrt(1 + |grad rho|^2))"))
 register_effect(Effect("viscosity", ("mu",), _viscosity, ("lap_v",), diffusivity=lambda p: float(p["mu"]),
-                       units={"mu": "m^2/s"}, init={"mu": 0.01}, doc="S = mu lap v"))
+                       units={"mu": "m^2/s"}, init={"mu": 0.01}, plausible={"mu": (1e-4, 1.0)}, doc="S = mu lap v"))
 register_effect(Effect("density_relaxation", ("eta",), _density_relaxation, units={"eta": "1"}, init={"eta": 0.1},
+                       plausible={"eta": (0.01, 3.0)},
                        doc="relaxation rate alpha (1 + eta rho): denser crowds adapt faster"))
 register_effect(Effect("anticipation", ("ell",), _anticipation, ("grad_rho",), units={"ell": "m"}, init={"ell": 0.1},
+                       plausible={"ell": (0.05, 3.0)},
                        doc="target speed v_e(rho + ell v0.grad rho): walkers slow for density ahead"))
 register_effect(Effect("wall_slowdown", ("wall_drop", "wall_width"), _wall_slowdown, ("wall_distance",),
                        units={"wall_drop": "1", "wall_width": "m"}, init={"wall_drop": 0.1, "wall_width": 0.3},
+                       plausible={"wall_drop": (0.01, 0.9), "wall_width": (0.05, 1.0)},
                        doc="target speed v_e (1 - wall_drop exp(-d / wall_width)), d the distance to the nearest wall"))
-register_effect(Effect("linear_drag", ("drag",), _linear_drag, units={"drag": "1/s"}, init={"drag": 0.1}, doc="S = -drag v"))
+register_effect(Effect("linear_drag", ("drag",), _linear_drag, units={"drag": "1/s"}, init={"drag": 0.1}, plausible={"drag": (0.01, 3.0)},
+                       doc="S = -drag v"))
 
 
