@@ -3,6 +3,8 @@
 # baselines (persistence, per-cell mean, Weidmann's LWR). Writes forecast.json, forecast.md and
 # figures to the run directory and one MLflow run.
 #   crowd-pinn-forecast data=hermes_corridor data.run=uo-180-180-095.txt
+#   crowd-pinn-forecast data=hermes_corridor data.run=uo-050-180-180.txt data.runs=[uo-060-180-180.txt,uo-070-180-180.txt]
+#     (calibrated on data.runs together, with shared parameters; forecasts data.run, which the fit never saw)
 defaults:
   - data: hermes_corridor
   - tracking: sqlite
@@ -25,7 +27,6 @@ forecast:
     exit_capacity: {effects: [pressure], free: [alpha, c, v_max, rho_jam, kappa, exit_capacity]}
     wall_slowdown: {effects: [pressure, wall_slowdown], free: [alpha, c, v_max, rho_jam, kappa, wall_drop, wall_width]}
   bootstrap: 8                 # block-bootstrap replicates for the chosen model's 90 % intervals (0: none)
-  calibrate_on: null           # [run files]: calibrate on these runs instead (transfer to data.run)
   pinn_run: null               # a crowd-pinn-train run dir on the same data that held out the forecast
                                # window (data.heldout_window): adds the PINN's extrapolation row
   threads: 1

@@ -153,16 +153,17 @@ def inflow(times, ny, rho_of_t):
     return BoundarySeries(times, s, values)
 
 
-def truth_fields(model, params, nx=20, ny=3, duration=8.0, slices=33):
+def truth_fields(model, params, nx=20, ny=3, duration=8.0, slices=33, amplitude=0.15, bump_at=3.0):
     """A simulated 'measurement' on a grid: inflow series at x_min (on the slice times), free
-    outflow, and the fields the forecast reads."""
+    outflow, and the fields the forecast reads (``amplitude`` of the inflow's oscillation and
+    the start bump's place make other runs of the same corridor)."""
     grid = Grid((0.0, LENGTH), (0.0, WIDTH), nx, ny)
     times = np.linspace(0.0, duration, slices)
-    series = {"x_min": inflow(times, ny, lambda t: 0.3 + 0.15 * np.sin(0.8 * t))}
+    series = {"x_min": inflow(times, ny, lambda t: 0.3 + amplitude * np.sin(0.8 * t))}
     kinds = {**CORRIDOR, "x_min": "inflow"}
     X, _ = grid.centres()
     solver = FiniteVolumeSolver(model, grid, params, kinds, series=series)
-    sol = solver.run(0.2 + 0.1 * np.exp(-(X - 3) ** 2), np.full_like(X, 0.8), 0 * X, times)
+    sol = solver.run(0.2 + 0.1 * np.exp(-(X - bump_at) ** 2), np.full_like(X, 0.8), 0 * X, times)
     xc, yc = X[0], grid.centres()[1][:, 0]
     sc = Scenario("truth", {"x": [0.0, LENGTH], "y": [0.0, WIDTH], "t": [0.0, duration]}, model.v_max, (1.0, 0.0),
                   dict(CORRIDOR), 1.0)
@@ -210,6 +211,25 @@ def test_a_model_missing_an_effect_loses_to_the_right_one():
     assert by["with_pressure"].scores["rho"] < 0.5 * by["without_pressure"].scores["rho"]
     assert chosen == "with_pressure"
     assert by["with_pressure"].calibration.theta["kappa"] == pytest.approx(0.8, rel=0.1)
+
+
+def test_parameters_calibrated_on_other_runs_transfer_to_a_run_never_seen():
+    """Leave-one-run-out on known truth: calibrated jointly on two runs of the corridor (shared
+    parameters, their windows stacked in one simulation), the model forecasts a third run from its
+    own start and boundary data as well as its own truth allows, and recovers the parameters."""
+    truth_model, truth = CrowdModel(1.34, effects=["pressure"]), {"alpha": 1.5, "c": 0.8, "kappa": 0.8}
+    runs = [truth_fields(truth_model, truth, amplitude=a, bump_at=b)[0] for a, b in ((0.1, 2.0), (0.2, 5.0))]
+    target, _ = truth_fields(truth_model, truth, amplitude=0.15, bump_at=3.5)
+    ends = [r.split_index(0.25) for r in runs]
+    split = target.split_index(0.25)
+    spec = ModelSpec("with_pressure", False, ("pressure",), ("alpha", "c", "kappa"),
+                     {"alpha": 1.0, "c": 0.5, "v_max": 1.34, "kappa": 0.3})
+    rows, _ = run_table(target, split, [spec], "free", {"horizon": 8, "every": 8, "max_evaluations": 8}, 0.0,
+                        progress=lambda msg: None, runs=runs, ends=ends)
+    by = {r.name: r for r in rows}
+    theta = by["with_pressure"].calibration.theta
+    assert theta["alpha"] == pytest.approx(1.5, rel=0.05) and theta["kappa"] == pytest.approx(0.8, rel=0.05)
+    assert by["with_pressure"].scores["rho"] < 0.1 * min(by[n].scores["rho"] for n in ("persistence", "per_cell_mean"))
 
 
 # ---------------------------------------------------------------- bad input

@@ -160,3 +160,11 @@ def test_steady_window_finds_the_plateau_of_the_occupancy():
     assert (lo, hi) == (1080, 1320)
     with pytest.raises(DataError, match="no pedestrian is ever inside data.box"):
         steady_window(df, {"x": [5, 6], "y": [-4, 4]})
+
+
+def test_several_runs_are_the_forecast_s_and_the_pinn_says_so():
+    from crowd_pinn.core.errors import ConfigError
+    from crowd_pinn.training.build import load_data
+
+    with pytest.raises(ConfigError, match="data.runs = .*crowd-pinn-forecast's .*the PINN fits the one run data.run"):
+        load_data({"data": {**BASE, "runs": ["uo-180-180-095.txt"]}}, 0)

@@ -6,6 +6,8 @@ kind: trajectories
 name: hermes_corridor
 root: ${oc.env:CROWD_PINN_REAL_DATA,${cwd:}/../shared/data/real/hermes-2009-unidirectional-corridor}
 run: uo-180-180-070.txt
+runs: null                  # [run files] of data.root: crowd-pinn-forecast calibrates on them together (shared
+                            # parameters) and forecasts data.run from its own data (transfer); the PINN fits data.run
 unit: cm                    # the corridor files are in centimetres, without a header
 fps: 16
 walking_direction: "-y"     # rotated so that it becomes +x

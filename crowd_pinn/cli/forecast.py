@@ -5,6 +5,7 @@ forecast the held-out rest from its measured start state and boundary data, besi
     crowd-pinn-forecast data=hermes_corridor data.run=uo-180-180-095.txt [forecast.exit=free]
     crowd-pinn-forecast data=dataset data.path=DIR            # a converted data set (crowd-pinn-convert)
     crowd-pinn-forecast ... forecast.pinn_run=RUN_DIR          # adds the PINN's extrapolation row
+    crowd-pinn-forecast ... data.runs=[A.txt,B.txt]            # calibrated on A and B together, forecasts data.run
 """
 from __future__ import annotations
 
@@ -46,12 +47,12 @@ def load_fields(data: dict, run_file: str | None = None) -> GridFields:
 
 
 def calibration_runs(config: dict, target: GridFields):
-    """(runs, ends) to calibrate on: the target's own window, or forecast.calibrate_on."""
-    other = config["forecast"].get("calibrate_on")
+    """(runs, ends) to calibrate on: the target's own window, or data.runs (shared parameters)."""
+    other = config["data"].get("runs")
     if not other:
         return None, None
     if config["data"].get("kind") != "trajectories":
-        raise ConfigError("forecast.calibrate_on names trajectory files of data.root; use it with data=hermes_corridor")
+        raise ConfigError("data.runs names trajectory files of data.root; use it with data=hermes_corridor")
     share = float(config["forecast"]["heldout_share"])
     runs = [load_fields(config["data"], name) for name in other]
     return runs, [r.split_index(share) for r in runs]

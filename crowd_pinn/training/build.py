@@ -73,6 +73,10 @@ def iteration_budget(c: dict) -> tuple[int, int]:
 
 def load_data(cfg: dict, seed: int) -> RunData:
     d = cfg["data"]
+    if d.get("runs"):
+        raise ConfigError(f"data.runs = {list(d['runs'])}: a fit over several runs with shared parameters is "
+                          "crowd-pinn-forecast's (calibration by simulation); the PINN fits the one run data.run, "
+                          "so leave data.runs unset here")
     ds, source, notes = open_source(d)
     rng = np.random.default_rng(seed)
     obs = ds.observations
