@@ -7,8 +7,9 @@ calibrated on the six other runs forecasts the seventh from its own start state 
     python benchmarks/forecast_study.py [--jobs 2] [--max-evaluations 4] [--out DIR] [--runs uo-050-180-180 ...]
 
 Runs as at most two 1-thread processes (the cores are shared). Phases (--phases): tables, transfer
-(leave-one-run-out with --transfer MODEL), intervals (the chosen model's block bootstrap), report
-(table.md from the JSON files, one per run and window).
+(leave-one-run-out with --transfer MODEL), intervals (the chosen model's block bootstrap), figures
+(each run's forecast maps, with the chosen model's error map, and error over time, re-simulated
+from the recorded parameters: figures/RUN/), report (table.md from the JSON files).
 """
 from __future__ import annotations
 
@@ -127,6 +128,33 @@ def intervals(job):
     (Path(out) / f"{run}_{window}.json").write_text(json.dumps(rec, indent=1))
 
 
+def figures(job):
+    """The forecast maps (measured, baselines, chosen model and its error) and the error over
+    forecast time of one run's table, its model rows re-simulated from the recorded parameters."""
+    from crowd_pinn.forecast.calibrate import ModelSpec
+    from crowd_pinn.forecast.report import forecast_figures
+    from crowd_pinn.forecast.scoring import rmse
+    from crowd_pinn.forecast.study import Row, baseline_rows, model_forecast
+
+    run, window, data_root, out = job
+    rec = json.loads((Path(out) / f"{run}_{window}.json").read_text())
+    s, f, split, t0 = start(run, window, data_root)
+    rows = baseline_rows(f, split, s["exit"])
+    for r in rec["rows"]:
+        if r["kind"] == "calibrated":
+            spec = ModelSpec(r["name"], r["first_order"], tuple(r["effects"]), tuple(r["parameters"]), dict(s["start"]))
+            rows.append(Row(r["name"], "calibrated", model_forecast(f, split, spec, r["parameters"], s["exit"])))
+    truth, mask = f.values[split - 1:], f.interior()
+    for row in rows:
+        row.scores = rmse(row.forecast[1:], truth[1:], mask)
+    again = {r.name: r.scores["rho"] for r in rows}
+    assert all(abs(again[r["name"]] - r["rmse_rho"]) < 1e-9 for r in rec["rows"]), "the re-simulated rows differ"
+    where = Path(out) / "figures" / run
+    where.mkdir(parents=True, exist_ok=True)
+    paths = forecast_figures(where, f, split, rows, rec["chosen"])
+    print(f"{run}: {', '.join(str(p) for p in paths)}, {time.time() - t0:.0f} s", flush=True)
+
+
 def fmt_ratio(row, key):
     return f"{row[f'rmse_{key}']:.4f} ({row.get(f'ratio_{key}', float('nan')):.2f})"
 
@@ -202,6 +230,8 @@ def main():
             pool.map(one, jobs, chunksize=1)
         if "intervals" in a.phases:
             pool.map(intervals, [(*j, a.replicates) for j in jobs], chunksize=1)
+        if "figures" in a.phases:
+            pool.map(figures, jobs, chunksize=1)
         if "transfer" in a.phases and a.transfer:
             pool.map(transfer, [(r, w, a.data_root, a.out, a.transfer) for w in a.windows[:1] for r in a.runs], chunksize=1)
     if "report" in a.phases:

@@ -48,19 +48,32 @@ def forecast_figures(out_dir: Path, f: GridFields, split: int, rows: list[Row], 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    import warnings
+
     truth = f.values[split - 1:]
     show = [r for r in rows if r.kind != "calibrated" or r.name == chosen]
     extent = [f.x[0], f.x[-1], f.times[-1], f.times[split - 1]]
-    fig, axes = plt.subplots(1, len(show) + 1, figsize=(3 * (len(show) + 1), 4), sharey=True)
-    for ax, (name, values) in zip(axes, [("measured", truth)] + [(r.name, r.forecast) for r in show]):
-        with np.errstate(invalid="ignore"):
-            import warnings
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                profile = np.nanmean(values[:, 0], axis=1)  # width-averaged rho (t, x)
-        ax.imshow(profile, aspect="auto", extent=extent, vmin=0, vmax=max(0.1, float(np.nanmax(truth[:, 0]))), cmap="viridis")
+
+    def across(values):  # width-averaged rho (t, x); a cell never observed stays out
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return np.nanmean(values[:, 0], axis=1)
+
+    panels = [("measured", across(truth))] + [(r.name, across(r.forecast)) for r in show]
+    by_name = {r.name: r for r in rows}
+    residual = across(by_name[chosen].forecast) - across(truth) if chosen in by_name else None
+    fig, axes = plt.subplots(1, len(panels) + (residual is not None), figsize=(3 * (len(panels) + 1), 4), sharey=True)
+    top = max(0.1, float(np.nanmax(truth[:, 0])))
+    for ax, (name, profile) in zip(axes, panels):
+        ax.imshow(profile, aspect="auto", extent=extent, vmin=0, vmax=top, cmap="viridis")
         ax.set_title(name, fontsize=9)
         ax.set_xlabel("x (m)")
+    if residual is not None:  # where the chosen model's forecast is too dense (red) or too light (blue)
+        span = max(1e-6, float(np.nanmax(np.abs(residual))))
+        image = axes[-1].imshow(residual, aspect="auto", extent=extent, vmin=-span, vmax=span, cmap="RdBu_r")
+        axes[-1].set_title(f"{chosen} - measured", fontsize=9)
+        axes[-1].set_xlabel("x (m)")
+        fig.colorbar(image, ax=axes[-1], fraction=0.08)
     axes[0].set_ylabel("t (s)")
     fig.suptitle(f"{f.name}: width-averaged density, forecast window")
     fig.tight_layout()
