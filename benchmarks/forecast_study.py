@@ -37,13 +37,33 @@ def settings():
 
 
 def fields_of(run: str, frames, data_root: str):
+    """The run's fields as crowd-pinn-forecast reads them, converted once per study: kept as a
+    pickle under FORECAST_FIELDS_CACHE (default: a folder in the system's temp dir), keyed by the
+    data config, the run file's size and modification time, so a changed converter or file
+    converts again."""
+    import hashlib
+    import pickle
+    import tempfile
+
     from omegaconf import OmegaConf
     from crowd_pinn.data.trajectories import to_dataset
     from crowd_pinn.forecast import GridFields
     d = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "data" / "hermes_corridor.yaml"))
     d.update(root=data_root, run=f"{run}.txt", frames=frames)
+    source = Path(data_root) / f"{run}.txt"
+    code = (ROOT / "crowd_pinn" / "data" / "kernel.py").read_bytes() + (ROOT / "crowd_pinn" / "data" / "trajectories.py").read_bytes()
+    key = hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode() + code
+                         + f"{source.stat().st_size}:{source.stat().st_mtime_ns}".encode()).hexdigest()[:16]
+    cache = Path(os.environ.get("FORECAST_FIELDS_CACHE", Path(tempfile.gettempdir()) / "crowd_pinn_forecast_fields"))
+    path = cache / f"{run}_{key}.pkl"
+    if path.exists():
+        return pickle.loads(path.read_bytes())
     f = GridFields.of(to_dataset(d), run)
     f.name = run
+    cache.mkdir(parents=True, exist_ok=True)
+    part = path.with_suffix(f".{os.getpid()}.part")
+    part.write_bytes(pickle.dumps(f))
+    part.replace(path)  # whole or absent: a worker never reads a half-written file
     return f
 
 
