@@ -11,8 +11,10 @@ torch.set_num_threads(1)
 
 @pytest.fixture(autouse=True)
 def _cache(tmp_path_factory, monkeypatch):
-    # one cache per test session, never the user's ~/.cache
-    root = tmp_path_factory.getbasetemp() / "cache"
+    # one cache per test session, never the user's ~/.cache; the xdist workers of one session
+    # share it (their base temp dirs sit side by side; a data set is written whole, then renamed)
+    base = tmp_path_factory.getbasetemp()
+    root = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "cache"
     monkeypatch.setenv("CROWD_PINN_CACHE", str(root))
     yield
 
