@@ -6,7 +6,8 @@ time later; the lag of the best correlation gives the speed at which the pattern
     python benchmarks/density_waves.py [--runs uo-180-180-070 ...] [--out benchmarks/results/density_waves.md]
 
 Fields as the forecast reads them (conf/data/hermes_corridor.yaml: kernel converter, 0.25 s,
-0.2 m), scored interior cells only; the mean walking speed beside it.
+0.2 m), scored interior cells only; the mean walking speed beside it, and how the mean speed
+and density change over the window (by eighths).
 """
 from __future__ import annotations
 
@@ -45,6 +46,7 @@ def main():
     lines = ["### How the density pattern moves (steady window, width-averaged anomaly)", "",
              "| run | anomaly RMS (rho / rho_max) | mean vx (m/s) | pattern speed over 1 m (corr.) | over 2 m (corr.) |",
              "|---|---|---|---|---|"]
+    drift = []
     for run in a.runs:
         f = fields_of(run, "steady", a.data_root)
         with warnings.catch_warnings():
@@ -59,8 +61,19 @@ def main():
         dt, dx = float(f.times[1] - f.times[0]), float(f.x[1] - f.x[0])
         speeds = [pattern_speed(anomaly, int(round(d / dx)), dt, dx) for d in (1.0, 2.0)]
         lines.append(f"| {run} | {anomaly.std():.3f} | {vx:.2f} | " + " | ".join(f"{s:.2f} ({c:.2f})" for s, c in speeds) + " |")
+        drift.append(f"| {run} | " + " | ".join(f"{v:.2f} / {r:.2f}" for v, r in eighths(inner, f.scenario.rho_max or 1.0)) + " |")
         print(lines[-1], flush=True)
+    lines += ["", "### Mean vx (m/s) / mean density (persons/m^2) over the scored cells, by eighths of the steady window", "",
+              "| run | " + " | ".join(f"{k}/8" for k in range(1, 9)) + " |", "|---|" + "---|" * 8] + drift
     Path(a.out).write_text("\n".join(lines) + "\n")
+
+
+def eighths(inner: np.ndarray, rho_max: float) -> list[tuple[float, float]]:
+    """(mean vx, mean density in persons/m^2) over each eighth of the window's slices."""
+    parts = np.array_split(np.arange(len(inner)), 8)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return [(float(np.nanmean(inner[k, 1])), float(np.nanmean(inner[k, 0]) * rho_max)) for k in parts]
 
 
 if __name__ == "__main__":
