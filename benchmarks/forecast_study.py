@@ -112,12 +112,22 @@ def others_median(out: str, names: list[str], window: str, model: str) -> dict:
     return {key: float(np.median(v)) for key, v in values.items()}
 
 
+def regime(run: str) -> str:
+    """From the file name uo-<entrance>-<corridor>-<exit> (cm): which end limits the flow."""
+    entrance, corridor, exit = (int(v) for v in run.split("-")[1:4])
+    return "exit-limited" if exit < corridor else "entrance-limited" if entrance < corridor else "unconstricted"
+
+
 def transfer(job):
-    """Leave-one-run-out: calibrate the named model on the other runs, forecast ``run``."""
+    """Leave-one-run-out: calibrate the named model on the other runs (``within``: only those of
+    the run's regime), forecast ``run``."""
     from crowd_pinn.forecast.study import best_baseline, ladder_specs, run_table
-    run, window, data_root, out, model = job
+    run, window, data_root, out, model, within = job
+    names = [r for r in RUNS if r != run and (not within or regime(r) == regime(run))]
+    if not names:
+        print(f"{run}: no other run of its regime ({regime(run)}), no transfer within it", flush=True)
+        return None
     s, target, split, t0 = start(run, window, data_root)
-    names = [r for r in RUNS if r != run]
     others = [fields_of(r, "steady" if window == "steady" else None, data_root) for r in names]
     ends = [o.split_index(s["heldout_share"]) for o in others]
     start_values = {**s["start"], **others_median(out, names, window, model)}
@@ -127,8 +137,9 @@ def transfer(job):
     rows, _ = run_table(target, split, spec, s["exit"], calibration, 0.0, runs=others, ends=ends)
     best = best_baseline(rows)
     rec = {"run": run, "window": window, "model": model, "calibrated_on": names, "start": start_values,
-           "calibration": calibration, "best_baseline": best, "rows": [r.record(best) for r in rows]}
-    return save(out, f"{run}_{window}_transfer.json", rec, t0, "transfer")
+           "calibration": calibration, "best_baseline": best, "rows": [r.record(best) for r in rows],
+           "within": regime(run) if within else None}
+    return save(out, f"{run}_{window}_{'regime_' if within else ''}transfer.json", rec, t0, "transfer")
 
 
 def intervals(job):
@@ -214,16 +225,19 @@ def report(out: Path, window: str) -> str:
                         for k, v in row["parameters"].items())
         bad = ", ".join(f"{k} ({v['why']})" for k, v in spans.items() if not v["identified"]) or ("-" if spans else "not run")
         lines.append(f"| {rec['run']} | {rec['chosen']} | {par} | {bad} |")
-    transfers = [json.loads((out / f"{r}_{window}_transfer.json").read_text()) for r in RUNS
-                 if (out / f"{r}_{window}_transfer.json").exists()]
-    if transfers:
-        lines += ["", "### Leave-one-run-out: calibrated on the six other runs, forecasting this one", "",
-                  "| run | best baseline rho / vx | transferred model rho (ratio) / vx (ratio) | parameters |",
-                  "|---|---|---|---|"]
+    for kind, title in (("", "calibrated on the six other runs"), ("regime_", "calibrated on the other runs of its regime")):
+        transfers = [json.loads((out / f"{r}_{window}_{kind}transfer.json").read_text()) for r in RUNS
+                     if (out / f"{r}_{window}_{kind}transfer.json").exists()]
+        if not transfers:
+            continue
+        lines += ["", f"### Leave-one-run-out: {title}, forecasting this one", "",
+                  "| run | calibrated on | best baseline rho / vx | transferred model rho (ratio) / vx (ratio) | parameters |",
+                  "|---|---|---|---|---|"]
         for rec in transfers:
             row = next(r for r in rec["rows"] if r["kind"] == "calibrated")
             par = ", ".join(f"{k} {v:.3g}" for k, v in row["parameters"].items())
-            lines.append(f"| {rec['run']} | {rec['best_baseline']['rho']:.4f} / {rec['best_baseline']['vx']:.3f} | "
+            on = "the six others" if not kind else ", ".join(rec["calibrated_on"])
+            lines.append(f"| {rec['run']} | {on} | {rec['best_baseline']['rho']:.4f} / {rec['best_baseline']['vx']:.3f} | "
                          f"{fmt_ratio(row, 'rho')} / {fmt_ratio(row, 'vx')} | {par} |")
     return "\n".join(lines) + "\n"
 
@@ -238,6 +252,8 @@ def main():
     ap.add_argument("--phases", nargs="*", default=["tables", "transfer", "intervals", "report"])
     ap.add_argument("--replicates", type=int, default=8, help="bootstrap replicates (intervals)")
     ap.add_argument("--transfer", default="pressure", help="the ladder model for leave-one-run-out ('' skips it)")
+    ap.add_argument("--within-regime", action="store_true",
+                    help="leave-one-run-out within the run's regime (entrance- or exit-limited) instead of all others")
     ap.add_argument("--data-root", default=os.environ.get("CROWD_PINN_REAL_DATA", str(
         ROOT.parent / "shared" / "data" / "real" / "hermes-2009-unidirectional-corridor")))
     a = ap.parse_args()
@@ -253,7 +269,8 @@ def main():
         if "figures" in a.phases:
             pool.map(figures, jobs, chunksize=1)
         if "transfer" in a.phases and a.transfer:
-            pool.map(transfer, [(r, w, a.data_root, a.out, a.transfer) for w in a.windows[:1] for r in a.runs], chunksize=1)
+            pool.map(transfer, [(r, w, a.data_root, a.out, a.transfer, a.within_regime) for w in a.windows[:1]
+                                for r in a.runs], chunksize=1)
     if "report" in a.phases:
         text = "".join(report(Path(a.out), w) for w in a.windows)
         (Path(a.out) / "table.md").write_text(text)

@@ -53,6 +53,7 @@ def test_a_users_config_directory_joins_the_search_path(tmp_path):
     assert composed["optimizer"]["name"] == "adam"  # the shipped groups are still there
 
 
+@pytest.mark.slow  # a system test: CI runs it (pytest -m slow)
 def test_four_launches_at_once_on_a_fresh_store_all_finish(tmp_path):
     env_cache = tmp_path / "cache"
     r = run_cli(["crowd-pinn-simulate", *SMALL_DATA, f"+out={tmp_path / 'warm'}", f"hydra.run.dir={tmp_path / 'h'}"],

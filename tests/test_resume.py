@@ -85,6 +85,7 @@ def _train(args, cwd):
     return run_cli(["crowd-pinn-train", *args], cwd, cwd / "cache")
 
 
+@pytest.mark.slow  # a system test: CI runs it (pytest -m slow)
 def test_sigterm_checkpoint_then_resume_matches_an_uninterrupted_run(tmp_path):
     common = ["trainer.iterations=400", "trainer.log_every=50", "trainer.threads=1", "trainer.checkpoint_every=0",
               *SMALL_DATA]

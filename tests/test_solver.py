@@ -84,6 +84,7 @@ def test_second_order_convergence_on_the_well_posed_transport_case(limiter, orde
     assert orders[-1] > order, (e, orders)
 
 
+@pytest.mark.slow  # a system test: CI runs it (pytest -m slow)
 def test_refinement_check_passes_on_the_reference_and_flags_the_compressive_case():
     base = dict(name="t", domain={"x": [0.0, 20.0], "y": [0.0, 10.0], "t": [0.0, 4.0]}, v_max=1.4, v0=[1.0, 0.0],
                 boundaries=OPEN_X, truth={"alpha": 2.0, "c": 1.5}, grid=[100, 50], n_observations=10,

@@ -74,6 +74,7 @@ def _free_port():
         return s.getsockname()[1]
 
 
+@pytest.mark.slow  # a system test: CI runs it (pytest -m slow)
 def test_mlflow_server_serves_the_store(sweep):
     port = _free_port()
     # the command documented in the README
@@ -133,6 +134,7 @@ def test_optuna_search_preset_composes():
     assert cfg.hydra.sweeper._target_.endswith("OptunaSweeper") and "optimizer.lr" in cfg.hydra.sweeper.params
 
 
+@pytest.mark.slow  # a system test: CI runs it (pytest -m slow)
 def test_submitit_local_launcher_runs_a_job(tmp_path):
     env = dict(os.environ, CROWD_PINN_CACHE=str(tmp_path / "cache"))
     r = subprocess.run([str(BIN / "crowd-pinn-train"), "-m", "trainer.seed=3", "hydra/launcher=submitit_local",
@@ -146,6 +148,7 @@ def test_submitit_local_launcher_runs_a_job(tmp_path):
     assert len(runs) == 2 and len(kids) == 1 and kids[0].info.status == "FINISHED"
 
 
+@pytest.mark.slow  # a system test: CI runs it (pytest -m slow)
 def test_four_parallel_jobs_on_a_fresh_store_lose_nothing(tmp_path):
     env = dict(os.environ, CROWD_PINN_CACHE=str(tmp_path / "cache"))
     r = subprocess.run([str(BIN / "crowd-pinn-train"), "-m", "trainer.seed=0,1,2,3", "hydra/launcher=joblib",
