@@ -168,6 +168,7 @@ class FiniteVolumeSolver:
         # neighbour along an axis reconstructs first order along that axis (only: a wall above a
         # cell does not blur the flow along it)
         s = torch.nn.functional.pad(self.solid[None, None].double(), (1, 1, 1, 1), value=0.0)[0, 0] > 0
+        self.solid_padded = s  # one fluid cell around the grid (fields() reads the neighbours' solidity)
         self.near_solid = [(s[1:-1, :-2] | s[1:-1, 2:]) & ~self.solid, (s[:-2, 1:-1] | s[2:, 1:-1]) & ~self.solid]
         self.has_obstacles = bool(self.solid_np.any())
         self.solid_faces = [self.solid_face_masks(axis) for axis in (0, 1)] if self.has_obstacles else None
@@ -380,7 +381,7 @@ class FiniteVolumeSolver:
         c = Wp[:, 1:-1, 1:-1]  # one ghost layer around the real cells
         E, Wn, N, S = c[:, 1:-1, 2:], c[:, 1:-1, :-2], c[:, 2:, 1:-1], c[:, :-2, 1:-1]
         if self.has_obstacles:  # a solid neighbour reads as the cell itself
-            solid = torch.nn.functional.pad(self.solid[None, None].double(), (1, 1, 1, 1))[0, 0] > 0
+            solid = self.solid_padded
             E = torch.where(solid[1:-1, 2:][None], W, E)
             Wn = torch.where(solid[1:-1, :-2][None], W, Wn)
             N = torch.where(solid[2:, 1:-1][None], W, N)
