@@ -1,12 +1,19 @@
 """The diagnosis study: crowd-pinn-diagnose on synthetic data sets with an undeclared effect in
-them (one per library effect), none, one outside the library and a noisy one; writes the table of
-docs/diagnosis.md. Each set is a data option (conf/data/hidden_*.yaml); the fits use the default
-configuration (Adam, 15,000 iterations, 10,000 observations).
+them (one per library effect), none, one outside the library and a noisy one; writes the tables of
+docs/diagnosis.md. Each set is a data option (conf/data/hidden_*.yaml) with overrides; the fits use
+the command's default configuration unless --extra says otherwise (diagnosis=adam: the earlier one).
 
-    python benchmarks/diagnosis_study.py --out study/diagnosis [--jobs 2] [--only pressure,none] [--extra k=v ...]
+    python benchmarks/diagnosis_study.py --out study/diagnosis [--sets main,detection,null,outside]
+                                         [--jobs 2] [--only pressure,none] [--extra k=v ...]
+
+Set groups: ``main``, the eight sets of the first study; ``detection``, each library effect at 1/3
+and 1/9 of its magnitude there (the detection limit; ``detection.png`` plots it); ``null``, the
+no-effect set over two more seeds of the data and the fit; ``outside``, slow-downs no library entry
+describes, of other shapes and strengths than slow_zone (a band across the corridor, a mild zone, a
+small strong one, two zones).
 
 Runs the diagnoses (--jobs at a time, one torch thread each), then reads every diagnosis.json
-under --out and prints / writes the table (``--table-only`` skips the runs).
+under --out and prints / writes the tables (``--table-only`` skips the runs).
 """
 from __future__ import annotations
 
@@ -31,59 +38,158 @@ SETS = {  # name: overrides
 }
 EFFECT_PARAM = {"pressure": "kappa", "gradient_avoidance": "beta", "viscosity": "mu",
                 "density_relaxation": "eta", "anticipation": "ell", "noisy_pressure": "kappa"}
+STUDY_VALUE = {"kappa": 0.3, "beta": 1.0, "mu": 0.5, "eta": 1.0, "ell": 1.0}  # the main sets' truths
+DETECTION_FACTORS = (1 / 3, 1 / 9)
+
+
+def detection_sets() -> dict:
+    """Each library effect at a fraction of its main-study magnitude: name effect@fraction."""
+    out = {}
+    for effect in ("pressure", "gradient_avoidance", "viscosity", "density_relaxation", "anticipation"):
+        k = EFFECT_PARAM[effect]
+        for f in DETECTION_FACTORS:
+            out[f"{effect}@{f:.3g}"] = [f"data=hidden_{effect}", f"data.truth.{k}={STUDY_VALUE[k] * f:.6g}"]
+    return out
+
+
+def zones(*boxes) -> str:
+    """A data.slow_zones override: each (xa, xb, ya, yb, factor)."""
+    items = [f"{{box:[[{xa},{xb}],[{ya},{yb}]],factor:{fac},edge:0.5}}" for xa, xb, ya, yb, fac in boxes]
+    return "data.slow_zones=[" + ",".join(items) + "]"
+
+
+GROUPS = {
+    "main": SETS,
+    "detection": detection_sets(),
+    "null": {f"none@seed{k}": ["data=hidden_none", f"data.seed={k}", f"trainer.seed={k}"] for k in (1, 2)},
+    "outside": {  # the corridor is 20 m x 10 m; people walk along +x
+        "band": ["data=hidden_slow_zone", zones((8, 11, 0, 10, 0.7))],
+        "mild_zone": ["data=hidden_slow_zone", zones((12, 16, 3, 7, 0.8))],
+        "small_strong_zone": ["data=hidden_slow_zone", zones((5, 7, 6, 9, 0.3))],
+        "two_zones": ["data=hidden_slow_zone", zones((6, 9, 1, 4, 0.6), (13, 16, 6, 9, 0.6))],
+    },
+}
+ALL_SETS = {name: ov for group in GROUPS.values() for name, ov in group.items()}
 
 
 def run_one(name, out: Path, threads: int, extra):
     d = out / name
     if (d / "diagnosis.json").exists():
         return name, 0.0, 0
-    d.mkdir(parents=True, exist_ok=True)
-    cmd = [str(Path(sys.executable).parent / "crowd-pinn-diagnose"), *SETS[name], "trainer.progress=false",
+    out.mkdir(parents=True, exist_ok=True)  # the run directory is the command's: it refuses files it did not write
+    cmd = [str(Path(sys.executable).parent / "crowd-pinn-diagnose"), *ALL_SETS[name], "trainer.progress=false",
            f"trainer.threads={threads}", f"hydra.run.dir={d}", f"tracking.uri=sqlite:///{out.resolve()}/mlflow.db", *extra]
     t = time.perf_counter()
-    with open(d / "stdout.txt", "w") as f:
+    with open(out / f"{name}.stdout.txt", "w") as f:
         rc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT).returncode
     return name, time.perf_counter() - t, rc
 
 
-def table(out: Path) -> str:
-    head = ("| data set | selected | effect parameter (true) | alpha err base → aug | c err base → aug | "
-            "held-out RMSE rho, v base → aug | unexplained | region (x; y; t) | wall |\n|---|---|---|---|---|---|---|---|---|\n")
+def vnorm(h: dict) -> float:
+    return (h["vx"] ** 2 + h["vy"] ** 2) ** 0.5
+
+
+def parameter_cell(r: dict, k: str | None, after: dict) -> str:
+    if not k:
+        return "-"
+    true = r.get("truth", {}).get(k)
+    got = after.get("params", {}).get(k)
+    if got is None:
+        return f"not fitted ({k} = {true:g})"
+    return f"{k} = {got:.4g} ({true:g}, {100 * abs(got - true) / true:.1f} %)"
+
+
+def table(out: Path, names) -> str:
+    """One row per diagnosis: the selection, the refit test's verdict, the effect's parameter, alpha
+    and c, held-out RMSE before and after (after: the refit, kept or not), and the wall time."""
+    head = ("| data set | selected | refit | effect parameter (true) | alpha err base → aug | c err base → aug | "
+            "held-out RMSE rho, v base → refit | unexplained | region (x; y; t) | wall |\n"
+            "|---|---|---|---|---|---|---|---|---|---|\n")
     rows = []
-    for name in SETS:
+    for name in names:
         f = out / name / "diagnosis.json"
         if not f.exists():
             continue
         r = json.loads(f.read_text())
+        after = r.get("augmented") or r.get("tried") or {}
         re_ = r.get("rel_error", {})
-        b, a = re_.get("base") or {}, re_.get("augmented") or {}
+        b = re_.get("base") or {}
+        a = {k: abs(v - r["truth"][k]) / r["truth"][k] for k, v in after.get("params", {}).items()
+             if k in r.get("truth", {})}
         pct = lambda d, k: f"{100 * d[k]:.2f} %" if k in d else "-"
-        hb = r["base"]["heldout_rmse"]
-        ha = (r["augmented"] or {}).get("heldout_rmse")
-        v = lambda h: (h["vx"] ** 2 + h["vy"] ** 2) ** 0.5
-        held = f"{hb['rho']:.4f}, {v(hb):.4f}" + (f" → {ha['rho']:.4f}, {v(ha):.4f}" if ha else "")
-        k = EFFECT_PARAM.get(name)
-        par = "-"
-        if k:
-            true = r.get("truth", {}).get(k)
-            got = (r["augmented"] or {}).get("params", {}).get(k)
-            par = f"{k} = {got:.4g} ({true:g}, {100 * abs(got - true) / true:.1f} %)" if got is not None else f"not fitted ({k} = {true:g})"
+        hb, ha = r["base"]["heldout_rmse"], after.get("heldout_rmse")
+        held = f"{hb['rho']:.4f}, {vnorm(hb):.4f}" + (f" → {ha['rho']:.4f}, {vnorm(ha):.4f}" if ha else "")
+        test = r.get("refit_test")
+        verdict = "-" if test is None else ("kept" if test["kept"] else "rejected")
         reg = r["unexplained_region"]
         box = "; ".join(f"{reg[q][0]:.1f}–{reg[q][1]:.1f}" for q in ("x", "y", "t"))
-        rows.append(f"| {name} | {', '.join(r['selected']) or 'nothing'} | {par} | {pct(b, 'alpha')} → {pct(a, 'alpha')} | "
-                    f"{pct(b, 'c')} → {pct(a, 'c')} | {held} | {r['unexplained_fraction']:.2f} | {box} | {r['wall_s']:.0f} s |")
+        k = EFFECT_PARAM.get(name.split("@")[0])
+        rows.append(f"| {name} | {', '.join(r['selected']) or 'nothing'} | {verdict} | {parameter_cell(r, k, after)} | "
+                    f"{pct(b, 'alpha')} → {pct(a, 'alpha')} | {pct(b, 'c')} → {pct(a, 'c')} | {held} | "
+                    f"{r['unexplained_fraction']:.2f} | {box} | {r['wall_s']:.0f} s |")
     return head + "\n".join(rows) + "\n"
+
+
+def detection_points(out: Path) -> dict:
+    """{effect: [(magnitude / the main study's, explained fraction on data, on the twin, selected)]}
+    from the main and detection sets present under ``out``."""
+    points = {}
+    for name in [*SETS, *GROUPS["detection"]]:
+        effect, _, frac = name.partition("@")
+        f = out / name / "diagnosis.json"
+        if effect not in EFFECT_PARAM or effect == "noisy_pressure" or not f.exists():
+            continue
+        r = json.loads(f.read_text())
+        row = next((c for c in r["candidates"] if c["effect"] == effect), None)
+        if row is None:
+            continue
+        twin = row.get("null_explained_fraction", float("nan"))
+        points.setdefault(effect, []).append((float(frac) if frac else 1.0, row["explained_fraction"], twin,
+                                              effect in r["selected"]))
+    return {k: sorted(v) for k, v in points.items()}
+
+
+def detection_plot(out: Path) -> Path | None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    points = detection_points(out)
+    if not points:
+        return None
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    for effect, pts in points.items():
+        x = [p[0] for p in pts]
+        line, = ax.plot(x, [p[1] for p in pts], "-", label=effect)
+        for xi, p in zip(x, pts):
+            ax.plot(xi, p[1], "o", color=line.get_color(), fillstyle="full" if p[3] else "none", ms=8)
+            ax.plot(xi, p[2], "x", color=line.get_color(), ms=6)
+    ax.set_xscale("log")
+    ax.set_ylim(0, 1)
+    ax.set_xlabel("effect magnitude / the main study's (kappa 0.3, beta 1, mu 0.5, eta 1, ell 1)")
+    ax.set_ylabel("fraction of the base residual explained")
+    ax.set_title("Detection limit: filled = selected, open = not; x = on the null twin")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = out / "detection.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("study/diagnosis"))
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--sets", default="main", help=f"set groups, comma-separated: {', '.join(GROUPS)}")
     ap.add_argument("--only", default="")
     ap.add_argument("--table-only", action="store_true")
     ap.add_argument("--extra", nargs="*", default=[])
     a = ap.parse_args()
-    names = [n for n in SETS if not a.only or n in a.only.split(",")]
+    unknown = [g for g in a.sets.split(",") if g not in GROUPS]
+    if unknown:
+        ap.error(f"unknown set group '{unknown[0]}'; valid: {', '.join(GROUPS)}")
+    group_names = [n for g in a.sets.split(",") for n in GROUPS[g]]
+    names = [n for n in group_names if not a.only or n in a.only.split(",")]
     a.out.mkdir(parents=True, exist_ok=True)
     if not a.table_only:
         # create the store once, before parallel jobs (they would race creating it)
@@ -93,9 +199,13 @@ def main():
         with ThreadPoolExecutor(a.jobs) as ex:
             for name, wall, rc in ex.map(lambda n: run_one(n, a.out, threads, a.extra), names):
                 print(f"{name}: rc {rc}, {wall:.0f} s", flush=True)
-    t = table(a.out)
+    done = [n for n in ALL_SETS if (a.out / n / "diagnosis.json").exists()]
+    t = table(a.out, done)
     print(t)
     (a.out / "table.md").write_text(t)
+    plot = detection_plot(a.out)
+    if plot:
+        print(f"detection limit: {plot}")
 
 
 if __name__ == "__main__":

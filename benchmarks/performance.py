@@ -126,6 +126,7 @@ def naive_step_fn(prob, arch="3x64"):
         loss = loss_fn()
         loss.backward()
         opt.step()
+    step.log_params = (la, lc)  # log alpha, log c: the accuracy section reads them
     return step, net, loss_fn
 
 
@@ -297,6 +298,30 @@ def worker_overhead(threads, iterations=1000):
     return {"iterations": iterations, "fit_s": fit_s, "bare_s": bare_s, "overhead": (fit_s - bare_s) / fit_s}
 
 
+def worker_naive_fit(threads, budget, log_every=100):
+    """The naive baseline trained like a user would (Adam, lr 1e-3, its own loss and points) from
+    crowd_pinn's initial weights and parameters, time-boxed to ``budget`` wall seconds: the history of
+    both relative errors every ``log_every`` iterations, the seconds counted from the first step."""
+    from crowd_pinn.core.runtime import configure
+    from crowd_pinn.training.metrics import relative_errors
+    configure(threads, "tuned")
+    c, data, prob, stages = reference_problem()
+    step, net, loss_fn = naive_step_fn(prob)
+    same_weights_losses(prob, net, loss_fn)  # the same start: crowd_pinn's initial network
+    truth = data.dataset.scenario.truth
+    log_alpha, log_c = step.log_params
+    rows, t0, it = [], time.perf_counter(), 0
+    while time.perf_counter() - t0 < budget:
+        step()
+        it += 1
+        if it % log_every == 0:
+            values = {"alpha": float(log_alpha.exp()), "c": float(log_c.exp())}
+            err = relative_errors(values, truth)
+            rows.append({"iteration": it, "wall_s": time.perf_counter() - t0,
+                         "rel_error_alpha": err["alpha"], "rel_error_c": err["c"]})
+    return {"iterations": it, "wall_s": time.perf_counter() - t0, "history": rows}
+
+
 def worker_solver(threads):
     from crowd_pinn.data.synthetic import simulate
     c = compose()["data"]
@@ -312,7 +337,7 @@ def worker_solver(threads):
 
 
 WORKERS = {"peak": worker_peak, "step": worker_step, "memory": worker_memory, "overhead": worker_overhead,
-           "solver": worker_solver}
+           "solver": worker_solver, "naive_fit": worker_naive_fit}
 
 
 def call(worker, *args):
@@ -330,6 +355,26 @@ def first_below(rows, tol):
         if float(r["rel_error_alpha"]) < tol and float(r["rel_error_c"]) < tol:
             return int(float(r["iteration"])), float(r["wall_s"])
     return None
+
+
+def thresholds(hist) -> dict:
+    """Iteration and seconds where both errors first fall below 1 %, 0.1 % and 0.01 %."""
+    return {"to_1": first_below(hist, 0.01), "to_01": first_below(hist, 0.001), "to_001": first_below(hist, 1e-4)}
+
+
+def naive_accuracy(budget, threads, out: Path) -> dict:
+    """The naive baseline's row, from the same start on the same data (worker_naive_fit)."""
+    saved = out / "naive" / "result.json"
+    if saved.exists():
+        res = json.loads(saved.read_text())
+    else:
+        res = call("naive_fit", threads, budget)
+        saved.parent.mkdir(parents=True, exist_ok=True)
+        saved.write_text(json.dumps(res))
+    last = res["history"][-1] if res["history"] else {"rel_error_alpha": float("nan"), "rel_error_c": float("nan")}
+    return {"label": "naive (PyTorch, Adam)", "optimizer": "naive", "device": bench_device(),
+            "iterations": res["iterations"], "wall_s": res["wall_s"], "alpha_err": 100 * last["rel_error_alpha"],
+            "c_err": 100 * last["rel_error_c"], **thresholds(res["history"]), "extra": ""}
 
 
 def accuracy(budget, threads, optimizers, out: Path, noise_best=True):
@@ -355,17 +400,21 @@ def accuracy(budget, threads, optimizers, out: Path, noise_best=True):
         r = {"label": label, "optimizer": name, "device": bench_device(), "iterations": res["iterations"],
              "wall_s": res["wall_s"],
              "alpha_err": 100 * res["rel_error"]["alpha"], "c_err": 100 * res["rel_error"]["c"],
-             "to_1": first_below(hist, 0.01), "to_01": first_below(hist, 0.001), "extra": " ".join(extra)}
+             **thresholds(hist), "extra": " ".join(extra)}
         rows.append(r)
         print(json.dumps(r), flush=True)
         return r
 
-    for name in optimizers:
-        one(name, [], name)
+    for entry in optimizers:  # NAME or NAME+key=value+...: a variant of the optimizer's config
+        name, *extra = entry.split("+")
+        one(name, [e if e.startswith("optimizer.") else f"optimizer.{e}" for e in extra], entry)
+    rows.append(naive_accuracy(budget, threads, out))
+    print(json.dumps(rows[-1]), flush=True)
     if noise_best:
-        clean = [r for r in rows if r.get("to_01")] or [r for r in rows if "failed" not in r]
-        best = min(clean, key=lambda r: (r.get("to_01") or (1e9, 1e9))[1])["optimizer"]
-        one(best, ["noise=gaussian", "noise.level=0.2"], f"{best}_noise20")
+        ours = [r for r in rows if r["optimizer"] != "naive"]
+        clean = [r for r in ours if r.get("to_01")] or [r for r in ours if "failed" not in r]
+        best = min(clean, key=lambda r: (r.get("to_01") or (1e9, 1e9))[1])
+        one(best["optimizer"], [*best["extra"].split(), "noise=gaussian", "noise.level=0.2"], f"{best['label']}_noise20")
         one("adam", ["noise=gaussian", "noise.level=0.2"], "adam_noise20")
     return rows
 
@@ -373,6 +422,31 @@ def accuracy(budget, threads, optimizers, out: Path, noise_best=True):
 # ----------------------------------------------------------------------------- tables
 def _fmt(x, f="{:.2f}"):
     return "–" if x is None else f.format(x)
+
+
+def accuracy_table(rows) -> str:
+    """Iterations / seconds to each accuracy, and the naive baseline's seconds over this row's."""
+    naive = next((r for r in rows if r["optimizer"] == "naive"), None)
+    keys = ("to_1", "to_01", "to_001")
+    lines = ["| run | device | iterations in the budget | wall s | alpha err % | c err % | to 1 %: it. / s | "
+             "to 0.1 %: it. / s | to 0.01 %: it. / s | naive s / this s (1 %, 0.1 %, 0.01 %) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    at = lambda v: "–" if not v else f"{v[0]} / {v[1]:.0f}"
+
+    def ratio(r, k):
+        if naive is None or not r.get(k):
+            return "–"
+        if not naive.get(k):
+            return f"> {naive['wall_s'] / r[k][1]:.1f}"  # the baseline never got there in its budget
+        return f"{naive[k][1] / r[k][1]:.1f}"
+    for r in rows:
+        if "failed" in r:
+            lines.append(f"| {r['label']} | {r.get('device', 'cpu')} | failed: {r['failed']} | | | | | | | |")
+            continue
+        lines.append(f"| {r['label']} | {r.get('device', 'cpu')} | {r['iterations']} | {r['wall_s']:.0f} | "
+                     f"{r['alpha_err']:.3f} | {r['c_err']:.3f} | " + " | ".join(at(r.get(k)) for k in keys)
+                     + " | " + ", ".join(ratio(r, k) for k in keys) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def tables(res: dict) -> dict[str, str]:
@@ -416,16 +490,8 @@ def tables(res: dict) -> dict[str, str]:
         out["OVERHEAD"] = (f"| iterations | bare steps (s) | trainer.fit (s) | overhead |\n|---|---|---|---|\n"
                            f"| {o['iterations']} | {o['bare_s']:.2f} | {o['fit_s']:.2f} | {100 * o['overhead']:.1f} % |\n")
     if res.get("accuracy"):
-        lines = ["| run | device | iterations in the budget | wall s | alpha err % | c err % | to 1 %: it. / s | "
-                 "to 0.1 %: it. / s |", "|---|---|---|---|---|---|---|---|"]
-        for r in res["accuracy"]:
-            f = lambda v: "–" if not v else f"{v[0]} / {v[1]:.0f}"
-            if "failed" in r:
-                lines.append(f"| {r['label']} | {r.get('device', 'cpu')} | failed: {r['failed']} | | | | | |")
-                continue
-            lines.append(f"| {r['label']} | {r.get('device', 'cpu')} | {r['iterations']} | {r['wall_s']:.0f} | {r['alpha_err']:.3f} | "
-                         f"{r['c_err']:.3f} | {f(r['to_1'])} | {f(r['to_01'])} |")
-        out["ACCURACY"] = "\n".join(lines) + "\n"
+        out["ACCURACY"] = accuracy_table(res["accuracy"])
+
     return out
 
 
@@ -448,9 +514,11 @@ def main():
     ap.add_argument("--archs", default="3x64,3x128,5x64")
     ap.add_argument("--compile", action="store_true", help="also time torch.compile of the closure")
     ap.add_argument("--budget", type=float, default=240.0, help="wall seconds per optimizer (accuracy)")
-    ap.add_argument("--optimizers", default="adam,lbfgs,adam_lbfgs,natgrad,lm,kfac,ekfac")
+    ap.add_argument("--optimizers", default="adam,lbfgs,adam_lbfgs,natgrad,lm,kfac,ekfac",
+                    help="accuracy: NAME or NAME+key=value+... (optimizer.key overrides, e.g. natgrad+rows=512)")
     ap.add_argument("--out", type=Path, default=ROOT / "study" / "performance")
     ap.add_argument("--docs", type=Path, default=ROOT / "docs" / "performance.md")
+    ap.add_argument("--no-noise", action="store_true", help="accuracy: skip the two runs on 20 %% noisy data")
     ap.add_argument("--device", default=None, help="cpu (default), cuda or auto: where step and accuracy run")
     a = ap.parse_args()
     if a.device:
@@ -480,7 +548,7 @@ def main():
     if "overhead" in sections:
         res["overhead"] = call("overhead", max(a.threads))
     if "accuracy" in sections:
-        res["accuracy"] = accuracy(a.budget, max(a.threads), a.optimizers.split(","), a.out)
+        res["accuracy"] = accuracy(a.budget, max(a.threads), a.optimizers.split(","), a.out, not a.no_noise)
     saved.write_text(json.dumps(res, indent=1))
     blocks = tables(res)
     for k, v in blocks.items():

@@ -24,6 +24,20 @@ def _compose(overrides, command="train"):
         return compose(command, overrides=overrides)
 
 
+def test_the_diagnosis_fits_with_natgrad_and_diagnosis_adam_is_the_earlier_configuration():
+    fast = OmegaConf.to_container(_compose([], "diagnose"), resolve=True)
+    assert fast["optimizer"]["name"] == "natgrad" and fast["diagnosis"]["fit"]["optimizer"] == "natgrad"
+    assert fast["diagnosis"]["twin"]["warm_start"] is True
+    old = OmegaConf.to_container(_compose(["diagnosis=adam"], "diagnose"), resolve=True)
+    assert old["optimizer"]["name"] == "adam" and old["trainer"]["iterations"] == 15000
+    assert old["diagnosis"]["fit"] is None and old["diagnosis"]["twin"]["warm_start"] is False
+    assert old["diagnosis"]["candidates"] == fast["diagnosis"]["candidates"]
+    chosen = OmegaConf.to_container(_compose(["optimizer=lm"], "diagnose"), resolve=True)
+    assert chosen["optimizer"]["name"] == "lm"  # the command line wins over the group's choice
+    train = OmegaConf.to_container(_compose([]), resolve=True)
+    assert train["optimizer"]["name"] == "adam"  # crowd-pinn-train's default is unchanged
+
+
 CASES = [(g, o) for g in GROUPS for o in _options(g) if g != "data"]
 
 

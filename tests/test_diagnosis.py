@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.diagnosis import attribution as A
 from crowd_pinn.data.dataset import Scenario
 from crowd_pinn.model import CrowdModel
@@ -147,7 +148,8 @@ def test_diagnose_command_writes_the_report_and_the_runs(tmp_path):
     out = tmp_path / "run"
     uri = f"sqlite:///{tmp_path}/mlflow.db"
     r = run_cli(["crowd-pinn-diagnose", "data=hidden_pressure", *SMALL_DATA, "data.refinement_check=false",
-                 "trainer.iterations=60", "trainer.log_every=20", "trainer.progress=false", "diagnosis.n_eval=512",
+                 "diagnosis.fit.base=12", "diagnosis.fit.twin=6", "diagnosis.fit.augmented=6",
+                 "diagnosis.fit.settings.rows=256", "trainer.progress=false", "diagnosis.n_eval=512",
                  "diagnosis.twin.cell=0.5", "sampler.n_collocation=256", f"hydra.run.dir={out}", f"tracking.uri={uri}"],
                 tmp_path, tmp_path / "cache")
     assert r.returncode == 0, r.stderr[-3000:]
@@ -169,6 +171,25 @@ def test_diagnose_command_writes_the_report_and_the_runs(tmp_path):
     assert kids == 2 + bool(rep["selected"])
     if rep["selected"]:  # the refit ran; it is the "after" only if it passed its test
         assert (rep["augmented"] is not None) == rep["refit_test"]["kept"] == bool(rep["kept"])
+
+
+def test_the_diagnosis_fit_settings_apply_to_the_optimizer_they_name_only():
+    from crowd_pinn.diagnosis.pipeline import fit_config
+
+    fit = {"optimizer": "natgrad", "settings": {"rows": 512}, "base": 200, "twin": 100, "augmented": None}
+    c = {"trainer": {"iterations": 15000, "log_every": 100},
+         "optimizer": {"name": "natgrad", "iterations": 1000, "log_every": 10, "rows": 1024},
+         "diagnosis": {"fit": fit}}
+    cb, n, every = fit_config(c, "base")
+    assert (n, every) == (200, 10) and cb["optimizer"]["rows"] == 512 and c["optimizer"]["rows"] == 1024
+    assert fit_config(c, "twin")[1] == 100
+    assert fit_config(c, "augmented")[1:] == (1000, 10)  # no count for this fit: the optimizer's own
+    adam = {**c, "optimizer": {"name": "adam"}}  # 200 natgrad steps are not 200 Adam steps
+    ca, n, every = fit_config(adam, "base")
+    assert (n, every) == (15000, 100) and ca["optimizer"] == {"name": "adam"}
+    assert fit_config({**c, "diagnosis": {"fit": None}}, "base")[1:] == (1000, 10)
+    with pytest.raises(ConfigError, match="diagnosis.fit.base"):
+        fit_config({**c, "diagnosis": {"fit": {**fit, "base": 0}}}, "base")
 
 
 @pytest.mark.parametrize("override,message", [

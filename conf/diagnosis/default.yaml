@@ -1,6 +1,16 @@
 # crowd-pinn-diagnose: find the residual the declared model leaves and trace it to an effect.
 # See crowd_pinn/diagnosis/pipeline.py and attribution.py for the method and docs/diagnosis.md for the study.
+# The fits use natgrad (float64, the fastest accurate optimizer of docs/performance.md, and it fits
+# every effect of the library); diagnosis=adam is the earlier configuration (Adam, 15,000 iterations a fit).
+defaults:
+  - override /optimizer@_global_.optimizer: natgrad
 name: default
+fit:                    # where the configured optimizer is fit.optimizer: its settings and each fit's
+  optimizer: natgrad    # iterations (another optimizer keeps its own: diagnosis/pipeline.py fit_config)
+  settings: {rows: 512, damping_decay: 0.95}  # these replace optimizer.*: set them here
+  base: 150
+  twin: 100             # warm-started from the base fit (twin.warm_start)
+  augmented: 300        # warm-started from the base fit (warm_start)
 candidates: [pressure, gradient_avoidance, viscosity, density_relaxation, anticipation]
 pde_weight: 0.1         # every fit of a diagnosis weights the PDE term by this times loss.weights.pde:
                         # the state follows the data, and the residual shows what the model lacks
@@ -15,6 +25,7 @@ warm_start: true        # the augmented fit starts from the base fit's network
 reuse: true             # a fit whose run directory holds net.pt and result.json of the same data and
                         # fit config (a hash of both, in net.pt) is loaded, not redone
 twin:
+  warm_start: true      # the twin fit starts from the base fit's network (the twin is simulated from its state)
   cell: 0.1             # m: the twin's solver cell size
   snapshot_dt: 0.02     # s: the twin's snapshot spacing (observations interpolate linearly in time)
 map_times: 3            # x-y residual maps at this many interior times

@@ -36,6 +36,7 @@ import torch
 from scipy.stats import qmc
 
 from crowd_pinn.training.build import RunData, build_problem, build_stages, declared_model, iteration_budget, load_data
+from crowd_pinn.core.config_checks import positive_int
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.diagnosis import attribution as A
 from crowd_pinn.diagnosis import plots as dplots
@@ -78,6 +79,21 @@ def fit_key(c: dict, data: RunData, name: str) -> str:
     return h.hexdigest()
 
 
+def fit_config(c: dict, name: str) -> tuple[dict, int, int]:
+    """(config, iterations, log_every) of the fit ``name`` (base, twin, augmented). Where the
+    configured optimizer is the one diagnosis.fit names, diagnosis.fit.settings replace its keys and
+    diagnosis.fit.<name> is the fit's iteration count; another optimizer keeps its own settings and
+    budget (200 natgrad steps are not 200 Adam steps)."""
+    fit = c["diagnosis"].get("fit") or {}
+    if fit.get("optimizer") != c["optimizer"].get("name"):
+        return (c, *iteration_budget(c))
+    c = {**c, "optimizer": {**c["optimizer"], **(fit.get("settings") or {})}}
+    iterations, log_every = iteration_budget(c)
+    if fit.get(name) is not None:
+        iterations = positive_int(fit[name], f"diagnosis.fit.{name}")
+    return c, iterations, log_every
+
+
 class ChildFits:
     """The fits of one diagnosis, each a tracked run under the parent and a folder of the run
     directory; a fit of the same data and config is reused (diagnosis.reuse)."""
@@ -87,7 +103,7 @@ class ChildFits:
         self.client, self.exp, self.parent = client, exp_id, parent_id
 
     def __call__(self, name: str, data: RunData, c=None, warm=None):
-        c = c or self.c
+        c, iterations, log_every = fit_config(c or self.c, name)
         problem = build_problem(c, data, self.seed)
         if warm is not None:
             problem.net.load_state_dict(warm.net.state_dict())
@@ -97,7 +113,6 @@ class ChildFits:
         reused = self.reuse(name, folder, key, problem) if c["diagnosis"].get("reuse") else None
         if reused is not None:
             return problem, reused
-        iterations, log_every = iteration_budget(c)
         stages = build_stages(c, problem, iterations)
         log.info(f"[{name}] fitting {', '.join(problem.model.parameter_names)} on {data.source}")
         plan = FitPlan(iterations, log_every, bool(c["trainer"].get("progress", True)),
@@ -173,7 +188,9 @@ def fit_twin(fits: ChildFits, data: RunData, base: Fitted, data_rmse: dict, dg: 
     info.pop("solution")
     heldout = twin_ds.heldout if twin_ds.heldout is not None else np.empty((0, 6))
     twin_data = RunData(twin_ds, twin_ds.observations, heldout, twin_ds.initial, f"twin of {data.source}", [])
-    problem, _ = fits("twin", twin_data)
+    # warm: the twin is simulated from the base fit's state and values, so the base network starts
+    # near it (its parameters start from identify.init, as the base fit's did)
+    problem, _ = fits("twin", twin_data, warm=base.problem if dg["twin"].get("warm_start") else None)
     return Fitted.of(problem, base.model, points), {**info, "noise": sigma}
 
 
@@ -250,7 +267,8 @@ def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, p
     if test is not None:
         report["refit_test"] = test.record()
         report["kept"] = list(selected) if test.kept else []
-        if not test.kept:
+        if not test.kept:  # what was tried stays on record: its values and held-out error
+            report["tried"] = tried.summary(data)
             report["verdict"] = (f"{', '.join(selected)} explained part of the residual but the refit was "
                                  f"{test.why}; the model stays the base model, and what the residual shows "
                                  "lies outside the library (see unexplained_region)")

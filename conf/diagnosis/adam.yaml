@@ -1,0 +1,11 @@
+# The diagnosis as it ran before natgrad fitted every effect: Adam, 15,000 iterations a fit (the
+# optimizer's and trainer's own budget), the twin fitted from a fresh network. docs/diagnosis.md's
+# first study used it:  crowd-pinn-diagnose diagnosis=adam
+defaults:
+  - default
+  - override /optimizer@_global_.optimizer: adam
+  - _self_
+name: adam
+fit: null
+twin:
+  warm_start: false
