@@ -173,6 +173,18 @@ def test_diagnose_command_writes_the_report_and_the_runs(tmp_path):
         assert (rep["augmented"] is not None) == rep["refit_test"]["kept"] == bool(rep["kept"])
 
 
+def test_a_residual_no_candidate_explains_is_called_outside_the_library_with_its_region():
+    from crowd_pinn.diagnosis.pipeline import verdict
+
+    region = {"x": [6.71, 17.12], "y": [3.4, 6.6], "t": [0.0, 2.7], "share": 0.5}
+    nothing = verdict([], 1.0, False, 0.3, region)
+    assert "outside the library" in nothing and "x 6.7–17.1 m, y 3.4–6.6 m, t 0.0–2.7 s" in nothing
+    partly = verdict(["pressure"], 0.6, False, 0.3, region)
+    assert "outside the library" in partly and "x 6.7–17.1 m" in partly
+    assert "outside" not in verdict(["pressure"], 0.05, False, 0.3, region)
+    assert "nothing to explain" in verdict([], 0.0, True, 0.3, region)
+
+
 def test_the_diagnosis_fit_settings_apply_to_the_optimizer_they_name_only():
     from crowd_pinn.diagnosis.pipeline import fit_config
 

@@ -271,7 +271,7 @@ def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, p
             report["tried"] = tried.summary(data)
             report["verdict"] = (f"{', '.join(selected)} explained part of the residual but the refit was "
                                  f"{test.why}; the model stays the base model, and what the residual shows "
-                                 "lies outside the library (see unexplained_region)")
+                                 f"lies outside the library, half of its excess in {where(report['unexplained_region'])}")
     figs = report_figures(out_dir, dg, sc, base, augmented, floor, ranking, selector.rule)
     report["wall_s"] = time.perf_counter() - prepared.started
     report["figures"] = [p.name for p in figs]
@@ -313,6 +313,7 @@ def report_record(data, dg, base: Fitted, base_summary: dict, augmented: Fitted 
         after = {**augmented.summary(data), "unexplained_fraction": unexplained,
                  "residual_region": A.region(points, e_after, share)}
     sigma = twin_info.pop("noise")
+    region_after = A.region(points, e_after, share)
     report = {
         "dataset": data.source,
         "residual_state": "fitted PINN state (see crowd_pinn/diagnosis/pipeline.py for why)",
@@ -327,9 +328,9 @@ def report_record(data, dg, base: Fitted, base_summary: dict, augmented: Fitted 
         "regression_params": reg_params if selected else None,
         "augmented": after,
         "unexplained_fraction": unexplained,
-        "unexplained_region": A.region(points, e_after, share),
+        "unexplained_region": region_after,
         "base_excess_floor_units": excess_base / len(A.COMPONENTS),
-        "verdict": verdict(selected, unexplained, at_floor, float(dg["unexplained_warn"])),
+        "verdict": verdict(selected, unexplained, at_floor, float(dg["unexplained_warn"]), region_after),
         "rule": rule, "wall_s": None,
     }
     truth = data.dataset.scenario.truth
@@ -356,13 +357,21 @@ def report_figures(out_dir: Path, dg, sc, base: Fitted, augmented: Fitted | None
     return figs
 
 
-def verdict(selected, unexplained, at_floor, warn) -> str:
+def where(region: dict) -> str:
+    """The region box in words: 'x 6.7–17.1 m, y 3.4–6.6 m, t 0.0–2.7 s'."""
+    units = {"x": "m", "y": "m", "t": "s"}
+    return ", ".join(f"{q} {region[q][0]:.1f}–{region[q][1]:.1f} {units[q]}" for q in ("x", "y", "t") if q in region)
+
+
+def verdict(selected, unexplained, at_floor, warn, region: dict) -> str:
     if at_floor and not selected:
         return ("the base residual is within diagnosis.floor_excess noise floors of the twin's: nothing to explain, "
                 "nothing selected")
     if not selected:
-        return "the base residual exceeds the noise floor but no candidate explains it significantly: an effect outside the library"
+        return ("the base residual exceeds the noise floor but no candidate explains it significantly: an effect "
+                f"outside the library, where half of the excess lies in {where(region)}")
     if unexplained > warn:
         return (f"{', '.join(selected)} explain part of the residual, but {100 * unexplained:.0f} % of its excess over "
-                f"the noise floor remains (above {100 * warn:.0f} %): the model still lacks an effect, see unexplained_region")
+                f"the noise floor remains (above {100 * warn:.0f} %): the model still lacks an effect outside the "
+                f"library, where half of what remains lies in {where(region)}")
     return f"{', '.join(selected)} explain the residual: {100 * unexplained:.0f} % of its excess over the noise floor remains"
