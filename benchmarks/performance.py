@@ -383,7 +383,7 @@ def accuracy(budget, threads, optimizers, out: Path, noise_best=True):
     rows = []
 
     def one(name, extra, label):
-        d = out / label
+        d = out / label.replace("+", "_").replace("=", "-")  # '=' in hydra.run.dir reads as an override
         if not (d / "result.json").exists():
             cmd = [exe, f"optimizer={name}", f"trainer.max_wall_s={budget}", f"trainer.threads={threads}",
                    f"trainer.device={bench_device()}",
