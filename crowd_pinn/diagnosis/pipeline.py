@@ -308,12 +308,11 @@ def report_record(data, dg, base: Fitted, base_summary: dict, augmented: Fitted 
     e_after = A.energy(final.residual, floor)
     base_summary["unexplained_fraction"] = 0.0 if (excess_base <= 0 or at_floor) else 1.0
     base_summary["residual_region"] = A.region(points, A.energy(base.residual, floor), share)
+    region_after = A.region(points, e_after, share)  # of the final model: the augmented one, or the base
     after = None
     if augmented is not None:
-        after = {**augmented.summary(data), "unexplained_fraction": unexplained,
-                 "residual_region": A.region(points, e_after, share)}
+        after = {**augmented.summary(data), "unexplained_fraction": unexplained, "residual_region": region_after}
     sigma = twin_info.pop("noise")
-    region_after = A.region(points, e_after, share)
     report = {
         "dataset": data.source,
         "residual_state": "fitted PINN state (see crowd_pinn/diagnosis/pipeline.py for why)",
