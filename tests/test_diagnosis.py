@@ -208,6 +208,7 @@ def test_the_diagnosis_fit_settings_apply_to_the_optimizer_they_name_only():
     ("diagnosis.candidates=[pressure,telepathy]", "diagnosis.candidates: unknown effect 'telepathy'; valid names:"),
     ("diagnosis.selector.name=lasso", "unknown diagnosis.selector 'lasso'; valid names: stepwise"),
     ("data=dataset", "data=dataset needs data.path"),
+    ("diagnosis.fit.augmented=0", "diagnosis.fit.augmented must be a positive integer, got 0"),
 ])
 def test_diagnose_rejects_bad_input_before_any_run_opens(tmp_path, override, message):
     """One sentence, exit code 2, and no MLflow run at all (not even a FAILED one): the inputs are

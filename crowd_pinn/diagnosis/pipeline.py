@@ -233,6 +233,8 @@ def prepare(c: dict) -> Prepared:
     started = time.perf_counter()
     dg = c["diagnosis"]
     check_candidates(dg["candidates"])
+    for name in ("base", "twin", "augmented"):  # a bad iteration count is refused before any run opens
+        fit_config(c, name)
     selector = SELECTORS.build(dg["selector"])
     c = copy.deepcopy(c)
     c["loss"]["weights"]["pde"] = float(c["loss"]["weights"].get("pde", 1.0)) * float(dg["pde_weight"])
