@@ -10,7 +10,9 @@ Set groups: ``main``, the eight sets of the first study; ``detection``, each lib
 and 1/9 of its magnitude there (the detection limit; ``detection.png`` plots it); ``null``, the
 no-effect set over two more seeds of the data and the fit; ``outside``, slow-downs no library entry
 describes, of other shapes and strengths than slow_zone (a band across the corridor, a mild zone, a
-small strong one, two zones).
+small strong one, two zones), and the simulator-only entries of crowd_pinn.data.unmodelled: a zone
+that forms after 1 s, a band that slows people for 1.2 s, a side door and a stair feeding people
+in (sources) and a side exit taking them out (a sink).
 
 Runs the diagnoses (--jobs at a time, one torch thread each), then reads every diagnosis.json
 under --out and prints / writes the tables (``--table-only`` skips the runs).
@@ -58,6 +60,14 @@ def zones(*boxes) -> str:
     return "data.slow_zones=[" + ",".join(items) + "]"
 
 
+def unmodelled(name: str, box, **kw) -> str:
+    """A data.unmodelled override with one entry (crowd_pinn.data.unmodelled): box (xa, xb, ya, yb)."""
+    xa, xb, ya, yb = box
+    items = [f"name:{name}", f"box:[[{xa},{xb}],[{ya},{yb}]]"]
+    items += [f"{k}:[{v[0]},{v[1]}]" if isinstance(v, tuple) else f"{k}:{v}" for k, v in kw.items()]
+    return "data.unmodelled=[{" + ",".join(items) + "}]"
+
+
 GROUPS = {
     "main": SETS,
     "detection": detection_sets(),
@@ -67,6 +77,12 @@ GROUPS = {
         "mild_zone": ["data=hidden_slow_zone", zones((12, 16, 3, 7, 0.8))],
         "small_strong_zone": ["data=hidden_slow_zone", zones((5, 7, 6, 9, 0.3))],
         "two_zones": ["data=hidden_slow_zone", zones((6, 9, 1, 4, 0.6), (13, 16, 6, 9, 0.6))],
+        # data/unmodelled.py: slow-downs that start or stop within the 3 s, sources and sinks
+        "timed_zone": ["data=hidden_none", unmodelled("timed_slow_zone", (10, 14, 2, 8), factor=0.4, times=(1.0, 4.0))],
+        "pulse_band": ["data=hidden_none", unmodelled("timed_slow_zone", (8, 11, 0, 10), factor=0.5, times=(0.8, 2.0))],
+        "side_door": ["data=hidden_none", unmodelled("source", (9, 11, 0, 1.5), rate=0.3)],
+        "side_exit": ["data=hidden_none", unmodelled("sink", (12, 15, 8, 10), rate=1.0)],
+        "timed_source": ["data=hidden_none", unmodelled("source", (5, 7, 4, 6), rate=0.4, times=(1.0, 2.0))],
     },
 }
 ALL_SETS = {name: ov for group in GROUPS.values() for name, ov in group.items()}

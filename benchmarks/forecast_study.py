@@ -7,7 +7,9 @@ calibrated on the six other runs forecasts the seventh from its own start state 
     python benchmarks/forecast_study.py [--jobs 2] [--max-evaluations 4] [--out DIR] [--runs uo-050-180-180 ...]
 
 Runs as at most two 1-thread processes (the cores are shared). Phases (--phases): tables, transfer
-(leave-one-run-out with --transfer MODEL), intervals (the chosen model's block bootstrap), figures
+(leave-one-run-out with --transfer MODEL), intervals (the chosen model's block bootstrap), pinn (the
+PINN's own extrapolation of the held-out window, a row of its own: crowd-pinn-train with that window
+held out, runs kept under FORECAST_PINN_DIR, default a folder in the temp dir), figures
 (each run's forecast maps, with the chosen model's error map, and error over time, re-simulated
 from the recorded parameters: figures/RUN/), report (table.md from the JSON files).
 """
@@ -186,6 +188,43 @@ def figures(job):
     print(f"{run}: {', '.join(str(p) for p in paths)}, {time.time() - t0:.0f} s", flush=True)
 
 
+# The PINN row's fit: the diagnosis's base fit (natgrad, float64, 512 Gramian rows, 150 iterations)
+PINN_FIT = ["optimizer=natgrad", "optimizer.iterations=150", "optimizer.rows=512", "optimizer.damping_decay=0.95"]
+
+
+def pinn(job):
+    """The PINN's own extrapolation as a row of its own: crowd-pinn-train on the run with the
+    forecast window held out (data.heldout_window), its network evaluated on the held-out grid
+    and scored on the same interior cells as the table's rows."""
+    import subprocess
+    import sys
+    import tempfile
+    from crowd_pinn.forecast.pinn_row import pinn_extrapolation
+    from crowd_pinn.forecast.scoring import rmse
+    run, window, data_root, out = job
+    s, f, split, t0 = start(run, window, data_root)
+    work = Path(os.environ.get("FORECAST_PINN_DIR", Path(tempfile.gettempdir()) / "crowd_pinn_forecast_pinn"))
+    run_dir = work / f"{run}_{window}"
+    if not (run_dir / "result.json").exists():
+        t_split, t_end = float(f.times[split]), float(f.times[-1])
+        cmd = [str(Path(sys.executable).parent / "crowd-pinn-train"), "data=hermes_corridor", f"data.root={data_root}",
+               f"data.run={run}.txt", f"data.frames={'steady' if window == 'steady' else 'null'}",
+               f"data.heldout_window=[{t_split:.4f},{t_end + 1:.4f}]", "trainer.threads=1", "trainer.progress=false",
+               f"hydra.run.dir={run_dir}", f"tracking.uri=sqlite:///{work.resolve()}/mlflow.db", *PINN_FIT]
+        work.mkdir(parents=True, exist_ok=True)
+        with open(work / f"{run}_{window}.stdout.txt", "w") as log:
+            subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, check=True)
+    forecast = pinn_extrapolation(run_dir, f, split)
+    truth, mask = f.values[split - 1:], f.interior()
+    scores = rmse(forecast[1:], truth[1:], mask)
+    best = json.loads((Path(out) / f"{run}_{window}.json").read_text())["best_baseline"]
+    fit = json.loads((run_dir / "result.json").read_text())
+    rec = {"run": run, "window": window, "fit": PINN_FIT, "params": fit["params"], "fit_wall_s": fit["wall_s"],
+           **{f"rmse_{k}": float(v) for k, v in scores.items()},
+           **{f"ratio_{k}": float(scores[k] / best[k]) for k in scores if best.get(k)}}
+    return save(out, f"{run}_{window}_pinn.json", rec, t0, f"PINN rho {scores['rho']:.4f}")
+
+
 def fmt_ratio(row, key):
     return f"{row[f'rmse_{key}']:.4f} ({row.get(f'ratio_{key}', float('nan')):.2f})"
 
@@ -196,14 +235,18 @@ def report(out: Path, window: str) -> str:
     if not recs:
         return ""
     lines = [f"### Forecast of the held-out last quarter ({window} window): rho and vx RMSE (ratio to the best baseline)", "",
-             "| run | persistence | per-cell mean | Weidmann LWR | chosen model | chosen |",
-             "|---|---|---|---|---|---|"]
+             "| run | persistence | per-cell mean | Weidmann LWR | chosen model | chosen | PINN extrapolation |",
+             "|---|---|---|---|---|---|---|"]
     for rec in recs:
         by = {r["name"]: r for r in rec["rows"]}
         best = by[rec["chosen"]]
         cells = [f"{by[n]['rmse_rho']:.4f} / {by[n]['rmse_vx']:.3f}" for n in ("persistence", "per_cell_mean", "weidmann_lwr")]
+        f_pinn = out / f"{rec['run']}_{window}_pinn.json"
+        net = json.loads(f_pinn.read_text()) if f_pinn.exists() else None
+        pinn_cell = f"{fmt_ratio(net, 'rho')} / {fmt_ratio(net, 'vx')}" if net else "not run"
         lines.append(f"| {rec['run']} | " + " | ".join(cells) +
-                     f" | **{best['rmse_rho']:.4f}** ({best['ratio_rho']:.2f}) / {best['rmse_vx']:.3f} ({best['ratio_vx']:.2f}) | {rec['chosen']} |")
+                     f" | **{best['rmse_rho']:.4f}** ({best['ratio_rho']:.2f}) / {best['rmse_vx']:.3f} ({best['ratio_vx']:.2f}) | "
+                     f"{rec['chosen']} | {pinn_cell} |")
     names = list(dict.fromkeys(r["name"] for rec in recs for r in rec["rows"] if r["kind"] == "calibrated"))
     lines += ["", "### The loop on each run: calibration cost (residual) / held-out rho RMSE, step by step; "
               "before (the base model, bellomo_dogbe) and after (the chosen model)", "",
@@ -268,6 +311,8 @@ def main():
             pool.map(intervals, [(*j, a.replicates) for j in jobs], chunksize=1)
         if "figures" in a.phases:
             pool.map(figures, jobs, chunksize=1)
+        if "pinn" in a.phases:
+            pool.map(pinn, jobs, chunksize=1)
         if "transfer" in a.phases and a.transfer:
             pool.map(transfer, [(r, w, a.data_root, a.out, a.transfer, a.within_regime) for w in a.windows[:1]
                                 for r in a.runs], chunksize=1)

@@ -23,6 +23,7 @@ refinement_tol: 2.0e-3    # RMS difference of rho, vx, vy between the two grids
 viscosity: 0.0            # declared regularization mu lap(v): a model change, off
 effects: []               # effects in the data-generating model (crowd_pinn.model.EFFECTS), parameters in truth
 slow_zones: []            # simulator-only slow-down zones, an effect outside the library (simulate.slow_zones)
+unmodelled: []            # simulator-only timed_slow_zone / source / sink entries, outside the library (data/unmodelled.py)
 snapshot_dt: 0.01        # snapshot spacing; observations are interpolated linearly in time between snapshots
 n_observations: 10000
 n_heldout: 2000

@@ -22,6 +22,7 @@ from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.model import CrowdModel, equilibrium_speed
 from crowd_pinn.solver import FiniteVolumeSolver, Grid, Solution, direction_field, grid_field, refinement_difference
 from crowd_pinn.model import inside_boxes
+from crowd_pinn.data.unmodelled import smooth_box, unmodelled_forcing
 
 __all__ = ["cache_key", "default_cache_dir", "generate", "generate_with_solution", "initial_state", "load_or_generate", "scenario_model", "simulate", "slow_zones"]
 
@@ -69,11 +70,7 @@ def slow_zones(direction, zones):
             dx, dy = torch.full_like(x, float(direction[0])), torch.full_like(x, float(direction[1]))
         s = torch.ones_like(x)
         for z in zones:
-            (xa, xb), (ya, yb) = z["box"]
-            w = float(z.get("edge", 0.5))
-            inside = 0.25 * (1 + torch.tanh((x - xa) / w)) * (1 - torch.tanh((x - xb) / w)) \
-                * 0.25 * (1 + torch.tanh((y - ya) / w)) * (1 - torch.tanh((y - yb) / w))
-            s = s - (1 - float(z["factor"])) * inside
+            s = s - (1 - float(z["factor"])) * smooth_box(x, y, z["box"], float(z.get("edge", 0.5)))
         return dx * s, dy * s
     return v0
 
@@ -117,7 +114,8 @@ def simulate(cfg: dict, nx: int, ny: int) -> tuple[Scenario, Solution]:
         direction = slow_zones(direction, cfg["slow_zones"])
     model, params = scenario_model(cfg, sc, direction)
     solver = FiniteVolumeSolver(model, grid, params, sc.boundaries, sc.obstacles,
-                                cfl=float(cfg.get("cfl", 0.4)), limiter=cfg.get("limiter", "vanleer"))
+                                cfl=float(cfg.get("cfl", 0.4)), limiter=cfg.get("limiter", "vanleer"),
+                                forcing=unmodelled_forcing(cfg.get("unmodelled")))
     rho, vx, vy = initial_state(cfg["initial"], grid, sc.v_max, sc.truth["c"], dirs)
     t0, t1 = sc.domain["t"]
     n_snap = int(round((t1 - t0) / float(cfg.get("snapshot_dt", 0.05)))) + 1
@@ -179,6 +177,7 @@ def generate_with_solution(cfg: dict) -> tuple[Dataset, Solution]:
                                "solver": "MUSCL-" + cfg.get("limiter", "vanleer") + "/Rusanov/SSP-RK3",
                                "viscosity": float(cfg.get("viscosity", 0.0)),
                                "effects": list(cfg.get("effects", []) or []),
+                               "unmodelled": list(cfg.get("unmodelled", []) or []),
                                "rho_range": [sol.rho_min, sol.rho_max], "steps": sol.steps}}
     if refinement is not None:
         sc.extra["refinement"] = refinement

@@ -140,7 +140,7 @@ class FiniteVolumeSolver:
 
     def __init__(self, model: CrowdModel, grid: Grid, params: dict, boundaries: dict,
                  obstacles=None, cfl: float = 0.4, limiter: str = "vanleer", series: dict | None = None,
-                 first_order: bool = False, capacity: dict | None = None):
+                 first_order: bool = False, capacity: dict | None = None, forcing=None):
         for side in SIDES:
             if boundaries.get(side) not in BOUNDARY_KINDS.names():
                 raise ValueError(f"boundary '{side}' must be one of {', '.join(BOUNDARY_KINDS.names())}, "
@@ -175,6 +175,10 @@ class FiniteVolumeSolver:
         # first order (LWR): v = v_e(rho) v0 everywhere, ghost cells included (direction padded by
         # its edge values); only the mass equation evolves
         self.first_order = bool(first_order)
+        # simulator-only sources (data/unmodelled.py): forcing(t, W, X, Y, v_e(rho) v0, alpha) -> dU/dt
+        if forcing is not None and self.first_order:
+            raise ValueError("a forcing acts on the second-order model; the first-order mode has none")
+        self.forcing = forcing
         # exit capacity: {side: the largest outward mass flux through that side, rho m/s per metre}
         self.capacity = {side: float(v) for side, v in (capacity or {}).items()}
         for side, cap in self.capacity.items():
@@ -372,6 +376,9 @@ class FiniteVolumeSolver:
         sx, sy = self.model.source(self.fields(W, Wp), self.params, skip_pressure=True)
         src = torch.stack([torch.zeros_like(sx), W[0] * sx, W[0] * sy])
         out = dU + src
+        if self.forcing is not None:
+            target = self.equilibrium(W, self.direction_padded[:, 2:-2, 2:-2])[1:]
+            out = out + self.forcing(self.time, W, self.X, self.Y, target, float(self.params["alpha"]))
         return torch.where(self.solid[None], torch.zeros_like(out), out)
 
     def fields(self, W, Wp):

@@ -1,0 +1,158 @@
+"""Table II of the paper at full length: crowd-pinn-train on the reference problem for depth 2-5 x
+width 32, 64, 96, 128 (16 networks), in segments that resume from their checkpoints, so a study
+longer than one sitting goes on where it stopped; writes the table of docs/results.md.
+
+    python benchmarks/architecture_study.py --out study/architecture [--jobs 2] [--until 10:20]
+        [--extra optimizer=natgrad ...] [--table-only]
+
+Each network runs in ``OUT/dDEPTH_wWIDTH/seg1, seg2, ...``: a segment ends at the run's last
+iteration or at ``--until`` (trainer.max_wall_s, with a checkpoint), and the next one resumes from
+that checkpoint (trainer.resume). The networks run cheapest first (the step cost grows with
+(depth - 1) width^2), ``--jobs`` at a time with one torch thread each. The table has, per network:
+alpha-hat, eps_alpha %, c-hat, eps_c %, the paper's score eps_alpha + eps_c, the iterations done,
+the wall seconds over all segments, the first logged iteration with both errors under 1 %, and the
+held-out RMSE; a network not yet at its last iteration is marked as such.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import datetime as dt
+import json
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+DEPTHS, WIDTHS = (2, 3, 4, 5), (32, 64, 96, 128)
+MIN_SEGMENT_S = 120.0  # a segment shorter than this would spend most of its time starting up
+
+
+def networks() -> list[tuple[int, int]]:
+    """(depth, width), cheapest step first."""
+    return sorted(((d, w) for d in DEPTHS for w in WIDTHS), key=lambda dw: ((dw[0] - 1) * dw[1] ** 2, dw))
+
+
+def segments(d: Path) -> list[Path]:
+    return sorted((p for p in d.glob("seg*") if p.is_dir()), key=lambda p: int(p.name[3:]))
+
+
+def last_result(d: Path) -> dict | None:
+    for seg in reversed(segments(d)):
+        f = seg / "result.json"
+        if f.exists():
+            return json.loads(f.read_text()) | {"segment": seg.name}
+    return None
+
+
+def target_iterations(d: Path) -> int | None:
+    """The run's own iteration budget, from the first segment's config.yaml."""
+    segs = segments(d)
+    cfg = segs[0] / "config.yaml" if segs else None
+    if not cfg or not cfg.exists():
+        return None
+    import yaml
+    c = yaml.safe_load(cfg.read_text())
+    opt_it = (c.get("optimizer") or {}).get("iterations")
+    return int(opt_it if opt_it is not None else c["trainer"]["iterations"])
+
+
+def finished(d: Path) -> bool:
+    r, n = last_result(d), target_iterations(d)
+    return r is not None and n is not None and r["iterations"] >= n
+
+
+def run_segment(depth: int, width: int, out: Path, deadline: float | None, extra: list[str]):
+    """One segment of one network, resuming from the previous segment's checkpoint."""
+    d = out / f"d{depth}_w{width}"
+    if finished(d):
+        return depth, width, "done", 0.0
+    left = None if deadline is None else deadline - time.time()
+    if left is not None and left < MIN_SEGMENT_S:
+        return depth, width, "no time left", 0.0
+    segs = segments(d)
+    previous = next((s / "checkpoint.pt" for s in reversed(segs) if (s / "checkpoint.pt").exists()), None)
+    seg = d / f"seg{len(segs) + 1}"
+    d.mkdir(parents=True, exist_ok=True)
+    cmd = [str(Path(sys.executable).parent / "crowd-pinn-train"), f"model.depth={depth}", f"model.width={width}",
+           "trainer.progress=false", "trainer.threads=1", f"hydra.run.dir={seg}",
+           f"tracking.uri=sqlite:///{out.resolve()}/mlflow.db", *extra]
+    if previous is not None:
+        cmd.append(f"trainer.resume={previous.resolve()}")
+    if left is not None:
+        cmd.append(f"trainer.max_wall_s={left - 60:.0f}")  # a minute for start-up and the report
+    t = time.perf_counter()
+    with open(d / f"{seg.name}.stdout.txt", "w") as f:
+        rc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT).returncode
+    return depth, width, f"rc {rc}", time.perf_counter() - t
+
+
+def first_under_1pct(d: Path) -> int | None:
+    for seg in segments(d):
+        f = seg / "history.csv"
+        if not f.exists():
+            continue
+        for row in csv.DictReader(f.open()):
+            ea, ec = row.get("rel_error_alpha"), row.get("rel_error_c")
+            if ea and ec and float(ea) < 0.01 and float(ec) < 0.01:
+                return int(float(row["iteration"]))
+    return None
+
+
+def table(out: Path) -> str:
+    head = ("| depth x width | alpha-hat | eps_alpha % | c-hat | eps_c % | score % | iterations | wall s | "
+            "to 1 % (it.) | held-out RMSE rho / vx / vy |\n|---|---|---|---|---|---|---|---|---|---|\n")
+    rows = []
+    for depth, width in sorted(networks()):
+        d = out / f"d{depth}_w{width}"
+        r = last_result(d)
+        if r is None:
+            rows.append(f"| {depth} x {width} | not run | | | | | | | | |")
+            continue
+        ea, ec = 100 * r["rel_error"]["alpha"], 100 * r["rel_error"]["c"]
+        n = target_iterations(d)
+        its = f"{r['iterations']:,}" + ("" if n and r["iterations"] >= n else f" of {n:,} (unfinished)")
+        h = r["heldout_rmse"]
+        to1 = first_under_1pct(d)
+        rows.append(f"| {depth} x {width} | {r['params']['alpha']:.5f} | {ea:.3f} | {r['params']['c']:.5f} | {ec:.3f} | "
+                    f"{ea + ec:.3f} | {its} | {r['wall_s']:.0f} | {'–' if to1 is None else f'{to1:,}'} | "
+                    f"{h['rho']:.1e} / {h['vx']:.1e} / {h['vy']:.1e} |")
+    return head + "\n".join(rows) + "\n"
+
+
+def deadline_of(until: str | None) -> float | None:
+    if not until:
+        return None
+    hh, mm = (int(v) for v in until.split(":"))
+    now = dt.datetime.now()
+    at = now.replace(hour=hh, minute=mm, second=0, microsecond=0)
+    if at <= now:
+        at += dt.timedelta(days=1)
+    return at.timestamp()
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("study/architecture"))
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--until", default=None, help="HH:MM local time: every segment ends by then, with a checkpoint")
+    ap.add_argument("--table-only", action="store_true")
+    ap.add_argument("--extra", nargs="*", default=[], help="more crowd-pinn-train overrides, e.g. optimizer=natgrad")
+    a = ap.parse_args()
+    a.out.mkdir(parents=True, exist_ok=True)
+    if not a.table_only:
+        from crowd_pinn.tracking.store import ensure_experiment  # once, before the parallel jobs
+        os.environ["CROWD_PINN_EXPERIMENT_ID"] = ensure_experiment(f"sqlite:///{a.out.resolve()}/mlflow.db", "crowd_pinn")
+        deadline = deadline_of(a.until)
+        with ThreadPoolExecutor(a.jobs) as ex:
+            for depth, width, status, wall in ex.map(lambda dw: run_segment(*dw, a.out, deadline, a.extra), networks()):
+                print(f"{depth} x {width}: {status}, {wall:.0f} s", flush=True)
+    t = table(a.out)
+    (a.out / "table.md").write_text(t)
+    print(t)
+
+
+if __name__ == "__main__":
+    main()
