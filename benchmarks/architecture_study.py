@@ -139,6 +139,8 @@ def main():
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--until", default=None, help="HH:MM local time: every segment ends by then, with a checkpoint")
     ap.add_argument("--table-only", action="store_true")
+    ap.add_argument("--docs", type=Path, default=Path(__file__).resolve().parents[1] / "docs" / "results.md",
+                    help="the page whose TABLE2 block gets the table ('' leaves it)")
     ap.add_argument("--extra", nargs="*", default=[], help="more crowd-pinn-train overrides, e.g. optimizer=natgrad")
     a = ap.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
@@ -152,6 +154,10 @@ def main():
     t = table(a.out)
     (a.out / "table.md").write_text(t)
     print(t)
+    if a.docs.is_file() and "<!-- TABLE2 -->" in a.docs.read_text():
+        text = a.docs.read_text()
+        head, rest = text.split("<!-- TABLE2 -->", 1)
+        a.docs.write_text(head + "<!-- TABLE2 -->\n" + t + "<!-- /TABLE2 -->" + rest.split("<!-- /TABLE2 -->", 1)[1])
 
 
 if __name__ == "__main__":

@@ -9,10 +9,11 @@ the command's default configuration unless --extra says otherwise (diagnosis=ada
 Set groups: ``main``, the eight sets of the first study; ``detection``, each library effect at 1/3
 and 1/9 of its magnitude there (the detection limit; ``detection.png`` plots it); ``null``, the
 no-effect set over two more seeds of the data and the fit; ``outside``, slow-downs no library entry
-describes, of other shapes and strengths than slow_zone (a band across the corridor, a mild zone, a
-small strong one, two zones), and the simulator-only entries of crowd_pinn.data.unmodelled: a zone
+describes, of other shapes and strengths than slow_zone (a band across the corridor, a mild zone,
+two zones), and the simulator-only entries of crowd_pinn.data.unmodelled: a zone
 that forms after 1 s, a band that slows people for 1.2 s, a side door and a stair feeding people
-in (sources) and a side exit taking them out (a sink).
+in (sources) and a side exit taking them out (a sink); ``forced``, the slow_zone and outside sets
+with a selection that lets the best candidate through, so the refit test alone decides.
 
 Runs the diagnoses (--jobs at a time, one torch thread each), then reads every diagnosis.json
 under --out and prints / writes the tables (``--table-only`` skips the runs).
@@ -75,16 +76,23 @@ GROUPS = {
     "outside": {  # the corridor is 20 m x 10 m; people walk along +x
         "band": ["data=hidden_slow_zone", zones((8, 11, 0, 10, 0.7))],
         "mild_zone": ["data=hidden_slow_zone", zones((12, 16, 3, 7, 0.8))],
-        "small_strong_zone": ["data=hidden_slow_zone", zones((5, 7, 6, 9, 0.3))],
+        # a small strong zone (x 5-7, y 6-9, factor 0.3) is not a set: the crowd piles up at its
+        # upstream edge to rho 4.6 within the 3 s, and the data set is refused (rho above 1)
         "two_zones": ["data=hidden_slow_zone", zones((6, 9, 1, 4, 0.6), (13, 16, 6, 9, 0.6))],
         # data/unmodelled.py: slow-downs that start or stop within the 3 s, sources and sinks
         "timed_zone": ["data=hidden_none", unmodelled("timed_slow_zone", (10, 14, 2, 8), factor=0.4, times=(1.0, 4.0))],
         "pulse_band": ["data=hidden_none", unmodelled("timed_slow_zone", (8, 11, 0, 10), factor=0.5, times=(0.8, 2.0))],
-        "side_door": ["data=hidden_none", unmodelled("source", (9, 11, 0, 1.5), rate=0.3)],
+        "side_door": ["data=hidden_none", unmodelled("source", (9, 11, 0, 1.5), rate=0.15)],
         "side_exit": ["data=hidden_none", unmodelled("sink", (12, 15, 8, 10), rate=1.0)],
         "timed_source": ["data=hidden_none", unmodelled("source", (5, 7, 4, 6), rate=0.4, times=(1.0, 2.0))],
     },
 }
+# The refit test under stress: the out-of-library sets with a selection that lets the best
+# candidate through whatever it explains, so that the refit test alone decides what is kept.
+FORCED = ["diagnosis.selector.significance=0", "diagnosis.selector.min_explained=0",
+          "diagnosis.selector.null_factor=0", "diagnosis.selector.max_effects=1"]
+GROUPS["forced"] = {f"{name}_forced": [*ov, *FORCED]
+                    for name, ov in {"slow_zone": SETS["slow_zone"], **GROUPS["outside"]}.items()}
 ALL_SETS = {name: ov for group in GROUPS.values() for name, ov in group.items()}
 
 
@@ -112,6 +120,8 @@ def parameter_cell(r: dict, k: str | None, after: dict) -> str:
     got = after.get("params", {}).get(k)
     if got is None:
         return f"not fitted ({k} = {true:g})"
+    if true is None:  # an effect tried on a set without it (outside the library)
+        return f"{k} = {got:.4g} (not in the data)"
     return f"{k} = {got:.4g} ({true:g}, {100 * abs(got - true) / true:.1f} %)"
 
 
@@ -139,7 +149,7 @@ def table(out: Path, names) -> str:
         verdict = "-" if test is None else ("kept" if test["kept"] else "rejected")
         reg = r["unexplained_region"]
         box = "; ".join(f"{reg[q][0]:.1f}–{reg[q][1]:.1f}" for q in ("x", "y", "t"))
-        k = EFFECT_PARAM.get(name.split("@")[0])
+        k = EFFECT_PARAM.get(name.split("@")[0]) or (EFFECT_PARAM.get(r["selected"][0]) if r["selected"] else None)
         rows.append(f"| {name} | {', '.join(r['selected']) or 'nothing'} | {verdict} | {parameter_cell(r, k, after)} | "
                     f"{pct(b, 'alpha')} → {pct(a, 'alpha')} | {pct(b, 'c')} → {pct(a, 'c')} | {held} | "
                     f"{r['unexplained_fraction']:.2f} | {box} | {r['wall_s']:.0f} s |")

@@ -209,6 +209,7 @@ def test_the_diagnosis_fit_settings_apply_to_the_optimizer_they_name_only():
     ("diagnosis.selector.name=lasso", "unknown diagnosis.selector 'lasso'; valid names: stepwise"),
     ("data=dataset", "data=dataset needs data.path"),
     ("diagnosis.fit.augmented=0", "diagnosis.fit.augmented must be a positive integer, got 0"),
+    ("diagnosis.refit_seeds=-1", "diagnosis.refit_seeds must be a whole number of base fits from other seeds"),
 ])
 def test_diagnose_rejects_bad_input_before_any_run_opens(tmp_path, override, message):
     """One sentence, exit code 2, and no MLflow run at all (not even a FAILED one): the inputs are
@@ -247,3 +248,30 @@ def test_the_refit_is_kept_only_when_it_predicts_the_held_out_better_with_plausi
     assert not refit_test(["pressure"], {"kappa": 0.3}, close, twin, heldout).kept
     wild = refit_test(["density_relaxation"], {"eta": 13.7}, far, close, heldout)  # better but implausible
     assert not wild.kept and "eta = 13.7 lies outside its plausible range [0.01, 3]" in wild.why
+
+
+def test_the_refit_must_also_win_beyond_the_seed_spread_of_the_base_fit():
+    from crowd_pinn.diagnosis.refit_test import heldout_gain, refit_test, seed_spread
+
+    rng = np.random.default_rng(4)
+    n = 400
+    truth = np.column_stack([rng.uniform(0.1, 0.8, n), rng.normal(1.0, 0.2, n), rng.normal(0.0, 0.1, n)])
+    heldout = np.column_stack([rng.uniform(size=(n, 3)), truth])
+    scale = truth.std(axis=0)
+    base = truth + rng.normal(0, 0.2, (n, 3)) * scale
+    after = truth + rng.normal(0, 0.15, (n, 3)) * scale    # better than the base, well beyond its SE
+    steady = truth + rng.normal(0, 0.2, (n, 3)) * scale   # another seed that lands where the base did
+    lucky = truth + rng.normal(0, 0.1, (n, 3)) * scale    # another seed that does better than both
+    gain, se, mse_base, _ = heldout_gain(base, after, truth)
+    assert gain > 2 * se
+    # the spread, by hand: the largest change of the scaled held-out MSE between seeds
+    mse = lambda p: (((p - truth) / scale) ** 2).sum(1).mean()
+    spread, mses = seed_spread(base, [steady, lucky], truth)
+    assert spread == pytest.approx(max(abs(mse(steady) - mse(base)), abs(mse(lucky) - mse(base))))
+    assert mses == pytest.approx([mse(steady), mse(lucky)])
+    assert seed_spread(base, [], truth) == (None, [])
+    kept = refit_test(["pressure"], {"kappa": 0.3}, base, after, heldout, pred_seeds=[steady])
+    assert kept.kept and kept.seed_spread < gain and "seed spread" in kept.why
+    rejected = refit_test(["pressure"], {"kappa": 0.3}, base, after, heldout, pred_seeds=[steady, lucky])
+    assert not rejected.kept and rejected.seed_spread > gain and "within the seed spread" in rejected.why
+    assert rejected.record()["heldout_mse_seeds"] == pytest.approx([mse(steady), mse(lucky)])

@@ -102,9 +102,11 @@ class ChildFits:
         self.c, self.composed, self.out, self.seed = c, composed, out_dir, seed
         self.client, self.exp, self.parent = client, exp_id, parent_id
 
-    def __call__(self, name: str, data: RunData, c=None, warm=None):
-        c, iterations, log_every = fit_config(c or self.c, name)
-        problem = build_problem(c, data, self.seed)
+    def __call__(self, name: str, data: RunData, c=None, warm=None, seed: int | None = None, budget: str | None = None):
+        """The fit ``name``, from ``seed`` (default: the run's), with the iterations of the fit
+        ``budget`` (default: ``name``) in diagnosis.fit."""
+        c, iterations, log_every = fit_config(c or self.c, budget or name)
+        problem = build_problem(c, data, self.seed if seed is None else seed)
         if warm is not None:
             problem.net.load_state_dict(warm.net.state_dict())
         folder = self.out / name
@@ -235,6 +237,10 @@ def prepare(c: dict) -> Prepared:
     check_candidates(dg["candidates"])
     for name in ("base", "twin", "augmented"):  # a bad iteration count is refused before any run opens
         fit_config(c, name)
+    seeds = dg.get("refit_seeds", 0)
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 0:
+        raise ConfigError(f"diagnosis.refit_seeds must be a whole number of base fits from other seeds (0 or more), "
+                          f"got {seeds!r}")
     selector = SELECTORS.build(dg["selector"])
     c = copy.deepcopy(c)
     c["loss"]["weights"]["pde"] = float(c["loss"]["weights"].get("pde", 1.0)) * float(dg["pde_weight"])
@@ -262,7 +268,9 @@ def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, p
     augmented, test = None, None
     if selected:
         tried = refit(fits, c, data, base, selected, reg_params, points)
-        test = held_out_test(dg, data, base, tried, selected)
+        others = [fits(f"base_seed{seed + k}", data, seed=seed + k, budget="base")[0]
+                  for k in range(1, int(dg.get("refit_seeds", 0)) + 1)]
+        test = held_out_test(dg, data, base, tried, selected, others)
         augmented = tried if test.kept else None
     report = report_record(data, dg, base, base_summary, augmented, twin, twin_info, floor,
                            ranking, selected, reg_params, selector.rule, points)
@@ -280,12 +288,16 @@ def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, p
     return report, figs
 
 
-def held_out_test(dg, data: RunData, base: Fitted, tried: Fitted, selected) -> RefitTest:
+def held_out_test(dg, data: RunData, base: Fitted, tried: Fitted, selected, others=()) -> RefitTest:
     """The refit as a test (diagnosis/refit_test.py): the augmented fit against the base fit on
-    the held-out observations, and its parameters against their plausible ranges."""
+    the held-out observations, beyond the spread of base fits from other seeds (``others``, their
+    problems), and its parameters against their plausible ranges."""
     rows = data.heldout
-    preds = [None, None] if rows is None or not len(rows) else [f.problem.predict(rows[:, :3]) for f in (base, tried)]
-    return refit_test(selected, tried.problem.values(), preds[0], preds[1], rows, float(dg.get("refit_z", 2.0)))
+    if rows is None or not len(rows):
+        return refit_test(selected, tried.problem.values(), None, None, rows, float(dg.get("refit_z", 2.0)))
+    base_pred, tried_pred = (f.problem.predict(rows[:, :3]) for f in (base, tried))
+    seeds = [p.predict(rows[:, :3]) for p in others]
+    return refit_test(selected, tried.problem.values(), base_pred, tried_pred, rows, float(dg.get("refit_z", 2.0)), seeds)
 
 
 def unexplained_share(dg, base: Fitted, final: Fitted | None, floor: dict) -> tuple[float, float, bool]:

@@ -9,9 +9,11 @@ summed over the fields, each field scaled by its spread over the held-out set,
     d_i = e_i(base) - e_i(augmented),    gain = mean(d),    se = std(d) / sqrt(n),
 
 and the augmented model wins when gain > z se (z = diagnosis.refit_z, 2 by default): better
-beyond what the choice of held-out points alone would give. A gain inside that band, or a loss,
-rejects the effect. (The spread between fits from other seeds is not in se: it would cost one
-more pair of fits per seed.)
+beyond what the choice of held-out points alone would give. It must also win beyond the seed
+spread: with base-model fits from other seeds (diagnosis.refit_seeds of them, fresh networks, the
+base fit's budget), s = max_k |MSE(base) - MSE(base, seed k)| is how much the held-out error moves
+when nothing but the fit's seed changes, and the gain must exceed it too. A gain inside either
+band, or a loss, rejects the effect.
 """
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ import numpy as np
 
 from crowd_pinn.model import get_effect
 
-__all__ = ["RefitTest", "heldout_gain", "implausible", "refit_test"]
+__all__ = ["RefitTest", "heldout_gain", "implausible", "refit_test", "seed_spread"]
 
 
 @dataclass
@@ -33,6 +35,8 @@ class RefitTest:
     heldout_mse_after: float | None
     implausible: dict = field(default_factory=dict)  # {parameter: (value, low, high)}
     why: str = ""
+    seed_spread: float | None = None    # max |MSE(base) - MSE(base, other seed)|; None: no other seed
+    heldout_mse_seeds: list = field(default_factory=list)
 
     def record(self) -> dict:
         return asdict(self)
@@ -58,19 +62,36 @@ def implausible(effects, params: dict) -> dict:
     return out
 
 
-def refit_test(effects, params_after: dict, pred_base, pred_after, heldout, z: float = 2.0) -> RefitTest:
-    """The verdict on the refit with ``effects`` added (module docstring)."""
+def seed_spread(pred_base, pred_seeds, observed) -> tuple[float | None, list[float]]:
+    """(max_k |MSE(base) - MSE(seed k)|, [MSE(seed k)]), scaled as in :func:`heldout_gain`; (None, [])
+    without other seeds."""
+    if not len(pred_seeds):
+        return None, []
+    mses = [heldout_gain(pred_base, p, observed)[3] for p in pred_seeds]
+    mse_base = heldout_gain(pred_base, pred_base, observed)[2]
+    return max(abs(m - mse_base) for m in mses), mses
+
+
+def refit_test(effects, params_after: dict, pred_base, pred_after, heldout, z: float = 2.0,
+               pred_seeds=()) -> RefitTest:
+    """The verdict on the refit with ``effects`` added (module docstring); ``pred_seeds``: the
+    held-out predictions of base-model fits from other seeds."""
     outside = implausible(effects, params_after)
     if heldout is None or len(heldout) < 3:
         why = "no held-out observations to test the refit on: the selection stands untested"
         return RefitTest(not outside, None, None, None, None, outside, why if not outside else why + "; implausible values")
-    gain, se, mse_base, mse_after = heldout_gain(pred_base, pred_after, heldout[:, 3:6])
-    better = gain > z * se
+    observed = heldout[:, 3:6]
+    gain, se, mse_base, mse_after = heldout_gain(pred_base, pred_after, observed)
+    spread, mse_seeds = seed_spread(pred_base, pred_seeds, observed)
     reasons = []
-    if not better:
+    if not gain > z * se:
         reasons.append(f"the augmented model does not predict the held-out observations better (gain {gain:.3g} "
                        f"< {z:g} x its standard error {se:.3g}; scaled MSE {mse_base:.4g} -> {mse_after:.4g})")
+    elif spread is not None and not gain > spread:
+        reasons.append(f"its held-out gain {gain:.3g} is within the seed spread {spread:.3g} (scaled MSE of the base "
+                       f"model {mse_base:.4g}, from other seeds {', '.join(f'{m:.4g}' for m in mse_seeds)})")
     reasons += [f"{k} = {v:.3g} lies outside its plausible range [{lo:g}, {hi:g}]" for k, (v, lo, hi) in outside.items()]
-    kept = better and not outside
-    why = "kept: held-out error lower beyond its standard error, values plausible" if kept else "rejected: " + "; ".join(reasons)
-    return RefitTest(kept, gain, se, mse_base, mse_after, outside, why)
+    kept = not reasons
+    beyond = "its standard error and the seed spread" if spread is not None else "its standard error"
+    why = f"kept: held-out error lower beyond {beyond}, values plausible" if kept else "rejected: " + "; ".join(reasons)
+    return RefitTest(kept, gain, se, mse_base, mse_after, outside, why, spread, mse_seeds)
