@@ -35,6 +35,12 @@ def settings():
     cfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "forecast.yaml").forecast)
     if os.environ.get("FORECAST_MAX_EVALUATIONS"):  # --max-evaluations, passed to the worker processes
         cfg["calibration"]["max_evaluations"] = int(os.environ["FORECAST_MAX_EVALUATIONS"])
+    if os.environ.get("FORECAST_MODELS"):  # --models: the first steps of the ladder only
+        names = os.environ["FORECAST_MODELS"].split(",")
+        unknown = [n for n in names if n not in cfg["models"]]
+        if unknown:
+            raise SystemExit(f"--models: unknown model '{unknown[0]}'; the ladder has {', '.join(cfg['models'])}")
+        cfg["models"] = {n: m for n, m in cfg["models"].items() if n in names}
     return cfg
 
 
@@ -293,6 +299,7 @@ def main():
     ap.add_argument("--windows", nargs="*", default=["steady", "full"])
     ap.add_argument("--max-evaluations", type=int, default=None, help="least-squares iterations (conf: 8)")
     ap.add_argument("--phases", nargs="*", default=["tables", "transfer", "intervals", "report"])
+    ap.add_argument("--models", default=None, help="comma-separated ladder steps to run (conf: all of forecast.models)")
     ap.add_argument("--replicates", type=int, default=8, help="bootstrap replicates (intervals)")
     ap.add_argument("--transfer", default="pressure", help="the ladder model for leave-one-run-out ('' skips it)")
     ap.add_argument("--within-regime", action="store_true",
@@ -302,6 +309,9 @@ def main():
     a = ap.parse_args()
     if a.max_evaluations:
         os.environ["FORECAST_MAX_EVALUATIONS"] = str(a.max_evaluations)
+    if a.models:
+        os.environ["FORECAST_MODELS"] = a.models
+        settings()  # an unknown name stops here, before any worker starts
     Path(a.out).mkdir(parents=True, exist_ok=True)
     jobs = [(r, w, a.data_root, a.out) for w in a.windows for r in a.runs]
     with Pool(a.jobs) as pool:

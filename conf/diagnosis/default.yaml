@@ -34,6 +34,6 @@ unexplained_warn: 0.3   # the report says the model still lacks an effect above 
 refit_z: 2.0            # the refit is kept when its held-out error is lower by this many standard errors
                         # (paired over held-out points) and its values are plausible (refit_test.py)
 refit_seeds: 1          # ... and lower by more than it moves between base fits from this many other seeds
-                        # (fresh networks, the base fit's budget; run only when an effect is selected; 0: off)
+                        # (fresh networks, the base fit's budget; run only for a refit that passes the rest; 0: off)
 floor_excess: 1.0       # a base residual less than this many noise floors above the twin's counts as at the floor
                         # (a fit's residual energy varies by tens of per cent between seeds)

@@ -268,9 +268,11 @@ def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, p
     augmented, test = None, None
     if selected:
         tried = refit(fits, c, data, base, selected, reg_params, points)
-        others = [fits(f"base_seed{seed + k}", data, seed=seed + k, budget="base")[0]
-                  for k in range(1, int(dg.get("refit_seeds", 0)) + 1)]
-        test = held_out_test(dg, data, base, tried, selected, others)
+        test = held_out_test(dg, data, base, tried, selected)
+        if test.kept and int(dg.get("refit_seeds", 0)) > 0:  # the seed spread is needed only by a refit that wins
+            others = [fits(f"base_seed{seed + k}", data, seed=seed + k, budget="base")[0]
+                      for k in range(1, int(dg["refit_seeds"]) + 1)]
+            test = held_out_test(dg, data, base, tried, selected, others)
         augmented = tried if test.kept else None
     report = report_record(data, dg, base, base_summary, augmented, twin, twin_info, floor,
                            ranking, selected, reg_params, selector.rule, points)
