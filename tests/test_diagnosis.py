@@ -168,9 +168,14 @@ def test_diagnose_command_writes_the_report_and_the_runs(tmp_path):
     assert runs["diagnose"] == "FINISHED" and runs["base"] == "FINISHED" and runs["twin"] == "FINISHED"
     parent = db.execute("select run_uuid from runs where name='diagnose'").fetchone()[0]
     kids = db.execute("select count(*) from tags where key='mlflow.parentRunId' and value=?", (parent,)).fetchone()[0]
-    assert kids == 2 + bool(rep["selected"])
+    # base and twin; with a selection also the refit and its control, and the seed fit when the
+    # refit passed the held-out test against the control
+    seeded = bool(rep["selected"]) and rep["refit_test"]["seed_spread"] is not None
+    assert kids == 2 + 2 * bool(rep["selected"]) + seeded
     if rep["selected"]:  # the refit ran; it is the "after" only if it passed its test
         assert (rep["augmented"] is not None) == rep["refit_test"]["kept"] == bool(rep["kept"])
+        assert runs["control"] == "FINISHED" and (out / "control" / "result.json").exists()
+        assert seeded == (runs.get("base_seed1") == "FINISHED")
 
 
 def test_a_residual_no_candidate_explains_is_called_outside_the_library_with_its_region():

@@ -16,10 +16,12 @@ model lacks, add that effect, and report the error before and after.
    configured selector (selection.py, ``diagnosis.selector``).
 4. refit: the PINN again with the selected effects' parameters trainable, warm-started from the base
    fit and the regression's parameter estimates; kept only if it predicts the held-out
-   observations better than the base fit and its values are plausible (refit_test.py), else
-   reported as tried and rejected, the base model staying the result.
+   observations better than the control (the base model trained on from the base fit with the
+   refit's budget), beyond the spread between base fits from other seeds, and its values are
+   plausible (refit_test.py); else reported as tried and rejected, the base model staying the result.
 5. report: the record written as diagnosis.json, residual maps, parameter trajectories and the
-   candidate ranking; in MLflow one child run per fit (base, twin, augmented) under the command's.
+   candidate ranking; in MLflow one child run per fit (base, twin, augmented, control, base_seedK)
+   under the command's.
 """
 from __future__ import annotations
 
@@ -268,11 +270,12 @@ def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, p
     augmented, test = None, None
     if selected:
         tried = refit(fits, c, data, base, selected, reg_params, points)
-        test = held_out_test(dg, data, base, tried, selected)
+        control = train_on(fits, data, base)
+        test = held_out_test(dg, data, control, tried, selected)
         if test.kept and int(dg.get("refit_seeds", 0)) > 0:  # the seed spread is needed only by a refit that wins
             others = [fits(f"base_seed{seed + k}", data, seed=seed + k, budget="base")[0]
                       for k in range(1, int(dg["refit_seeds"]) + 1)]
-            test = held_out_test(dg, data, base, tried, selected, others)
+            test = held_out_test(dg, data, control, tried, selected, others, base)
         augmented = tried if test.kept else None
     report = report_record(data, dg, base, base_summary, augmented, twin, twin_info, floor,
                            ranking, selected, reg_params, selector.rule, points)
@@ -290,16 +293,29 @@ def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, p
     return report, figs
 
 
-def held_out_test(dg, data: RunData, base: Fitted, tried: Fitted, selected, others=()) -> RefitTest:
-    """The refit as a test (diagnosis/refit_test.py): the augmented fit against the base fit on
-    the held-out observations, beyond the spread of base fits from other seeds (``others``, their
-    problems), and its parameters against their plausible ranges."""
+def train_on(fits: ChildFits, data: RunData, base: Fitted):
+    """The control of the refit test: the base model trained on from the base fit for as many
+    iterations as the refit (diagnosis.fit.augmented), no effect added. Its problem."""
+    c = copy.deepcopy(fits.c)
+    c["identify"]["init"] = {**c["identify"]["init"], **base.problem.values()}
+    warm = base.problem if c["diagnosis"].get("warm_start", True) else None  # as the refit starts
+    problem, _ = fits("control", data, c, warm=warm, budget="augmented")
+    return problem
+
+
+def held_out_test(dg, data: RunData, control, tried: Fitted, selected, others=(), base: Fitted | None = None) -> RefitTest:
+    """The refit as a test (diagnosis/refit_test.py): the augmented fit against the control (the
+    base model with the refit's budget, a problem) on the held-out observations, beyond the spread
+    of base fits from other seeds (``others``, problems, against ``base``), and its parameters
+    against their plausible ranges."""
     rows = data.heldout
     if rows is None or not len(rows):
         return refit_test(selected, tried.problem.values(), None, None, rows, float(dg.get("refit_z", 2.0)))
-    base_pred, tried_pred = (f.problem.predict(rows[:, :3]) for f in (base, tried))
+    control_pred, tried_pred = control.predict(rows[:, :3]), tried.problem.predict(rows[:, :3])
     seeds = [p.predict(rows[:, :3]) for p in others]
-    return refit_test(selected, tried.problem.values(), base_pred, tried_pred, rows, float(dg.get("refit_z", 2.0)), seeds)
+    reference = base.problem.predict(rows[:, :3]) if base is not None else None
+    return refit_test(selected, tried.problem.values(), control_pred, tried_pred, rows, float(dg.get("refit_z", 2.0)),
+                      seeds, reference)
 
 
 def unexplained_share(dg, base: Fitted, final: Fitted | None, floor: dict) -> tuple[float, float, bool]:

@@ -9,7 +9,9 @@ summed over the fields, each field scaled by its spread over the held-out set,
     d_i = e_i(base) - e_i(augmented),    gain = mean(d),    se = std(d) / sqrt(n),
 
 and the augmented model wins when gain > z se (z = diagnosis.refit_z, 2 by default): better
-beyond what the choice of held-out points alone would give. It must also win beyond the seed
+beyond what the choice of held-out points alone would give. "base" here is the control: the base
+model, from the base fit, trained on for as many iterations as the refit, so that a refit that wins
+only by its longer training (an effect whose parameter goes to zero) does not count as a win. It must also win beyond the seed
 spread: with base-model fits from other seeds (diagnosis.refit_seeds of them, fresh networks, the
 base fit's budget), s = max_k |MSE(base) - MSE(base, seed k)| is how much the held-out error moves
 when nothing but the fit's seed changes, and the gain must exceed it too. A gain inside either
@@ -73,16 +75,19 @@ def seed_spread(pred_base, pred_seeds, observed) -> tuple[float | None, list[flo
 
 
 def refit_test(effects, params_after: dict, pred_base, pred_after, heldout, z: float = 2.0,
-               pred_seeds=()) -> RefitTest:
-    """The verdict on the refit with ``effects`` added (module docstring); ``pred_seeds``: the
-    held-out predictions of base-model fits from other seeds."""
+               pred_seeds=(), pred_reference=None) -> RefitTest:
+    """The verdict on the refit with ``effects`` added (module docstring). ``pred_base``: the
+    held-out predictions of the model the refit must beat (the pipeline passes the control: the base
+    model trained on with the refit's budget); ``pred_seeds``: those of base-model fits from other
+    seeds, whose spread is measured against ``pred_reference`` (the base fit with the same budget as
+    theirs; default ``pred_base``)."""
     outside = implausible(effects, params_after)
     if heldout is None or len(heldout) < 3:
         why = "no held-out observations to test the refit on: the selection stands untested"
         return RefitTest(not outside, None, None, None, None, outside, why if not outside else why + "; implausible values")
     observed = heldout[:, 3:6]
     gain, se, mse_base, mse_after = heldout_gain(pred_base, pred_after, observed)
-    spread, mse_seeds = seed_spread(pred_base, pred_seeds, observed)
+    spread, mse_seeds = seed_spread(pred_base if pred_reference is None else pred_reference, pred_seeds, observed)
     reasons = []
     if not gain > z * se:
         reasons.append(f"the augmented model does not predict the held-out observations better (gain {gain:.3g} "
