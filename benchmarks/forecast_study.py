@@ -211,12 +211,13 @@ def pinn(job):
     s, f, split, t0 = start(run, window, data_root)
     work = Path(os.environ.get("FORECAST_PINN_DIR", Path(tempfile.gettempdir()) / "crowd_pinn_forecast_pinn"))
     run_dir = work / f"{run}_{window}"
-    if not (run_dir / "result.json").exists():
+    if not (run_dir / "checkpoint.pt").exists():
         t_split, t_end = float(f.times[split]), float(f.times[-1])
         cmd = [str(Path(sys.executable).parent / "crowd-pinn-train"), "data=hermes_corridor", f"data.root={data_root}",
                f"data.run={run}.txt", f"data.frames={'steady' if window == 'steady' else 'null'}",
                f"data.heldout_window=[{t_split:.4f},{t_end + 1:.4f}]", "trainer.threads=1", "trainer.progress=false",
-               f"hydra.run.dir={run_dir}", f"tracking.uri=sqlite:///{work.resolve()}/mlflow.db", *PINN_FIT]
+               f"hydra.run.dir={run_dir}", f"tracking.uri=sqlite:///{work.resolve()}/mlflow.db",
+               "trainer.checkpoint_every=50", *PINN_FIT]  # the row reads the network from the checkpoint
         work.mkdir(parents=True, exist_ok=True)
         with open(work / f"{run}_{window}.stdout.txt", "w") as log:
             subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, check=True)
@@ -314,6 +315,12 @@ def main():
         settings()  # an unknown name stops here, before any worker starts
     Path(a.out).mkdir(parents=True, exist_ok=True)
     jobs = [(r, w, a.data_root, a.out) for w in a.windows for r in a.runs]
+    if "pinn" in a.phases:  # the PINN runs' store, created once before parallel jobs would race for it
+        import tempfile
+        from crowd_pinn.tracking.store import ensure_experiment
+        work = Path(os.environ.get("FORECAST_PINN_DIR", Path(tempfile.gettempdir()) / "crowd_pinn_forecast_pinn"))
+        work.mkdir(parents=True, exist_ok=True)
+        os.environ["CROWD_PINN_EXPERIMENT_ID"] = ensure_experiment(f"sqlite:///{work.resolve()}/mlflow.db", "crowd_pinn")
     with Pool(a.jobs) as pool:
         if "tables" in a.phases:
             pool.map(one, jobs, chunksize=1)
