@@ -231,16 +231,22 @@ def test_diagnose_rejects_bad_input_before_any_run_opens(tmp_path, override, mes
 
 
 # ------------------------------------------------------------------ the refit as a test
-def test_the_refit_is_kept_only_when_it_predicts_the_held_out_better_with_plausible_values():
-    from crowd_pinn.diagnosis.refit_test import heldout_gain, refit_test
-
-    rng = np.random.default_rng(3)
-    n = 400
+def held_out_rows(seed: int, n: int = 400):
+    """(rng, true (rho, vx, vy), held-out rows (t, x, y, rho, vx, vy), per-field spread, predictor):
+    predictor(sigma) is the truth plus noise of sigma spreads, a fit of that quality."""
+    rng = np.random.default_rng(seed)
     truth = np.column_stack([rng.uniform(0.1, 0.8, n), rng.normal(1.0, 0.2, n), rng.normal(0.0, 0.1, n)])
     heldout = np.column_stack([rng.uniform(size=(n, 3)), truth])
     scale = truth.std(axis=0)
-    close = truth + rng.normal(0, 0.05, (n, 3)) * scale
-    far = truth + rng.normal(0, 0.3, (n, 3)) * scale
+    return rng, truth, heldout, scale, lambda sigma: truth + rng.normal(0, sigma, (n, 3)) * scale
+
+
+def test_the_refit_is_kept_only_when_it_predicts_the_held_out_better_with_plausible_values():
+    from crowd_pinn.diagnosis.refit_test import heldout_gain, refit_test
+
+    rng, truth, heldout, scale, fit = held_out_rows(3)
+    n = len(truth)
+    close, far = fit(0.05), fit(0.3)
     # the paired gain, by hand
     e_far, e_close = (((far - truth) / scale) ** 2).sum(1), (((close - truth) / scale) ** 2).sum(1)
     gain, se, mse_base, mse_after = heldout_gain(far, close, truth)
@@ -258,15 +264,11 @@ def test_the_refit_is_kept_only_when_it_predicts_the_held_out_better_with_plausi
 def test_the_refit_must_also_win_beyond_the_seed_spread_of_the_base_fit():
     from crowd_pinn.diagnosis.refit_test import heldout_gain, refit_test, seed_spread
 
-    rng = np.random.default_rng(4)
-    n = 400
-    truth = np.column_stack([rng.uniform(0.1, 0.8, n), rng.normal(1.0, 0.2, n), rng.normal(0.0, 0.1, n)])
-    heldout = np.column_stack([rng.uniform(size=(n, 3)), truth])
-    scale = truth.std(axis=0)
-    base = truth + rng.normal(0, 0.2, (n, 3)) * scale
-    after = truth + rng.normal(0, 0.15, (n, 3)) * scale    # better than the base, well beyond its SE
-    steady = truth + rng.normal(0, 0.2, (n, 3)) * scale   # another seed that lands where the base did
-    lucky = truth + rng.normal(0, 0.1, (n, 3)) * scale    # another seed that does better than both
+    _, truth, heldout, scale, fit = held_out_rows(4)
+    base = fit(0.2)
+    after = fit(0.15)   # better than the base, well beyond its SE
+    steady = fit(0.2)   # another seed that lands where the base did
+    lucky = fit(0.1)    # another seed that does better than both
     gain, se, mse_base, _ = heldout_gain(base, after, truth)
     assert gain > 2 * se
     # the spread, by hand: the largest change of the scaled held-out MSE between seeds
