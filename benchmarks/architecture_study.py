@@ -3,7 +3,7 @@ width 32, 64, 96, 128 (16 networks), in segments that resume from their checkpoi
 longer than one sitting goes on where it stopped; writes the table of docs/results.md.
 
     python benchmarks/architecture_study.py --out study/architecture [--jobs 2] [--until 10:20]
-        [--extra optimizer=natgrad ...] [--table-only]
+        [--only 2x32,3x64] [--extra optimizer=natgrad ...] [--table-only]
 
 Each network runs in ``OUT/dDEPTH_wWIDTH/seg1, seg2, ...``: a segment ends at the run's last
 iteration or at ``--until`` (trainer.max_wall_s, with a checkpoint), and the next one resumes from
@@ -35,6 +35,20 @@ def networks() -> list[tuple[int, int]]:
     return sorted(((d, w) for d in DEPTHS for w in WIDTHS), key=lambda dw: ((dw[0] - 1) * dw[1] ** 2, dw))
 
 
+def chosen(only: str) -> list[tuple[int, int]]:
+    """The networks named in ``--only`` ("2x32,3x64"), cheapest first; all 16 when it is empty."""
+    if not only.strip():
+        return networks()
+    try:
+        wanted = {tuple(int(v) for v in item.lower().split("x")) for item in only.split(",") if item.strip()}
+    except ValueError:
+        sys.exit(f"--only {only!r}: name networks as DEPTHxWIDTH, e.g. --only 2x32,3x64")
+    unknown = wanted - set(networks())
+    if unknown:
+        sys.exit(f"--only: {sorted(unknown)} are not in Table II (depth {DEPTHS}, width {WIDTHS})")
+    return [dw for dw in networks() if dw in wanted]
+
+
 def segments(d: Path) -> list[Path]:
     return sorted((p for p in d.glob("seg*") if p.is_dir()), key=lambda p: int(p.name[3:]))
 
@@ -45,6 +59,11 @@ def last_result(d: Path) -> dict | None:
         if f.exists():
             return json.loads(f.read_text()) | {"segment": seg.name}
     return None
+
+
+def total_wall_s(d: Path) -> float:
+    """Wall seconds over every segment that finished (each result.json holds its own segment's)."""
+    return sum(json.loads((s / "result.json").read_text())["wall_s"] for s in segments(d) if (s / "result.json").exists())
 
 
 def target_iterations(d: Path) -> int | None:
@@ -117,7 +136,7 @@ def table(out: Path) -> str:
         h = r["heldout_rmse"]
         to1 = first_under_1pct(d)
         rows.append(f"| {depth} x {width} | {r['params']['alpha']:.5f} | {ea:.3f} | {r['params']['c']:.5f} | {ec:.3f} | "
-                    f"{ea + ec:.3f} | {its} | {r['wall_s']:.0f} | {'–' if to1 is None else f'{to1:,}'} | "
+                    f"{ea + ec:.3f} | {its} | {total_wall_s(d):.0f} | {'–' if to1 is None else f'{to1:,}'} | "
                     f"{h['rho']:.1e} / {h['vx']:.1e} / {h['vy']:.1e} |")
     return head + "\n".join(rows) + "\n"
 
@@ -138,6 +157,7 @@ def main():
     ap.add_argument("--out", type=Path, default=Path("study/architecture"))
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--until", default=None, help="HH:MM local time: every segment ends by then, with a checkpoint")
+    ap.add_argument("--only", default="", help="DEPTHxWIDTH,... : run just these networks (the table keeps all 16)")
     ap.add_argument("--table-only", action="store_true")
     ap.add_argument("--docs", type=Path, default=Path(__file__).resolve().parents[1] / "docs" / "results.md",
                     help="the page whose TABLE2 block gets the table ('' leaves it)")
@@ -149,7 +169,8 @@ def main():
         os.environ["CROWD_PINN_EXPERIMENT_ID"] = ensure_experiment(f"sqlite:///{a.out.resolve()}/mlflow.db", "crowd_pinn")
         deadline = deadline_of(a.until)
         with ThreadPoolExecutor(a.jobs) as ex:
-            for depth, width, status, wall in ex.map(lambda dw: run_segment(*dw, a.out, deadline, a.extra), networks()):
+            for depth, width, status, wall in ex.map(lambda dw: run_segment(*dw, a.out, deadline, a.extra),
+                                                     chosen(a.only)):
                 print(f"{depth} x {width}: {status}, {wall:.0f} s", flush=True)
     t = table(a.out)
     (a.out / "table.md").write_text(t)

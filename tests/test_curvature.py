@@ -74,7 +74,7 @@ def test_jacobian_rows_columns_and_gramian_match_jacrev(effects, net):
     assert torch.allclose(cols, J[:, P:], atol=1e-12, rtol=0)
     w = row_scales(ev)
     G = (J * w[:, None]).T @ J
-    B = sketched_gramian_factor(ev, pb.net, list(pb.raw.values()), 0, torch.Generator())
+    B = sketched_gramian_factor(ev, pb, list(pb.raw.values()), 0, torch.Generator())
     assert torch.allclose(B.T @ B, G, atol=1e-10, rtol=0)
     # the parameter block is the exact Gramian entries of (log alpha, log c)
     assert torch.allclose(param_block(ev, cols), G[P:, P:], atol=1e-12, rtol=0)
@@ -85,13 +85,59 @@ def test_jacobian_rows_columns_and_gramian_match_jacrev(effects, net):
     assert torch.allclose(torch.cat([g.reshape(-1) for g in grads]), 2 * J.T @ (w * r), atol=1e-12)
 
 
+def fed_and_masked(seed=0):
+    """A problem whose x_min side is fed a measured series (given_bc) and whose data hide some
+    fields (obs_mask), with every boundary kind that reads derivatives or values."""
+    from crowd_pinn.model import BoundarySeries
+
+    values = np.random.default_rng(seed).uniform(0.1, 0.5, (2, 3, 3))
+    series = BoundarySeries(np.array([0.0, 1.0]), np.array([0.0, 0.5, 1.0]), values)
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    obs = np.column_stack([rng.uniform(0, 1, 9), rng.uniform(0, 2, 9), rng.uniform(0, 1, 9), rng.uniform(0.1, 0.7, (9, 3))])
+    mask = (rng.uniform(size=(9, 3)) > 0.3).astype(float)
+    return PinnProblem(MLP([0, 0, 0], [2, 1, 1], 2, 5).double(), CrowdModel(1.4), obs, obs[:4],
+                       BoxSampler("uniform", 6, 0, 3, seed), DOM, {**SIDES, "x_min": "inflow"},
+                       {k: 1.0 for k in ("data", "pde", "ic", "bc")}, {"alpha": 0.7, "c": 0.9},
+                       dtype=torch.float64, obs_mask=mask, series={"x_min": series})
+
+
+@pytest.mark.parametrize("case", ["first_order", "viscosity_mlp", "viscosity_resmlp", "viscosity_fourier", "fed_and_masked"])
+def test_sketch_on_its_own_points_gives_the_rows_of_the_whole_evaluation(case):
+    """The sketch evaluates only the points of its sampled rows (restricted_evaluation); each of
+    its rows must equal the same row of the whole evaluation's exact Jacobian (jacrev), for every
+    term and component, with lap v, a measured inflow side and masked data."""
+    from crowd_pinn.optim.second_order import restricted_evaluation, sample_rows
+
+    if case == "fed_and_masked":
+        pb = fed_and_masked()
+    else:
+        effects, net = ((), None) if case == "first_order" else (("viscosity",), viscous_nets()[case.split("_")[1]])
+        pb = tiny(n_obs=7, n_col=6, n_bc=3, n_ic=5, effects=effects, net=net)
+    J = exact_jacobian(pb)
+    ev = evaluate(pb.net, pb.residuals, pb.weights)
+    P = sum(p.numel() for p in pb.net.parameters())
+    gen = torch.Generator().manual_seed(3)
+    for _ in range(3):  # three draws: different blocks, components and points
+        select, _ = sample_rows(ev, 10, gen)
+        _, index = jacobian_rows(ev, pb.net, ev.linears, select)  # the rows' places in the whole vector
+        sub, sub_select = restricted_evaluation(pb, ev, select, pb.weights)
+        assert sum(R.shape[0] for _, R, _, _ in sub.blocks) < sum(R.shape[0] for _, R, _, _ in ev.blocks)
+        Jn, sub_index = jacobian_rows(sub, pb.net, sub.linears, sub_select)
+        assert torch.allclose(Jn, J[index, :P], atol=1e-12, rtol=0)
+        assert torch.allclose(param_columns(sub, list(pb.raw.values()))[sub_index], J[index, P:], atol=1e-12, rtol=0)
+        rows = torch.cat([R.reshape(-1) for _, R, _, _ in sub.blocks])[sub_index]
+        whole = torch.cat([R.reshape(-1) for _, R, _, _ in ev.blocks])[index]
+        assert torch.allclose(rows, whole, atol=1e-14, rtol=0)
+
+
 def test_sketched_gramian_is_unbiased():
     pb = tiny(n_obs=6, n_col=4)
     ev = evaluate(pb.net, pb.residuals, pb.weights)
-    B = sketched_gramian_factor(ev, pb.net, list(pb.raw.values()), 0, torch.Generator())
+    B = sketched_gramian_factor(ev, pb, list(pb.raw.values()), 0, torch.Generator())
     G = B.T @ B
     gen = torch.Generator().manual_seed(1)
-    mean = sum((lambda b: b.T @ b)(sketched_gramian_factor(ev, pb.net, list(pb.raw.values()), 8, gen))
+    mean = sum((lambda b: b.T @ b)(sketched_gramian_factor(ev, pb, list(pb.raw.values()), 8, gen))
                for _ in range(3000)) / 3000
     assert (mean - G).norm() / G.norm() < 0.05
 

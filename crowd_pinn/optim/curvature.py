@@ -223,25 +223,32 @@ def layer_slices(net: nn.Module, linears: list[nn.Linear]):
     return [(where[id(m.weight)], where[id(m.bias)]) for m in linears], s
 
 
-def jacobian_rows(ev: Evaluation, net: nn.Module, linears, select: dict | None = None):
-    """Exact Jacobian rows d r / d theta_net, (M_sel, P_net), and their indices in block order.
+def jacobian_rows(ev: Evaluation, net: nn.Module, linears, select: dict | None = None, spare: int = 0):
+    """Exact Jacobian rows d r / d theta_net, (M_sel, P_net + spare), and their indices in block order.
 
-    ``select`` maps (block, component) to point indices to keep (None: every row)."""
+    ``select`` maps (block, component) to point indices to keep (None: every row). ``spare`` zero
+    columns follow the network's, for the caller to fill (the physical parameters' columns): one
+    allocation of the whole matrix, written in place (a sketch's rows are tens of MB, and a copy
+    of them costs as much as computing them)."""
     slices, P = layer_slices(net, linears)
-    rows, index = [], []
-    for bi, term, c, A, G in per_point(ev):
+    chosen = [(bi, c, torch.arange(len(R)) if select is None else select.get((bi, c)))  # indices stay on the CPU
+              for bi, (_, R, _, _) in enumerate(ev.blocks) for c in range(R.shape[1])]
+    M = sum(len(idx) for _, _, idx in chosen if idx is not None)
+    R0 = ev.blocks[0][1]
+    J = torch.zeros(M, P + spare, dtype=R0.dtype, device=R0.device)
+    index, at = [], 0
+    for (bi, term, c, A, G), (_, _, idx) in zip(per_point(ev), chosen):
         R = ev.blocks[bi][1]
-        idx = torch.arange(len(R)) if select is None else select.get((bi, c))  # indices stay on the CPU
         if idx is None or len(idx) == 0:
             continue
-        J = torch.zeros(len(idx), P, dtype=R.dtype, device=R.device)
+        rows = J[at:at + len(idx)]
         for (sw, sb), a, g in zip(slices, A, G):
             blk = torch.einsum("nso,nsi->noi", g[idx], a[idx])
-            J[:, sw] = blk[:, :, :-1].reshape(len(idx), -1)
-            J[:, sb] = blk[:, :, -1]
-        rows.append(J)
+            rows[:, sw] = blk[:, :, :-1].reshape(len(idx), -1)
+            rows[:, sb] = blk[:, :, -1]
         index.append(ev.starts[bi] + idx * R.shape[1] + c)
-    return torch.cat(rows), torch.cat(index)
+        at += len(idx)
+    return J, torch.cat(index) if index else torch.zeros(0, dtype=torch.long)
 
 
 # ------------------------------------------------------------------------------ K-FAC / EK-FAC

@@ -165,14 +165,36 @@ def sample_rows(ev, rows: int, gen):
     return select, weight
 
 
-def sketched_gramian_factor(ev, net, phys, rows: int, gen):
-    """B = diag(sqrt(w_k / m_k)) [J_net J_phys] on a subsample of rows, so that B^T B estimates G."""
+def restricted_evaluation(problem, ev, select: dict, weights: dict):
+    """The selected rows evaluated on their own points only: (the evaluation of the points that
+    hold a selected row, ``select`` re-indexed to it). A residual row depends on its own point
+    alone (PinnProblem.residual_blocks), so these rows equal the whole evaluation's, and their
+    Jacobian costs m rows of backward passes, not N (the sketch's point: m << N). Where every row
+    is selected, ``ev`` itself and ``select``."""
+    if sum(len(idx) for idx in select.values()) == sum(R.numel() for _, R, _, _ in ev.blocks):
+        return ev, select
+    keep = {}
+    for (b, _), idx in select.items():
+        keep[b] = idx if b not in keep else torch.cat([keep[b], idx])
+    keep = {b: torch.unique(idx) for b, idx in keep.items()}  # sorted
+    sub = evaluate(problem.net, lambda: problem.residuals(keep), weights)
+    if [t for t, _, _, _ in sub.blocks] != [t for t, _, _, _ in ev.blocks]:
+        raise RuntimeError("a restricted evaluation must give the blocks of the whole one, in its order")
+    return sub, {(b, c): torch.searchsorted(keep[b], idx) for (b, c), idx in select.items()}
+
+
+def sketched_gramian_factor(ev, problem, phys, rows: int, gen):
+    """B = diag(sqrt(w_k / m_k)) [J_net J_phys] on a subsample of rows, so that B^T B estimates G.
+    The rows' Jacobian is taken on an evaluation of their own points only (restricted_evaluation);
+    ``rows: 0`` (every row) uses ``ev`` itself."""
     select, weight = sample_rows(ev, rows, gen)
-    J, index = jacobian_rows(ev, net, ev.linears, select)
-    cols = param_columns(ev, phys)[index]
+    ev, select = restricted_evaluation(problem, ev, select, problem.weights)
+    B, index = jacobian_rows(ev, problem.net, ev.linears, select, spare=len(phys))
+    if phys:
+        B[:, B.shape[1] - len(phys):] = param_columns(ev, phys)[index]
     term_of_row = torch.cat([torch.full((R.numel(),), i) for i, (_, R, _, _) in enumerate(ev.blocks)])[index]
-    w = torch.tensor([weight[ev.blocks[int(b)][0]] for b in term_of_row], dtype=J.dtype, device=J.device)
-    return torch.sqrt(w)[:, None] * torch.cat([J, cols], dim=1)
+    w = torch.tensor([weight[ev.blocks[int(b)][0]] for b in term_of_row], dtype=B.dtype, device=B.device)
+    return B.mul_(torch.sqrt(w)[:, None])
 
 
 class _Kernel:
@@ -201,7 +223,7 @@ class NaturalGradient(_SecondOrder):
 
     def direction(self, ev):
         g = self._grad(ev)
-        B = sketched_gramian_factor(ev, self.problem.net, self.phys, self.rows, self.gen)
+        B = sketched_gramian_factor(ev, self.problem, self.phys, self.rows, self.gen)
         return _Kernel(B.detach(), g.detach()).solve(self.damping), g.detach()
 
 
@@ -215,7 +237,7 @@ class LevenbergMarquardt(_SecondOrder):
 
     def direction(self, ev):
         g = self._grad(ev)
-        B = sketched_gramian_factor(ev, self.problem.net, self.phys, self.rows, self.gen)
+        B = sketched_gramian_factor(ev, self.problem, self.phys, self.rows, self.gen)
         self._kernel = _Kernel(B.detach(), g.detach())
         return self._kernel.solve(self.damping), g.detach()
 
@@ -354,8 +376,12 @@ class EKFAC(_Kronecker):
             G = sum(self.factors[q][l][0] for q in qs)
             A = sum(wi * self.factors[q][l][1] for wi, q in zip(w, qs))
             self.bases.append((torch.linalg.eigh(G)[1], torch.linalg.eigh(A)[1]))
-        select, weight = sample_rows(ev, self.rows, self.gen) if self.rows > 0 else (None, None)
-        self.diag = ekfac_diagonal(ev, self.bases, select, weight)
+        if self.rows > 0:
+            select, weight = sample_rows(ev, self.rows, self.gen)
+            sub, select = restricted_evaluation(self.problem, ev, select, self.problem.weights)
+            self.diag = ekfac_diagonal(sub, self.bases, select, weight)
+        else:
+            self.diag = ekfac_diagonal(ev, self.bases)
 
     def _precondition(self, l, M):
         qg, qa = self.bases[l]

@@ -12,6 +12,7 @@ The unknown parameters are kept positive by theta = exp(s); s is trained.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -21,7 +22,7 @@ from crowd_pinn.model import SIDES, CrowdModel, get_boundary, side_axis
 from crowd_pinn.pinn.losses import TERMS, FixedWeights, Residuals, stack_blocks
 from crowd_pinn.pinn.networks import is_taped, supports_jet
 
-__all__ = ["PinnProblem", "jet", "laplacian_v", "pde_jet", "reverse_jet"]
+__all__ = ["PinnProblem", "Points", "jet", "laplacian_v", "pde_jet", "reverse_jet"]
 
 
 
@@ -71,6 +72,20 @@ def reverse_jet(net, X):
     u = net(X)
     rows = [torch.autograd.grad(u[:, i].sum(), X, create_graph=True)[0] for i in range(3)]
     return u, torch.stack(rows, dim=1)
+
+
+@dataclass
+class Points:
+    """The points of a problem's residual terms and what each is compared with."""
+
+    X_obs: torch.Tensor
+    u_obs: torch.Tensor
+    obs_mask: torch.Tensor | None
+    X_col: torch.Tensor
+    X_bc: dict
+    given_bc: dict
+    X_ic: torch.Tensor
+    u_ic: torch.Tensor
 
 
 class PinnProblem(nn.Module):
@@ -128,35 +143,54 @@ class PinnProblem(nn.Module):
         return self.series[side].at_points(X[:, 2], along)
 
     # ----------------------------------------------------------------- residuals
-    def residual_blocks(self) -> list[tuple[str, torch.Tensor, int, int]]:
+    def points(self, keep: dict | None = None) -> "Points":
+        """The points behind the residual blocks; with ``keep`` {block index: point indices}, only
+        those points of each block (a block not named keeps none). Block order: data, pde, one bc
+        block per side in ``X_bc``'s order, ic (that of :meth:`residual_blocks`)."""
+        sides = list(self.X_bc)
+        if keep is None:
+            return Points(self.X_obs, self.u_obs, self.obs_mask, self.X_col, dict(self.X_bc), dict(self.given_bc),
+                          self.X_ic, self.u_ic)
+        empty = torch.zeros(0, dtype=torch.long)
+        at = lambda b: keep.get(b, empty)
+        obs, col, ic = at(0), at(1), at(2 + len(sides))
+        bc = {s: at(2 + i) for i, s in enumerate(sides)}
+        return Points(self.X_obs[obs], self.u_obs[obs], None if self.obs_mask is None else self.obs_mask[obs],
+                      self.X_col[col], {s: self.X_bc[s][bc[s]] for s in sides},
+                      {s: g[bc[s]] for s, g in self.given_bc.items() if s in bc}, self.X_ic[ic], self.u_ic[ic])
+
+    def residual_blocks(self, keep: dict | None = None) -> list[tuple[str, torch.Tensor, int, int]]:
         """The residuals as blocks (term, R, call, offset): R is (n, C) and row i of R depends only
         on point ``offset + i`` of the ``call``-th network evaluation (0: observations, 1: collocation
         and boundary points with their input derivatives, 2: initial points). Curvature methods use
-        this per-point structure; everyone else uses :meth:`residuals`."""
+        this per-point structure; everyone else uses :meth:`residuals`. ``keep`` evaluates only
+        some points of each block (:meth:`points`): since a row depends on its own point alone, the
+        rows are those of the whole evaluation, at a fraction of its cost (a Gramian sketch)."""
         p = self.physical()
-        sides = list(self.X_bc)
-        n_col = len(self.X_col)
+        pts = self.points(keep)
+        sides = list(pts.X_bc)
+        n_col = len(pts.X_col)
         second = self.model.needs("lap_v")
         if not is_taped(self.net) and not second:
-            return self.blocks_fast(p, sides, n_col)
-        r = self.net(self.X_obs) - self.u_obs
-        blocks = [("data", r if self.obs_mask is None else r * self.obs_mask, 0, 0)]
-        X = torch.cat([self.X_col] + [self.X_bc[s] for s in sides])
+            return self.blocks_fast(p, pts, sides, n_col)
+        r = self.net(pts.X_obs) - pts.u_obs
+        blocks = [("data", r if pts.obs_mask is None else r * pts.obs_mask, 0, 0)]
+        X = torch.cat([pts.X_col] + [pts.X_bc[s] for s in sides])
         u, du, lap = pde_jet(self.net, X, second)
-        f = self.model.residuals(u[:n_col], du[:n_col], self.X_col[:, 0], self.X_col[:, 1], p,
+        f = self.model.residuals(u[:n_col], du[:n_col], pts.X_col[:, 0], pts.X_col[:, 1], p,
                                  None if lap is None else lap[:n_col])
         blocks.append(("pde", torch.stack([f["f1"], f["f2x"], f["f2y"]], dim=1), 1, 0))
         start = n_col
         for s in sides:
-            n = len(self.X_bc[s])
+            n = len(pts.X_bc[s])
             kind = get_boundary(self.boundaries[s])
             blocks.append(("bc", kind.residual(side_axis(s), u[start:start + n], du[start:start + n],
-                                               self.given_bc.get(s)), 1, start))
+                                               pts.given_bc.get(s)), 1, start))
             start += n
-        blocks.append(("ic", self.net(self.X_ic) - self.u_ic, 2, 0))
+        blocks.append(("ic", self.net(pts.X_ic) - pts.u_ic, 2, 0))
         return blocks
 
-    def blocks_fast(self, p, sides, n_col):
+    def blocks_fast(self, p, pts: "Points", sides, n_col):
         """The same blocks with the least work (no curvature tape recording, first derivatives
         only): one values-only pass over observations, initial points and the sides whose residual
         reads values only (a wall: v_n), one tangent pass over collocation and the other sides.
@@ -164,28 +198,28 @@ class PinnProblem(nn.Module):
         kinds = {s: get_boundary(self.boundaries[s]) for s in sides}
         walls = [s for s in sides if not kinds[s].uses_derivatives]
         opens = [s for s in sides if kinds[s].uses_derivatives]
-        n_obs, n_ic = len(self.X_obs), len(self.X_ic)
-        uv = self.net(torch.cat([self.X_obs, self.X_ic] + [self.X_bc[s] for s in walls]))
-        u, du = jet(self.net, torch.cat([self.X_col] + [self.X_bc[s] for s in opens]))
-        r = uv[:n_obs] - self.u_obs
-        blocks = [("data", r if self.obs_mask is None else r * self.obs_mask, 0, 0)]
-        f = self.model.residuals(u[:n_col], du[:n_col], self.X_col[:, 0], self.X_col[:, 1], p, None)
+        n_obs, n_ic = len(pts.X_obs), len(pts.X_ic)
+        uv = self.net(torch.cat([pts.X_obs, pts.X_ic] + [pts.X_bc[s] for s in walls]))
+        u, du = jet(self.net, torch.cat([pts.X_col] + [pts.X_bc[s] for s in opens]))
+        r = uv[:n_obs] - pts.u_obs
+        blocks = [("data", r if pts.obs_mask is None else r * pts.obs_mask, 0, 0)]
+        f = self.model.residuals(u[:n_col], du[:n_col], pts.X_col[:, 0], pts.X_col[:, 1], p, None)
         blocks.append(("pde", torch.stack([f["f1"], f["f2x"], f["f2y"]], dim=1), 1, 0))
         at = {False: n_obs + n_ic, True: n_col}  # next row of the values-only / the tangent pass
         for s in sides:
-            n, kind = len(self.X_bc[s]), kinds[s]
+            n, kind = len(pts.X_bc[s]), kinds[s]
             i = at[kind.uses_derivatives]
             src_u, src_du = (u, du) if kind.uses_derivatives else (uv, None)
             blocks.append(("bc", kind.residual(side_axis(s), src_u[i:i + n],
-                                               None if src_du is None else src_du[i:i + n], self.given_bc.get(s)), 1, i))
+                                               None if src_du is None else src_du[i:i + n], pts.given_bc.get(s)), 1, i))
             at[kind.uses_derivatives] += n
-        blocks.append(("ic", uv[n_obs:n_obs + n_ic] - self.u_ic, 2, 0))
+        blocks.append(("ic", uv[n_obs:n_obs + n_ic] - pts.u_ic, 2, 0))
         return blocks
 
-    def residuals(self) -> "Residuals":
+    def residuals(self, keep: dict | None = None) -> "Residuals":
         """Per-term residual vectors {data, pde, ic, bc} (the closure every optimizer uses), with
-        their per-point blocks attached as ``.blocks``."""
-        return stack_blocks(self.residual_blocks())
+        their per-point blocks attached as ``.blocks``; ``keep``: of some points only."""
+        return stack_blocks(self.residual_blocks(keep))
 
     def forward(self) -> torch.Tensor:
         """All residual rows as one vector, in block order (for torch.func transforms in tests)."""
