@@ -131,6 +131,22 @@ def test_sketch_on_its_own_points_gives_the_rows_of_the_whole_evaluation(case):
         assert torch.allclose(rows, whole, atol=1e-14, rtol=0)
 
 
+@pytest.mark.parametrize("shape", [(6, 15), (15, 6)])
+@pytest.mark.parametrize("lam", [1e-6, 1e-2, 1.0])
+def test_damped_solves_match_a_dense_solve(shape, lam):
+    """The kernel (wide B) and primal (tall B) forms, by eigendecomposition and by Cholesky,
+    against torch.linalg.solve on the dense (B^T B + lam I), float64."""
+    from crowd_pinn.optim.second_order import KernelSolver, damped_solve
+
+    gen = torch.Generator().manual_seed(int(shape[0]))
+    B = torch.randn(*shape, generator=gen, dtype=torch.float64)
+    g = torch.randn(shape[1], generator=gen, dtype=torch.float64)
+    dense = -torch.linalg.solve(B.T @ B + lam * torch.eye(shape[1], dtype=torch.float64), g)
+    scale = dense.abs().max()
+    assert torch.allclose(KernelSolver(B, g).solve(lam), dense, atol=1e-9 * scale, rtol=0)
+    assert torch.allclose(damped_solve(B, g, lam), dense, atol=1e-9 * scale, rtol=0)
+
+
 def test_sketched_gramian_is_unbiased():
     pb = tiny(n_obs=6, n_col=4)
     ev = evaluate(pb.net, pb.residuals, pb.weights)

@@ -197,7 +197,7 @@ def sketched_gramian_factor(ev, problem, phys, rows: int, gen):
     return B.mul_(torch.sqrt(w)[:, None])
 
 
-class _Kernel:
+class KernelSolver:
     """Solves (B^T B + lam I) d = -g for many lam from one eigendecomposition of B B^T (or B^T B)."""
 
     def __init__(self, B, g):
@@ -215,6 +215,22 @@ class _Kernel:
         return -(self.Q @ ((self.Q.T @ self.g) / (self.e + lam)))
 
 
+def damped_solve(B, g, lam: float) -> torch.Tensor:
+    """d = -(B^T B + lam I)^-1 g for one lam, by a Cholesky factorization of the smaller of
+    B B^T + lam I and B^T B + lam I (a third of an eigendecomposition's cost); where round-off
+    leaves that matrix short of positive definite, by KernelSolver's clamped eigendecomposition."""
+    wide = B.shape[0] < B.shape[1]
+    K = B @ B.T if wide else B.T @ B
+    K.diagonal().add_(lam)
+    L, info = torch.linalg.cholesky_ex(K)
+    if int(info) != 0:
+        return KernelSolver(B, g).solve(lam)
+    if wide:
+        y = torch.cholesky_solve((B @ g)[:, None], L)[:, 0]
+        return -(g - B.T @ y) / lam
+    return -torch.cholesky_solve(g[:, None], L)[:, 0]
+
+
 @OPTIMIZERS.register("natgrad")
 class NaturalGradient(_SecondOrder):
     def __init__(self, params, weights, iterations, rows=1024, damping_decay=1.0, **kw):
@@ -224,7 +240,7 @@ class NaturalGradient(_SecondOrder):
     def direction(self, ev):
         g = self._grad(ev)
         B = sketched_gramian_factor(ev, self.problem, self.phys, self.rows, self.gen)
-        return _Kernel(B.detach(), g.detach()).solve(self.damping), g.detach()
+        return damped_solve(B.detach(), g.detach(), self.damping), g.detach()
 
 
 
@@ -238,7 +254,7 @@ class LevenbergMarquardt(_SecondOrder):
     def direction(self, ev):
         g = self._grad(ev)
         B = sketched_gramian_factor(ev, self.problem, self.phys, self.rows, self.gen)
-        self._kernel = _Kernel(B.detach(), g.detach())
+        self._kernel = KernelSolver(B.detach(), g.detach())
         return self._kernel.solve(self.damping), g.detach()
 
     def step(self, closure):
@@ -394,4 +410,4 @@ class EKFAC(_Kronecker):
         self.bases, self.diag = [tuple(b) for b in pre["bases"]], pre["diag"]
 
 
-__all__ = ["NaturalGradient", "LevenbergMarquardt", "KFAC", "EKFAC"]
+__all__ = ["EKFAC", "KFAC", "KernelSolver", "LevenbergMarquardt", "NaturalGradient", "damped_solve", "restricted_evaluation", "sample_rows", "sketched_gramian_factor"]
