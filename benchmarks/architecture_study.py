@@ -62,8 +62,15 @@ def last_result(d: Path) -> dict | None:
 
 
 def total_wall_s(d: Path) -> float:
-    """Wall seconds over every segment that finished (each result.json holds its own segment's)."""
-    return sum(json.loads((s / "result.json").read_text())["wall_s"] for s in segments(d) if (s / "result.json").exists())
+    """Fitting wall seconds over all segments: the last history row's wall_s, which a resumed run
+    carries on from its checkpoint (a segment stopped by a signal counts up to its checkpoint)."""
+    for seg in reversed(segments(d)):
+        f = seg / "history.csv"
+        if f.exists():
+            rows = list(csv.DictReader(f.open()))
+            if rows:
+                return float(rows[-1]["wall_s"])
+    return float("nan")
 
 
 def target_iterations(d: Path) -> int | None:
@@ -120,6 +127,21 @@ def first_under_1pct(d: Path) -> int | None:
     return None
 
 
+def stopped_row(d: Path, depth: int, width: int) -> str:
+    """The table row of a network with no finished segment: its last checkpoint's logged values
+    (a segment stopped by a signal keeps one), or "not run"."""
+    ckpt = next((s / "checkpoint.pt" for s in reversed(segments(d)) if (s / "checkpoint.pt").exists()), None)
+    if ckpt is None:
+        return f"| {depth} x {width} | not run | | | | | | | | |"
+    import torch
+    state = torch.load(ckpt, weights_only=False)
+    row = state["history"][-1]  # the last logged iteration, at or before the checkpoint's
+    ea, ec = 100 * row["rel_error_alpha"], 100 * row["rel_error_c"]
+    n = target_iterations(d)
+    return (f"| {depth} x {width} | {row['alpha']:.5f} | {ea:.3f} | {row['c']:.5f} | {ec:.3f} | {ea + ec:.3f} | "
+            f"{int(state['iteration']):,} of {n:,} (stopped; resumes from its checkpoint; values at {int(row['iteration']):,}) | {row['wall_s']:.0f} | | |")
+
+
 def table(out: Path) -> str:
     head = ("| depth x width | alpha-hat | eps_alpha % | c-hat | eps_c % | score % | iterations | wall s | "
             "to 1 % (it.) | held-out RMSE rho / vx / vy |\n|---|---|---|---|---|---|---|---|---|---|\n")
@@ -128,7 +150,7 @@ def table(out: Path) -> str:
         d = out / f"d{depth}_w{width}"
         r = last_result(d)
         if r is None:
-            rows.append(f"| {depth} x {width} | not run | | | | | | | | |")
+            rows.append(stopped_row(d, depth, width))
             continue
         ea, ec = 100 * r["rel_error"]["alpha"], 100 * r["rel_error"]["c"]
         n = target_iterations(d)
