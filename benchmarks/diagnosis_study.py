@@ -210,6 +210,9 @@ def main():
     ap.add_argument("--only", default="")
     ap.add_argument("--table-only", action="store_true")
     ap.add_argument("--extra", nargs="*", default=[])
+    ap.add_argument("--threads", type=int, default=None,
+                    help="torch threads per diagnosis (default: 1 with --jobs above 1, else 2); 1 where another "
+                         "study shares the cores")
     a = ap.parse_args()
     unknown = [g for g in a.sets.split(",") if g not in GROUPS]
     if unknown:
@@ -221,7 +224,7 @@ def main():
         # create the store once, before parallel jobs (they would race creating it)
         from crowd_pinn.tracking.store import ensure_experiment
         os.environ["CROWD_PINN_EXPERIMENT_ID"] = ensure_experiment(f"sqlite:///{a.out.resolve()}/mlflow.db", "crowd_pinn")
-        threads = 1 if a.jobs > 1 else 2
+        threads = a.threads or (1 if a.jobs > 1 else 2)
         with ThreadPoolExecutor(a.jobs) as ex:
             for name, wall, rc in ex.map(lambda n: run_one(n, a.out, threads, a.extra), names):
                 print(f"{name}: rc {rc}, {wall:.0f} s", flush=True)
