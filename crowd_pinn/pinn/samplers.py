@@ -9,7 +9,6 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-from scipy.stats import qmc
 
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.core.registry import Registry
@@ -34,6 +33,11 @@ class BoxSampler:
         self.draws = 0
 
     def _engine(self, d, seed):
+        if self.method not in ("sobol", "lhs"):
+            return None
+        # imported here: scipy.stats costs seconds to import, and the default sampler (uniform) never needs it
+        from scipy.stats import qmc
+
         if self.method == "sobol":
             return qmc.Sobol(d, scramble=True, seed=seed)
         if self.method == "lhs":
