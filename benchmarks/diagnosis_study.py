@@ -156,6 +156,28 @@ def table(out: Path, names) -> str:
     return head + "\n".join(rows) + "\n"
 
 
+def refit_table(out: Path, names) -> str:
+    """One row per diagnosis whose refit ran: the scaled held-out MSE of the control (the base model
+    trained on with the refit's budget) and of the refit, the gain in standard errors and over the
+    seed spread (max over base fits from other seeds), the implausible values, the verdict."""
+    head = ("| data set | effect | held-out MSE control → refit | gain | gain / its SE | seed spread | "
+            "gain / spread | implausible | verdict |\n|---|---|---|---|---|---|---|---|---|\n")
+    rows = []
+    for name in names:
+        f = out / name / "diagnosis.json"
+        test = json.loads(f.read_text()).get("refit_test") if f.exists() else None
+        if not test or test.get("gain") is None:
+            continue
+        r = json.loads(f.read_text())
+        spread = test.get("seed_spread")
+        se = test["gain"] / test["gain_se"] if test.get("gain_se") else float("nan")
+        ratio = "-" if not spread else f"{test['gain'] / spread:.1f}"
+        rows.append(f"| {name} | {', '.join(r['selected'])} | {test['heldout_mse_base']:.3g} → {test['heldout_mse_after']:.3g} | "
+                    f"{test['gain']:.3g} | {se:.1f} | {'-' if spread is None else f'{spread:.3g}'} | {ratio} | "
+                    f"{', '.join(test.get('implausible') or {}) or '-'} | {'kept' if test['kept'] else 'rejected'} |")
+    return head + "\n".join(rows) + "\n"
+
+
 def detection_points(out: Path) -> dict:
     """{effect: [(magnitude / the main study's, explained fraction on data, on the twin, selected)]}
     from the main and detection sets present under ``out``."""
@@ -232,6 +254,9 @@ def main():
     t = table(a.out, done)
     print(t)
     (a.out / "table.md").write_text(t)
+    refits = refit_table(a.out, done)
+    print(refits)
+    (a.out / "refit.md").write_text(refits)
     plot = detection_plot(a.out)
     if plot:
         print(f"detection limit: {plot}")
