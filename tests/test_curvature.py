@@ -296,6 +296,22 @@ def test_each_method_decreases_the_loss_on_a_small_identification(name, effects)
     assert losses[-1] < 0.5 * L0 and all(b <= a + 1e-15 for a, b in zip(losses, losses[1:]))
 
 
+def test_ekfac_diagonal_on_its_own_points_is_the_whole_evaluations():
+    """EK-FAC's sampled diagonal from the restricted evaluation (as EKFAC._refresh takes it) equals
+    the same rows' diagonal from the whole evaluation."""
+    from crowd_pinn.optim.second_order import restricted_evaluation, sample_rows
+
+    pb = tiny(n_obs=7, n_col=6, n_bc=3, n_ic=5)
+    ev = evaluate(pb.net, pb.residuals, pb.weights)
+    bases = [(torch.linalg.qr(torch.randn(m.out_features, m.out_features, dtype=torch.float64))[0],
+              torch.linalg.qr(torch.randn(m.in_features + 1, m.in_features + 1, dtype=torch.float64))[0])
+             for m in ev.linears]
+    select, weight = sample_rows(ev, 10, torch.Generator().manual_seed(4))
+    sub, sub_select = restricted_evaluation(pb, ev, select, pb.weights)
+    for whole, own in zip(ekfac_diagonal(ev, bases, select, weight), ekfac_diagonal(sub, bases, sub_select, weight)):
+        assert whole.abs().max() > 0 and torch.allclose(own, whole, atol=1e-13, rtol=0)
+
+
 def test_ekfac_subsampled_diagonal_is_unbiased():
     from crowd_pinn.optim.second_order import sample_rows
 

@@ -217,7 +217,7 @@ class KernelSolver:
 
 def damped_solve(B, g, lam: float) -> torch.Tensor:
     """d = -(B^T B + lam I)^-1 g for one lam, by a Cholesky factorization of the smaller of
-    B B^T + lam I and B^T B + lam I (a third of an eigendecomposition's cost); where round-off
+    B B^T + lam I and B^T B + lam I (a small fraction of an eigendecomposition's cost); where round-off
     leaves that matrix short of positive definite, by KernelSolver's clamped eigendecomposition."""
     wide = B.shape[0] < B.shape[1]
     K = B @ B.T if wide else B.T @ B
