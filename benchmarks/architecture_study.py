@@ -4,6 +4,7 @@ longer than one sitting goes on where it stopped; writes the table of docs/resul
 
     python benchmarks/architecture_study.py --out study/architecture [--jobs 2] [--until 10:20]
         [--only 2x32,3x64] [--extra optimizer=natgrad ...] [--table-only]
+        [--block TABLE2] [--figure docs/figures/table2_adam.png]
 
 Each network runs in ``OUT/dDEPTH_wWIDTH/seg1, seg2, ...``: a segment ends at the run's last
 iteration or at ``--until`` (trainer.max_wall_s, with a checkpoint), and the next one resumes from
@@ -11,7 +12,8 @@ that checkpoint (trainer.resume). The networks run cheapest first (the step cost
 (depth - 1) width^2), ``--jobs`` at a time with one torch thread each. The table has, per network:
 alpha-hat, eps_alpha %, c-hat, eps_c %, the paper's score eps_alpha + eps_c, the iterations done,
 the wall seconds over all segments, the first logged iteration with both errors under 1 %, and the
-held-out RMSE; a network not yet at its last iteration is marked as such.
+held-out RMSE; a network not yet at its last iteration is marked as such. The figure plots the
+score against the width, a line per depth (open markers: not at the last iteration yet).
 """
 from __future__ import annotations
 
@@ -163,6 +165,66 @@ def table(out: Path) -> str:
     return head + "\n".join(rows) + "\n"
 
 
+def score_points(out: Path) -> dict[int, list[tuple[int, float, bool]]]:
+    """depth -> [(width, eps_alpha + eps_c in %, at the last iteration)] for every network with a
+    finished segment, or a checkpoint of a stopped one (its last logged values)."""
+    points = {}
+    for depth, width in sorted(networks()):
+        d = out / f"d{depth}_w{width}"
+        r = last_result(d)
+        if r is not None:
+            n = target_iterations(d)
+            score = 100 * (r["rel_error"]["alpha"] + r["rel_error"]["c"])
+            points.setdefault(depth, []).append((width, score, bool(n and r["iterations"] >= n)))
+            continue
+        ckpt = next((s / "checkpoint.pt" for s in reversed(segments(d)) if (s / "checkpoint.pt").exists()), None)
+        if ckpt is not None:
+            import torch
+            row = torch.load(ckpt, weights_only=False)["history"][-1]
+            points.setdefault(depth, []).append((width, 100 * (row["rel_error_alpha"] + row["rel_error_c"]), False))
+    return points
+
+
+def figure(out: Path, path: Path, title: str) -> bool:
+    """The score against the width, a line per depth; False (and no file) with nothing to plot."""
+    points = score_points(out)
+    if not points:
+        return False
+    import matplotlib
+    import matplotlib.ticker
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for depth, pts in sorted(points.items()):
+        line, = ax.plot([w for w, _, _ in pts], [s for _, s, _ in pts], "-", label=f"depth {depth}")
+        for w, score, done in pts:
+            ax.plot([w], [score], "o", color=line.get_color(), mfc=line.get_color() if done else "white", ms=7)
+    ax.set(xscale="log", yscale="log", xlabel="width", ylabel="eps_alpha + eps_c (%)", title=title)
+    ax.set_xticks(WIDTHS, [str(w) for w in WIDTHS])
+    ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return True
+
+
+def replace_block(page: Path, block: str, text: str) -> bool:
+    """Put ``text`` between ``<!-- BLOCK -->`` and ``<!-- /BLOCK -->`` of ``page``; False where the
+    page or the markers are missing (the page is then left as it is)."""
+    start, end = f"<!-- {block} -->", f"<!-- /{block} -->"
+    if not page.is_file():
+        return False
+    content = page.read_text()
+    if start not in content or end not in content:
+        return False
+    head, rest = content.split(start, 1)
+    page.write_text(head + start + "\n" + text + end + rest.split(end, 1)[1])
+    return True
+
+
 def deadline_of(until: str | None) -> float | None:
     if not until:
         return None
@@ -181,8 +243,11 @@ def main():
     ap.add_argument("--until", default=None, help="HH:MM local time: every segment ends by then, with a checkpoint")
     ap.add_argument("--only", default="", help="DEPTHxWIDTH,... : run just these networks (the table keeps all 16)")
     ap.add_argument("--table-only", action="store_true")
-    ap.add_argument("--docs", type=Path, default=Path(__file__).resolve().parents[1] / "docs" / "results.md",
-                    help="the page whose TABLE2 block gets the table ('' leaves it)")
+    ap.add_argument("--docs", default=str(Path(__file__).resolve().parents[1] / "docs" / "results.md"),
+                    help="the page whose --block gets the table ('' leaves it)")
+    ap.add_argument("--block", default="TABLE2", help="the marker of the table's block in --docs")
+    ap.add_argument("--figure", type=Path, default=None,
+                    help="where the score figure goes (default: OUT/table2.png)")
     ap.add_argument("--extra", nargs="*", default=[], help="more crowd-pinn-train overrides, e.g. optimizer=natgrad")
     a = ap.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
@@ -197,10 +262,11 @@ def main():
     t = table(a.out)
     (a.out / "table.md").write_text(t)
     print(t)
-    if a.docs.is_file() and "<!-- TABLE2 -->" in a.docs.read_text():
-        text = a.docs.read_text()
-        head, rest = text.split("<!-- TABLE2 -->", 1)
-        a.docs.write_text(head + "<!-- TABLE2 -->\n" + t + "<!-- /TABLE2 -->" + rest.split("<!-- /TABLE2 -->", 1)[1])
+    title = "Table II: " + (" ".join(a.extra) if a.extra else "Adam, 15,000 iterations")
+    if figure(a.out, a.figure or a.out / "table2.png", title):
+        print(f"figure: {a.figure or a.out / 'table2.png'}")
+    if a.docs and not replace_block(Path(a.docs), a.block, t):
+        print(f"{a.docs}: no <!-- {a.block} --> block; the table is in {a.out / 'table.md'}")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,63 @@
+"""The study runners' bookkeeping (benchmarks/): the Table II runner's table, figure and docs block
+from a study folder, without training anything."""
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def study():
+    spec = importlib.util.spec_from_file_location("architecture_study", ROOT / "benchmarks" / "architecture_study.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def write_segment(d: Path, iterations_done: int, target: int, errors: tuple[float, float], wall_s: float):
+    seg = d / f"seg{len(list(d.glob('seg*'))) + 1}"
+    seg.mkdir(parents=True)
+    (seg / "config.yaml").write_text(f"trainer:\n  iterations: {target}\noptimizer:\n  name: adam\n")
+    (seg / "history.csv").write_text("iteration,rel_error_alpha,rel_error_c,wall_s\n"
+                                     f"100,0.02,0.02,1.0\n{iterations_done},{errors[0]},{errors[1]},{wall_s}\n")
+    (seg / "result.json").write_text(json.dumps({
+        "iterations": iterations_done, "params": {"alpha": 2 * (1 - errors[0]), "c": 1.5 * (1 + errors[1])},
+        "rel_error": {"alpha": errors[0], "c": errors[1]},
+        "heldout_rmse": {"rho": 1e-3, "vx": 2e-3, "vy": 3e-4}}))
+
+
+def test_table_marks_finished_unfinished_and_missing_networks(study, tmp_path):
+    write_segment(tmp_path / "d2_w32", 15000, 15000, (0.01516, 0.00309), 540.0)
+    write_segment(tmp_path / "d3_w32", 4000, 15000, (0.03, 0.004), 200.0)
+    write_segment(tmp_path / "d3_w32", 9000, 15000, (0.008, 0.002), 450.0)  # a resumed second segment
+    rows = {line.split("|")[1].strip(): line for line in study.table(tmp_path).splitlines()[2:]}
+    assert len(rows) == 16
+    assert "| 1.516 |" in rows["2 x 32"] and "| 15,000 | 540 |" in rows["2 x 32"]
+    assert "9,000 of 15,000 (unfinished)" in rows["3 x 32"] and "| 450 |" in rows["3 x 32"]
+    assert "| 9,000 |" in rows["3 x 32"]  # the first logged iteration with both errors under 1 %
+    assert "not run" in rows["5 x 128"]
+
+
+def test_figure_plots_the_scores_and_refuses_an_empty_study(study, tmp_path):
+    assert study.figure(tmp_path, tmp_path / "empty.png", "t") is False and not (tmp_path / "empty.png").exists()
+    write_segment(tmp_path / "d2_w32", 15000, 15000, (0.01, 0.002), 500.0)
+    write_segment(tmp_path / "d2_w64", 7000, 15000, (0.02, 0.003), 300.0)
+    points = study.score_points(tmp_path)
+    assert points == {2: [(32, pytest.approx(1.2), True), (64, pytest.approx(2.3), False)]}
+    assert study.figure(tmp_path, tmp_path / "fig" / "t2.png", "t") is True
+    assert (tmp_path / "fig" / "t2.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_docs_block_is_replaced_in_place_and_a_page_without_it_is_left_alone(study, tmp_path):
+    page = tmp_path / "results.md"
+    page.write_text("intro\n<!-- TABLE2 -->\nold\n<!-- /TABLE2 -->\nafter\n")
+    assert study.replace_block(page, "TABLE2", "new table\n") is True
+    assert page.read_text() == "intro\n<!-- TABLE2 -->\nnew table\n<!-- /TABLE2 -->\nafter\n"
+    other = tmp_path / "other.md"
+    other.write_text("no markers here\n<!-- TABLE2 -->\nonly the start\n")
+    before = other.read_text()
+    assert study.replace_block(other, "TABLE2", "x\n") is False and other.read_text() == before
+    assert study.replace_block(tmp_path / "missing.md", "TABLE2", "x\n") is False
