@@ -202,6 +202,9 @@ def figure(out: Path, path: Path, title: str) -> bool:
     ax.set(xscale="log", yscale="log", xlabel="width", ylabel="eps_alpha + eps_c (%)", title=title)
     ax.set_xticks(WIDTHS, [str(w) for w in WIDTHS])
     ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
+    for axis in (ax.yaxis,):
+        axis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+        axis.set_minor_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     fig.tight_layout()
