@@ -63,6 +63,11 @@ def last_result(d: Path) -> dict | None:
     return None
 
 
+def last_checkpoint(d: Path) -> Path | None:
+    """The newest segment's checkpoint (a segment ended by --until or a signal keeps one)."""
+    return next((s / "checkpoint.pt" for s in reversed(segments(d)) if (s / "checkpoint.pt").exists()), None)
+
+
 def total_wall_s(d: Path) -> float:
     """Fitting wall seconds over all segments: the last history row's wall_s, which a resumed run
     carries on from its checkpoint (a segment stopped by a signal counts up to its checkpoint)."""
@@ -101,7 +106,7 @@ def run_segment(depth: int, width: int, out: Path, deadline: float | None, extra
     if left is not None and left < MIN_SEGMENT_S:
         return depth, width, "no time left", 0.0
     segs = segments(d)
-    previous = next((s / "checkpoint.pt" for s in reversed(segs) if (s / "checkpoint.pt").exists()), None)
+    previous = last_checkpoint(d)
     seg = d / f"seg{len(segs) + 1}"
     d.mkdir(parents=True, exist_ok=True)
     cmd = [str(Path(sys.executable).parent / "crowd-pinn-train"), f"model.depth={depth}", f"model.width={width}",
@@ -132,7 +137,7 @@ def first_under_1pct(d: Path) -> int | None:
 def stopped_row(d: Path, depth: int, width: int) -> str:
     """The table row of a network with no finished segment: its last checkpoint's logged values
     (a segment stopped by a signal keeps one), or "not run"."""
-    ckpt = next((s / "checkpoint.pt" for s in reversed(segments(d)) if (s / "checkpoint.pt").exists()), None)
+    ckpt = last_checkpoint(d)
     if ckpt is None:
         return f"| {depth} x {width} | not run | | | | | | | | |"
     import torch
@@ -177,7 +182,7 @@ def score_points(out: Path) -> dict[int, list[tuple[int, float, bool]]]:
             score = 100 * (r["rel_error"]["alpha"] + r["rel_error"]["c"])
             points.setdefault(depth, []).append((width, score, bool(n and r["iterations"] >= n)))
             continue
-        ckpt = next((s / "checkpoint.pt" for s in reversed(segments(d)) if (s / "checkpoint.pt").exists()), None)
+        ckpt = last_checkpoint(d)
         if ckpt is not None:
             import torch
             row = torch.load(ckpt, weights_only=False)["history"][-1]
