@@ -12,7 +12,9 @@ that checkpoint (trainer.resume). The networks run cheapest first (the step cost
 (depth - 1) width^2), ``--jobs`` at a time with one torch thread each. The table has, per network:
 alpha-hat, eps_alpha %, c-hat, eps_c %, the paper's score eps_alpha + eps_c, the iterations done,
 the wall seconds over all segments, the first logged iteration with both errors under 1 %, and the
-held-out RMSE; a network not yet at its last iteration is marked as such. The figure plots the
+held-out RMSE; a network not yet at its last iteration is marked as such. A network with no folder
+in OUT keeps its row from the docs block, as it was measured in an earlier sitting (a fresh
+checkout has no study/), until it runs again. The figure plots the
 score against the width, a line per depth (open markers: not at the last iteration yet).
 """
 from __future__ import annotations
@@ -27,6 +29,9 @@ import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from docs_blocks import block_text, replace_block  # noqa: E402  (benchmarks/docs_blocks.py)
 
 DEPTHS, WIDTHS = (2, 3, 4, 5), (32, 64, 96, 128)
 MIN_SEGMENT_S = 120.0  # a segment shorter than this would spend most of its time starting up
@@ -134,12 +139,12 @@ def first_under_1pct(d: Path) -> int | None:
     return None
 
 
-def stopped_row(d: Path, depth: int, width: int) -> str:
-    """The table row of a network with no finished segment: its last checkpoint's logged values
-    (a segment stopped by a signal keeps one), or "not run"."""
+def stopped_row(d: Path, depth: int, width: int) -> str | None:
+    """The table row of a network with no finished segment: its last checkpoint's logged values (a
+    segment stopped by a signal keeps one); None where it has none."""
     ckpt = last_checkpoint(d)
     if ckpt is None:
-        return f"| {depth} x {width} | not run | | | | | | | | |"
+        return None
     import torch
     state = torch.load(ckpt, weights_only=False)
     row = state["history"][-1]  # the last logged iteration, at or before the checkpoint's
@@ -149,50 +154,88 @@ def stopped_row(d: Path, depth: int, width: int) -> str:
             f"{int(state['iteration']):,} of {n:,} (stopped; resumes from its checkpoint; values at {int(row['iteration']):,}) | {row['wall_s']:.0f} | | |")
 
 
-def table(out: Path) -> str:
+def study_row(d: Path, depth: int, width: int) -> str | None:
+    """The table row of one network from its study folder; None where it has not run there."""
+    r = last_result(d)
+    if r is None:
+        return stopped_row(d, depth, width)
+    ea, ec = 100 * r["rel_error"]["alpha"], 100 * r["rel_error"]["c"]
+    n = target_iterations(d)
+    its = f"{r['iterations']:,}" + ("" if n and r["iterations"] >= n else f" of {n:,} (unfinished)")
+    h = r["heldout_rmse"]
+    to1 = first_under_1pct(d)
+    return (f"| {depth} x {width} | {r['params']['alpha']:.5f} | {ea:.3f} | {r['params']['c']:.5f} | {ec:.3f} | "
+            f"{ea + ec:.3f} | {its} | {total_wall_s(d):.0f} | {'–' if to1 is None else f'{to1:,}'} | "
+            f"{h['rho']:.1e} / {h['vx']:.1e} / {h['vy']:.1e} |")
+
+
+def row_cells(row: str) -> list[str]:
+    return [cell.strip() for cell in row.strip().strip("|").split("|")]
+
+
+def row_network(row: str) -> tuple[int, int] | None:
+    """(depth, width) of a table row ("| 3 x 64 | ..."), None for any other line."""
+    try:
+        depth, width = (int(v) for v in row_cells(row)[0].split("x"))
+    except ValueError:
+        return None
+    return depth, width
+
+
+def row_finished(row: str) -> bool:
+    """A row at its run's last iteration: the iterations column holds no "N of M"."""
+    return " of " not in row_cells(row)[6]
+
+
+def row_measured(row: str) -> bool:
+    return row_cells(row)[1] != "not run"
+
+
+def earlier_rows(page: Path, block: str) -> dict[tuple[int, int], str]:
+    """The measured rows of the table already in ``page``'s block: a study spread over sittings
+    whose folders were not all kept (a fresh checkout has no study/) keeps those rows, as they were
+    measured, until the network runs again."""
+    text = block_text(page, block) or ""
+    rows = {}
+    for line in text.splitlines():
+        network = row_network(line) if line.startswith("|") else None
+        if network in set(networks()) and row_measured(line):
+            rows[network] = line
+    return rows
+
+
+def table_rows(out: Path, earlier: dict[tuple[int, int], str] | None = None) -> dict[tuple[int, int], str]:
+    """(depth, width) -> row, all 16 networks. The study folder's row wins, except that an earlier
+    row at the last iteration wins over a study row that is not (a rerun still under way)."""
+    earlier = earlier or {}
+    rows = {}
+    for depth, width in sorted(networks()):
+        here, before = study_row(out / f"d{depth}_w{width}", depth, width), earlier.get((depth, width))
+        if here is None or (before is not None and row_finished(before) and not row_finished(here)):
+            here = before
+        rows[depth, width] = here or f"| {depth} x {width} | not run | | | | | | | | |"
+    return rows
+
+
+def table(out: Path, earlier: dict[tuple[int, int], str] | None = None) -> str:
     head = ("| depth x width | alpha-hat | eps_alpha % | c-hat | eps_c % | score % | iterations | wall s | "
             "to 1 % (it.) | held-out RMSE rho / vx / vy |\n|---|---|---|---|---|---|---|---|---|---|\n")
-    rows = []
-    for depth, width in sorted(networks()):
-        d = out / f"d{depth}_w{width}"
-        r = last_result(d)
-        if r is None:
-            rows.append(stopped_row(d, depth, width))
-            continue
-        ea, ec = 100 * r["rel_error"]["alpha"], 100 * r["rel_error"]["c"]
-        n = target_iterations(d)
-        its = f"{r['iterations']:,}" + ("" if n and r["iterations"] >= n else f" of {n:,} (unfinished)")
-        h = r["heldout_rmse"]
-        to1 = first_under_1pct(d)
-        rows.append(f"| {depth} x {width} | {r['params']['alpha']:.5f} | {ea:.3f} | {r['params']['c']:.5f} | {ec:.3f} | "
-                    f"{ea + ec:.3f} | {its} | {total_wall_s(d):.0f} | {'–' if to1 is None else f'{to1:,}'} | "
-                    f"{h['rho']:.1e} / {h['vx']:.1e} / {h['vy']:.1e} |")
-    return head + "\n".join(rows) + "\n"
+    return head + "\n".join(table_rows(out, earlier).values()) + "\n"
 
 
-def score_points(out: Path) -> dict[int, list[tuple[int, float, bool]]]:
-    """depth -> [(width, eps_alpha + eps_c in %, at the last iteration)] for every network with a
-    finished segment, or a checkpoint of a stopped one (its last logged values)."""
+def score_points(out: Path, earlier: dict[tuple[int, int], str] | None = None) -> dict[int, list[tuple[int, float, bool]]]:
+    """depth -> [(width, eps_alpha + eps_c in %, at the last iteration)] for every measured row of
+    the table: the figure shows what the table says."""
     points = {}
-    for depth, width in sorted(networks()):
-        d = out / f"d{depth}_w{width}"
-        r = last_result(d)
-        if r is not None:
-            n = target_iterations(d)
-            score = 100 * (r["rel_error"]["alpha"] + r["rel_error"]["c"])
-            points.setdefault(depth, []).append((width, score, bool(n and r["iterations"] >= n)))
-            continue
-        ckpt = last_checkpoint(d)
-        if ckpt is not None:
-            import torch
-            row = torch.load(ckpt, weights_only=False)["history"][-1]
-            points.setdefault(depth, []).append((width, 100 * (row["rel_error_alpha"] + row["rel_error_c"]), False))
+    for (depth, width), row in table_rows(out, earlier).items():
+        if row_measured(row):
+            points.setdefault(depth, []).append((width, float(row_cells(row)[5]), row_finished(row)))
     return points
 
 
-def figure(out: Path, path: Path, title: str) -> bool:
+def figure(out: Path, path: Path, title: str, earlier: dict[tuple[int, int], str] | None = None) -> bool:
     """The score against the width, a line per depth; False (and no file) with nothing to plot."""
-    points = score_points(out)
+    points = score_points(out, earlier)
     if not points:
         return False
     import matplotlib
@@ -216,20 +259,6 @@ def figure(out: Path, path: Path, title: str) -> bool:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)
-    return True
-
-
-def replace_block(page: Path, block: str, text: str) -> bool:
-    """Put ``text`` between ``<!-- BLOCK -->`` and ``<!-- /BLOCK -->`` of ``page``; False where the
-    page or the markers are missing (the page is then left as it is)."""
-    start, end = f"<!-- {block} -->", f"<!-- /{block} -->"
-    if not page.is_file():
-        return False
-    content = page.read_text()
-    if start not in content or end not in content:
-        return False
-    head, rest = content.split(start, 1)
-    page.write_text(head + start + "\n" + text + end + rest.split(end, 1)[1])
     return True
 
 
@@ -267,11 +296,15 @@ def main():
             for depth, width, status, wall in ex.map(lambda dw: run_segment(*dw, a.out, deadline, a.extra),
                                                      chosen(a.only)):
                 print(f"{depth} x {width}: {status}, {wall:.0f} s", flush=True)
-    t = table(a.out)
+    earlier = earlier_rows(Path(a.docs), a.block) if a.docs else {}
+    kept = [network for network, row in table_rows(a.out, earlier).items() if row == earlier.get(network)]
+    if kept:
+        print(f"rows kept from {a.docs} ({a.block}; not in {a.out}): " + ", ".join(f"{d}x{w}" for d, w in kept))
+    t = table(a.out, earlier)
     (a.out / "table.md").write_text(t)
     print(t)
     title = "Table II: " + (" ".join(a.extra) if a.extra else "Adam, 15,000 iterations")
-    if figure(a.out, a.figure or a.out / "table2.png", title):
+    if figure(a.out, a.figure or a.out / "table2.png", title, earlier):
         print(f"figure: {a.figure or a.out / 'table2.png'}")
     if a.docs and not replace_block(Path(a.docs), a.block, t):
         print(f"{a.docs}: no <!-- {a.block} --> block; the table is in {a.out / 'table.md'}")

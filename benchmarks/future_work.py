@@ -21,6 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from docs_blocks import replace_blocks  # noqa: E402  (benchmarks/docs_blocks.py)
+
 OPTIONS = {
     "reference": [],
     "annealing": ["loss=annealing"],
@@ -135,11 +138,7 @@ def write_docs(out: Path, table: str, docs: Path):
                      (out / "rad" / "seed0" / "collocation_points.png", "future_rad_points.png")):
         if src.exists():
             shutil.copy(src, figs / dst)
-    if docs.exists():
-        text = docs.read_text()
-        if "<!-- TABLE -->" in text:
-            a, b = text.split("<!-- TABLE -->")[0], text.split("<!-- /TABLE -->")[1]
-            docs.write_text(a + "<!-- TABLE -->\n" + table + "<!-- /TABLE -->" + b)
+    replace_blocks(docs, {"TABLE": table})
 
 
 def main():

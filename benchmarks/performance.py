@@ -46,6 +46,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from docs_blocks import replace_blocks  # noqa: E402  (benchmarks/docs_blocks.py)
+
 ARCHS = {"3x64": (3, 64), "3x128": (3, 128), "5x64": (5, 64)}
 
 
@@ -495,16 +498,6 @@ def tables(res: dict) -> dict[str, str]:
     return out
 
 
-def write_docs(docs: Path, blocks: dict[str, str]):
-    text = docs.read_text() if docs.exists() else ""
-    for key, table in blocks.items():
-        a, b = f"<!-- {key} -->", f"<!-- /{key} -->"
-        if a in text and b in text:
-            text = text.split(a)[0] + a + "\n" + table + b + text.split(b, 1)[1]
-    if text:
-        docs.write_text(text)
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--worker")
@@ -553,7 +546,7 @@ def main():
     blocks = tables(res)
     for k, v in blocks.items():
         print(f"\n{k}\n{v}")
-    write_docs(a.docs, blocks)
+    replace_blocks(a.docs, blocks)
 
 
 if __name__ == "__main__":

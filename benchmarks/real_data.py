@@ -20,6 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from docs_blocks import replace_blocks  # noqa: E402  (benchmarks/docs_blocks.py)
+
 CORRIDOR_300 = ("data.box.x=[0.0,3.0]", "data.walkable_area=[[4.0,-6.5],[4.0,-4],[3.0,-4],[3.0,4],[4.0,4],[4.0,8],"
                 "[-1,8],[-1,4],[0,4],[0,-4],[-1,-4],[-1,-6.5]]")
 SUBSAMPLE = ("data.n_observations=10000",)  # the reference's 10,000 observations, drawn from all converted cells
@@ -119,7 +122,6 @@ def write_docs(out: Path, runs, seeds, docs: Path):
                         f"{params} | {fmt(hb)} | {fmt(ha) if ha else '-'} | {d['unexplained_fraction']:.2f} | "
                         + "; ".join(f"{reg[q][0]:.1f}–{reg[q][1]:.1f}" for q in ("x", "y", "t")) + " |")
             verdicts.append(f"- **{r}**: {d['verdict']}")
-    text = (docs.read_text() if docs.exists() else "")
     table1 = ("| run | seeds | alpha (1/s) | c | held-out RMSE rho / vx / vy | wall per fit |\n|---|---|---|---|---|---|\n"
               + "\n".join(rows) + "\n")
     table2 = ("| run | base residual above the floor (floors) | top candidates (explained fraction) | selected | "
@@ -137,14 +139,7 @@ def write_docs(out: Path, runs, seeds, docs: Path):
                 shutil.copy(src, figs / dst)
     (out / "tables.md").write_text(table1 + "\n" + table2)
     print(table1 + "\n" + table2)
-    if "<!-- TABLE1 -->" in text:
-        a, b = text.split("<!-- TABLE1 -->")[0], text.split("<!-- /TABLE1 -->")[1]
-        text = a + "<!-- TABLE1 -->\n" + table1 + "<!-- /TABLE1 -->" + b
-    if "<!-- TABLE2 -->" in text:
-        a, b = text.split("<!-- TABLE2 -->")[0], text.split("<!-- /TABLE2 -->")[1]
-        text = a + "<!-- TABLE2 -->\n" + table2 + "<!-- /TABLE2 -->" + b
-    if text:
-        docs.write_text(text)
+    replace_blocks(docs, {"TABLE1": table1, "TABLE2": table2})
 
 
 if __name__ == "__main__":

@@ -9,12 +9,16 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(scope="module")
-def study():
-    spec = importlib.util.spec_from_file_location("architecture_study", ROOT / "benchmarks" / "architecture_study.py")
+def load(script: str):
+    spec = importlib.util.spec_from_file_location(script, ROOT / "benchmarks" / f"{script}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+@pytest.fixture(scope="module")
+def study():
+    return load("architecture_study")
 
 
 def write_segment(d: Path, iterations_done: int, target: int, errors: tuple[float, float], wall_s: float):
@@ -51,13 +55,40 @@ def test_figure_plots_the_scores_and_refuses_an_empty_study(study, tmp_path):
     assert (tmp_path / "fig" / "t2.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_docs_block_is_replaced_in_place_and_a_page_without_it_is_left_alone(study, tmp_path):
+def test_docs_block_is_replaced_in_place_and_a_page_without_it_is_left_alone(tmp_path):
+    blocks = load("docs_blocks")
     page = tmp_path / "results.md"
-    page.write_text("intro\n<!-- TABLE2 -->\nold\n<!-- /TABLE2 -->\nafter\n")
-    assert study.replace_block(page, "TABLE2", "new table\n") is True
-    assert page.read_text() == "intro\n<!-- TABLE2 -->\nnew table\n<!-- /TABLE2 -->\nafter\n"
+    page.write_text("intro\n<!-- TABLE2 -->\nold\n<!-- /TABLE2 -->\nafter\n<!-- B -->\n<!-- /B -->\n")
+    assert blocks.block_text(page, "TABLE2") == "old\n"
+    assert blocks.replace_block(page, "TABLE2", "new table\n") is True
+    assert page.read_text() == "intro\n<!-- TABLE2 -->\nnew table\n<!-- /TABLE2 -->\nafter\n<!-- B -->\n<!-- /B -->\n"
+    assert blocks.replace_blocks(page, {"B": "b\n", "MISSING": "m\n"}) == ["B"]
+    assert page.read_text().endswith("<!-- B -->\nb\n<!-- /B -->\n")
     other = tmp_path / "other.md"
     other.write_text("no markers here\n<!-- TABLE2 -->\nonly the start\n")
     before = other.read_text()
-    assert study.replace_block(other, "TABLE2", "x\n") is False and other.read_text() == before
-    assert study.replace_block(tmp_path / "missing.md", "TABLE2", "x\n") is False
+    assert blocks.replace_block(other, "TABLE2", "x\n") is False and other.read_text() == before
+    assert blocks.block_text(other, "TABLE2") is None
+    assert blocks.replace_block(tmp_path / "missing.md", "TABLE2", "x\n") is False
+
+
+def test_rows_of_an_earlier_sitting_stay_until_the_network_runs_again(study, tmp_path):
+    """A fresh checkout has no study folder: the docs block's measured rows are kept, a network
+    run now replaces its row, and a rerun under way does not replace a finished earlier row."""
+    out = tmp_path / "study"
+    write_segment(out / "d2_w32", 15000, 15000, (0.01, 0.002), 500.0)
+    write_segment(out / "d3_w64", 3000, 15000, (0.05, 0.01), 120.0)
+    page = tmp_path / "results.md"
+    earlier_table = study.table(tmp_path / "nothing_here").splitlines()
+    earlier_table[2] = "| 2 x 32 | 1.9 | 5.000 | 1.5 | 0.100 | 5.100 | 15,000 | 999 | – | x |"
+    earlier_table[7] = "| 3 x 64 | 1.98584 | 0.708 | 1.49824 | 0.118 | 0.826 | 15,000 | 983 | 11,400 | x |"
+    earlier_table[8] = "| 3 x 96 | 1.99 | 0.400 | 1.50 | 0.030 | 0.430 | 9,000 of 15,000 (unfinished) | 800 | | |"
+    page.write_text("text\n<!-- T -->\n" + "\n".join(earlier_table) + "\n<!-- /T -->\n")
+    earlier = study.earlier_rows(page, "T")
+    assert sorted(earlier) == [(2, 32), (3, 64), (3, 96)]  # "not run" rows are not kept
+    rows = study.table_rows(out, earlier)
+    assert "| 1.200 |" in rows[2, 32]  # run in this study: its own row (scores 1.0 + 0.2)
+    assert rows[3, 64] == earlier[3, 64]  # finished earlier, only 3,000 iterations now
+    assert rows[3, 96] == earlier[3, 96] and "not run" in rows[5, 128]
+    points = study.score_points(out, earlier)
+    assert points[3] == [(64, pytest.approx(0.826), True), (96, pytest.approx(0.43), False)]
