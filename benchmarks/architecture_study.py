@@ -127,19 +127,20 @@ def run_segment(depth: int, width: int, out: Path, deadline: float | None, extra
     return depth, width, f"rc {rc}", time.perf_counter() - t
 
 
-def first_under_1pct(d: Path) -> int | None:
+def first_under(d: Path, percent: float) -> int | None:
+    """The first logged iteration with both relative errors under ``percent`` %, over all segments."""
     for seg in segments(d):
         f = seg / "history.csv"
         if not f.exists():
             continue
         for row in csv.DictReader(f.open()):
             ea, ec = row.get("rel_error_alpha"), row.get("rel_error_c")
-            if ea and ec and float(ea) < 0.01 and float(ec) < 0.01:
+            if ea and ec and max(float(ea), float(ec)) < percent / 100:
                 return int(float(row["iteration"]))
     return None
 
 
-def stopped_row(d: Path, depth: int, width: int) -> str | None:
+def stopped_row(d: Path, depth: int, width: int, thresholds=(1.0,)) -> str | None:
     """The table row of a network with no finished segment: its last checkpoint's logged values (a
     segment stopped by a signal keeps one); None where it has none."""
     ckpt = last_checkpoint(d)
@@ -151,22 +152,23 @@ def stopped_row(d: Path, depth: int, width: int) -> str | None:
     ea, ec = 100 * row["rel_error_alpha"], 100 * row["rel_error_c"]
     n = target_iterations(d)
     return (f"| {depth} x {width} | {row['alpha']:.5f} | {ea:.3f} | {row['c']:.5f} | {ec:.3f} | {ea + ec:.3f} | "
-            f"{int(state['iteration']):,} of {n:,} (stopped; resumes from its checkpoint; values at {int(row['iteration']):,}) | {row['wall_s']:.0f} | | |")
+            f"{int(state['iteration']):,} of {n:,} (stopped; resumes from its checkpoint; values at {int(row['iteration']):,}) | {row['wall_s']:.0f} |" + " |" * (len(thresholds) + 1))
 
 
-def study_row(d: Path, depth: int, width: int) -> str | None:
+def study_row(d: Path, depth: int, width: int, thresholds=(1.0,)) -> str | None:
     """The table row of one network from its study folder; None where it has not run there."""
     r = last_result(d)
     if r is None:
-        return stopped_row(d, depth, width)
+        return stopped_row(d, depth, width, thresholds)
     ea, ec = 100 * r["rel_error"]["alpha"], 100 * r["rel_error"]["c"]
     n = target_iterations(d)
     its = f"{r['iterations']:,}" + ("" if n and r["iterations"] >= n else f" of {n:,} (unfinished)")
     h = r["heldout_rmse"]
-    to1 = first_under_1pct(d)
+    reached = [first_under(d, percent) for percent in thresholds]
     return (f"| {depth} x {width} | {r['params']['alpha']:.5f} | {ea:.3f} | {r['params']['c']:.5f} | {ec:.3f} | "
-            f"{ea + ec:.3f} | {its} | {total_wall_s(d):.0f} | {'–' if to1 is None else f'{to1:,}'} | "
-            f"{h['rho']:.1e} / {h['vx']:.1e} / {h['vy']:.1e} |")
+            f"{ea + ec:.3f} | {its} | {total_wall_s(d):.0f} | "
+            + "".join("– | " if it is None else f"{it:,} | " for it in reached)
+            + f"{h['rho']:.1e} / {h['vx']:.1e} / {h['vy']:.1e} |")
 
 
 def row_cells(row: str) -> list[str]:
@@ -204,23 +206,27 @@ def earlier_rows(page: Path, block: str) -> dict[tuple[int, int], str]:
     return rows
 
 
-def table_rows(out: Path, earlier: dict[tuple[int, int], str] | None = None) -> dict[tuple[int, int], str]:
+def table_rows(out: Path, earlier: dict[tuple[int, int], str] | None = None,
+               thresholds=(1.0,)) -> dict[tuple[int, int], str]:
     """(depth, width) -> row, all 16 networks. The study folder's row wins, except that an earlier
     row at the last iteration wins over a study row that is not (a rerun still under way)."""
     earlier = earlier or {}
     rows = {}
     for depth, width in sorted(networks()):
-        here, before = study_row(out / f"d{depth}_w{width}", depth, width), earlier.get((depth, width))
+        here, before = study_row(out / f"d{depth}_w{width}", depth, width, thresholds), earlier.get((depth, width))
         if here is None or (before is not None and row_finished(before) and not row_finished(here)):
             here = before
-        rows[depth, width] = here or f"| {depth} x {width} | not run | | | | | | | | |"
+        rows[depth, width] = here or f"| {depth} x {width} | not run |" + " |" * (7 + len(thresholds))
     return rows
 
 
-def table(out: Path, earlier: dict[tuple[int, int], str] | None = None) -> str:
+def table(out: Path, earlier: dict[tuple[int, int], str] | None = None, thresholds=(1.0,)) -> str:
+    """The markdown table: a "to P % (it.)" column per threshold P (the first logged iteration with
+    both errors under P %)."""
+    reached = "".join(f"to {percent:g} % (it.) | " for percent in thresholds)
     head = ("| depth x width | alpha-hat | eps_alpha % | c-hat | eps_c % | score % | iterations | wall s | "
-            "to 1 % (it.) | held-out RMSE rho / vx / vy |\n|---|---|---|---|---|---|---|---|---|---|\n")
-    return head + "\n".join(table_rows(out, earlier).values()) + "\n"
+            + reached + "held-out RMSE rho / vx / vy |\n|" + "---|" * (9 + len(thresholds)) + "\n")
+    return head + "\n".join(table_rows(out, earlier, thresholds).values()) + "\n"
 
 
 def score_points(out: Path, earlier: dict[tuple[int, int], str] | None = None) -> dict[int, list[tuple[int, float, bool]]]:
@@ -285,6 +291,7 @@ def main():
     ap.add_argument("--block", default="TABLE2", help="the marker of the table's block in --docs")
     ap.add_argument("--figure", type=Path, default=None,
                     help="where the score figure goes (default: OUT/table2.png)")
+    ap.add_argument("--thresholds", default="1", help="P,...: a 'to P %%' column per threshold, e.g. 1,0.1,0.01")
     ap.add_argument("--extra", nargs="*", default=[], help="more crowd-pinn-train overrides, e.g. optimizer=natgrad")
     a = ap.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
@@ -297,10 +304,11 @@ def main():
                                                      chosen(a.only)):
                 print(f"{depth} x {width}: {status}, {wall:.0f} s", flush=True)
     earlier = earlier_rows(Path(a.docs), a.block) if a.docs else {}
-    kept = [network for network, row in table_rows(a.out, earlier).items() if row == earlier.get(network)]
+    thresholds = tuple(float(v) for v in a.thresholds.split(","))
+    kept = [network for network, row in table_rows(a.out, earlier, thresholds).items() if row == earlier.get(network)]
     if kept:
         print(f"rows kept from {a.docs} ({a.block}; not in {a.out}): " + ", ".join(f"{d}x{w}" for d, w in kept))
-    t = table(a.out, earlier)
+    t = table(a.out, earlier, thresholds)
     (a.out / "table.md").write_text(t)
     print(t)
     title = "Table II: " + (" ".join(a.extra) if a.extra else "Adam, 15,000 iterations")

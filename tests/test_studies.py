@@ -92,3 +92,14 @@ def test_rows_of_an_earlier_sitting_stay_until_the_network_runs_again(study, tmp
     assert rows[3, 96] == earlier[3, 96] and "not run" in rows[5, 128]
     points = study.score_points(out, earlier)
     assert points[3] == [(64, pytest.approx(0.826), True), (96, pytest.approx(0.43), False)]
+
+
+def test_a_column_per_accuracy_threshold(study, tmp_path):
+    write_segment(tmp_path / "d3_w64", 400, 400, (0.0005, 0.0002), 90.0)
+    write_segment(tmp_path / "d2_w32", 400, 400, (0.004, 0.0002), 60.0)
+    lines = study.table(tmp_path, thresholds=(1.0, 0.1, 0.01)).splitlines()
+    assert "| to 1 % (it.) | to 0.1 % (it.) | to 0.01 % (it.) |" in lines[0]
+    assert all(line.count("|") == lines[0].count("|") for line in lines)  # every row, "not run" included
+    rows = {line.split("|")[1].strip(): line for line in lines[2:]}
+    assert "| 90 | 400 | 400 | – |" in rows["3 x 64"]  # 0.05 % and 0.02 %: under 0.1 %, not 0.01 %
+    assert "| 60 | 400 | – | – |" in rows["2 x 32"]
