@@ -12,7 +12,7 @@ from crowd_pinn.optim import OPTIMIZERS
 from crowd_pinn.model import CrowdModel
 from crowd_pinn.pinn import PinnProblem, weighted_loss
 from crowd_pinn.pinn.samplers import BoxSampler
-from crowd_pinn.optim.second_order import sketched_gramian_factor
+from crowd_pinn.optim.second_order import sample_rows, sketched_gramian_factor
 
 DOM = {"x": [0.0, 2.0], "y": [0.0, 1.0], "t": [0.0, 1.0]}
 SIDES = {"x_min": "open", "x_max": "open", "y_min": "wall", "y_max": "wall"}
@@ -147,15 +147,39 @@ def test_damped_solves_match_a_dense_solve(shape, lam):
     assert torch.allclose(damped_solve(B, g, lam), dense, atol=1e-9 * scale, rtol=0)
 
 
+def sketch_from_rows(ev, B_all, select, weight):
+    """B_S^T B_S built from the whole factor's rows: each selected row of term k is the whole
+    factor's row of that residual times sqrt(N_k / m_k) (weight w_k/m_k over scale w_k/N_k). The
+    whole factor holds block b's component c at rows first_row[b, c] + point."""
+    first_row, at = {}, 0
+    for b, (_, R, _, _) in enumerate(ev.blocks):
+        for c in range(R.shape[1]):
+            first_row[b, c], at = at, at + len(R)
+    rows = torch.cat([first_row[key] + idx for key, idx in select.items()])
+    ratio = torch.cat([torch.full((len(idx),), weight[ev.blocks[b][0]] / ev.scale[ev.blocks[b][0]], dtype=B_all.dtype)
+                       for (b, _), idx in select.items()])
+    picked = B_all[rows]
+    return (picked * ratio[:, None]).T @ picked
+
+
 def test_sketched_gramian_is_unbiased():
+    """E[B_S^T B_S] = G in two parts that make the whole: a sketch is, to round-off, the whole
+    factor's rows of the rows sample_rows draws, reweighted (checked on several draws of the
+    function itself), and those draws with their weights average to G (12,000 draws of the
+    sampler alone, cheap enough for a tighter tolerance than a Monte-Carlo over whole sketches)."""
     pb = tiny(n_obs=6, n_col=4)
+    phys = list(pb.raw.values())
     ev = evaluate(pb.net, pb.residuals, pb.weights)
-    B = sketched_gramian_factor(ev, pb, list(pb.raw.values()), 0, torch.Generator())
-    G = B.T @ B
-    gen = torch.Generator().manual_seed(1)
-    mean = sum((lambda b: b.T @ b)(sketched_gramian_factor(ev, pb, list(pb.raw.values()), 8, gen))
-               for _ in range(3000)) / 3000
-    assert (mean - G).norm() / G.norm() < 0.05
+    B_all = sketched_gramian_factor(ev, pb, phys, 0, torch.Generator())
+    G = B_all.T @ B_all
+    for seed in range(4):
+        B = sketched_gramian_factor(ev, pb, phys, 8, torch.Generator().manual_seed(seed))
+        select, weight = sample_rows(ev, 8, torch.Generator().manual_seed(seed))  # the same draw
+        assert sum(len(idx) for idx in select.values()) == B.shape[0] < B_all.shape[0]
+        assert torch.allclose(B.T @ B, sketch_from_rows(ev, B_all, select, weight), atol=1e-12, rtol=1e-10)
+    gen, draws = torch.Generator().manual_seed(1), 12000
+    mean = sum(sketch_from_rows(ev, B_all, *sample_rows(ev, 8, gen)) for _ in range(draws)) / draws
+    assert (mean - G).norm() / G.norm() < 0.02
 
 
 def test_kfac_exact_for_one_data_point_every_layer():
