@@ -291,6 +291,7 @@ def main():
     ap.add_argument("--block", default="TABLE2", help="the marker of the table's block in --docs")
     ap.add_argument("--figure", type=Path, default=None,
                     help="where the score figure goes (default: OUT/table2.png)")
+    ap.add_argument("--title", default=None, help="the figure's title (default: from --extra)")
     ap.add_argument("--thresholds", default="1", help="P,...: a 'to P %%' column per threshold, e.g. 1,0.1,0.01")
     ap.add_argument("--extra", nargs="*", default=[], help="more crowd-pinn-train overrides, e.g. optimizer=natgrad")
     a = ap.parse_args()
@@ -311,7 +312,7 @@ def main():
     t = table(a.out, earlier, thresholds)
     (a.out / "table.md").write_text(t)
     print(t)
-    title = "Table II: " + (" ".join(a.extra) if a.extra else "Adam, 15,000 iterations")
+    title = a.title or "Table II: " + (" ".join(a.extra) if a.extra else "Adam, 15,000 iterations")
     if figure(a.out, a.figure or a.out / "table2.png", title, earlier):
         print(f"figure: {a.figure or a.out / 'table2.png'}")
     if a.docs and not replace_block(Path(a.docs), a.block, t):
