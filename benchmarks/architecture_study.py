@@ -305,7 +305,10 @@ def main():
                                                      chosen(a.only)):
                 print(f"{depth} x {width}: {status}, {wall:.0f} s", flush=True)
     earlier = earlier_rows(Path(a.docs), a.block) if a.docs else {}
-    thresholds = tuple(float(v) for v in a.thresholds.split(","))
+    try:
+        thresholds = tuple(float(v) for v in a.thresholds.split(","))
+    except ValueError:
+        sys.exit(f"--thresholds {a.thresholds!r}: give percentages separated by commas, e.g. --thresholds 1,0.1,0.01")
     kept = [network for network, row in table_rows(a.out, earlier, thresholds).items() if row == earlier.get(network)]
     if kept:
         print(f"rows kept from {a.docs} ({a.block}; not in {a.out}): " + ", ".join(f"{d}x{w}" for d, w in kept))
