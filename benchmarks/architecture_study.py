@@ -220,28 +220,36 @@ def table_rows(out: Path, earlier: dict[tuple[int, int], str] | None = None,
     return rows
 
 
-def table(out: Path, earlier: dict[tuple[int, int], str] | None = None, thresholds=(1.0,)) -> str:
-    """The markdown table: a "to P % (it.)" column per threshold P (the first logged iteration with
-    both errors under P %)."""
+def render(rows: dict[tuple[int, int], str], thresholds=(1.0,)) -> str:
+    """The markdown table of ``table_rows``: a "to P % (it.)" column per threshold P (the first
+    logged iteration with both errors under P %)."""
     reached = "".join(f"to {percent:g} % (it.) | " for percent in thresholds)
     head = ("| depth x width | alpha-hat | eps_alpha % | c-hat | eps_c % | score % | iterations | wall s | "
             + reached + "held-out RMSE rho / vx / vy |\n|" + "---|" * (9 + len(thresholds)) + "\n")
-    return head + "\n".join(table_rows(out, earlier, thresholds).values()) + "\n"
+    return head + "\n".join(rows.values()) + "\n"
 
 
-def score_points(out: Path, earlier: dict[tuple[int, int], str] | None = None) -> dict[int, list[tuple[int, float, bool]]]:
+def table(out: Path, earlier: dict[tuple[int, int], str] | None = None, thresholds=(1.0,)) -> str:
+    return render(table_rows(out, earlier, thresholds), thresholds)
+
+
+def points_of(rows: dict[tuple[int, int], str]) -> dict[int, list[tuple[int, float, bool]]]:
     """depth -> [(width, eps_alpha + eps_c in %, at the last iteration)] for every measured row of
     the table: the figure shows what the table says."""
     points = {}
-    for (depth, width), row in table_rows(out, earlier).items():
+    for (depth, width), row in rows.items():
         if row_measured(row):
             points.setdefault(depth, []).append((width, float(row_cells(row)[5]), row_finished(row)))
     return points
 
 
-def figure(out: Path, path: Path, title: str, earlier: dict[tuple[int, int], str] | None = None) -> bool:
-    """The score against the width, a line per depth; False (and no file) with nothing to plot."""
-    points = score_points(out, earlier)
+def score_points(out: Path, earlier: dict[tuple[int, int], str] | None = None) -> dict[int, list[tuple[int, float, bool]]]:
+    return points_of(table_rows(out, earlier))
+
+
+def figure(points: dict[int, list[tuple[int, float, bool]]], path: Path, title: str) -> bool:
+    """The score against the width (``points_of``), a line per depth; False (and no file) with
+    nothing to plot."""
     if not points:
         return False
     import matplotlib
@@ -309,14 +317,16 @@ def main():
         thresholds = tuple(float(v) for v in a.thresholds.split(","))
     except ValueError:
         sys.exit(f"--thresholds {a.thresholds!r}: give percentages separated by commas, e.g. --thresholds 1,0.1,0.01")
-    kept = [network for network, row in table_rows(a.out, earlier, thresholds).items() if row == earlier.get(network)]
+    rows = table_rows(a.out, earlier, thresholds)
+    kept = [(d, w) for (d, w), row in rows.items() if row == earlier.get((d, w)) and not finished(a.out / f"d{d}_w{w}")]
     if kept:
-        print(f"rows kept from {a.docs} ({a.block}; not in {a.out}): " + ", ".join(f"{d}x{w}" for d, w in kept))
-    t = table(a.out, earlier, thresholds)
+        print(f"rows kept from {a.docs} ({a.block}; {a.out} has no finished run of them): "
+              + ", ".join(f"{d}x{w}" for d, w in kept))
+    t = render(rows, thresholds)
     (a.out / "table.md").write_text(t)
     print(t)
     title = a.title or "Table II: " + (" ".join(a.extra) if a.extra else "Adam, 15,000 iterations")
-    if figure(a.out, a.figure or a.out / "table2.png", title, earlier):
+    if figure(points_of(rows), a.figure or a.out / "table2.png", title):
         print(f"figure: {a.figure or a.out / 'table2.png'}")
     if a.docs and not replace_block(Path(a.docs), a.block, t):
         print(f"{a.docs}: no <!-- {a.block} --> block; the table is in {a.out / 'table.md'}")

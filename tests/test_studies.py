@@ -46,12 +46,12 @@ def test_table_marks_finished_unfinished_and_missing_networks(study, tmp_path):
 
 
 def test_figure_plots_the_scores_and_refuses_an_empty_study(study, tmp_path):
-    assert study.figure(tmp_path, tmp_path / "empty.png", "t") is False and not (tmp_path / "empty.png").exists()
+    assert study.figure(study.score_points(tmp_path), tmp_path / "empty.png", "t") is False and not (tmp_path / "empty.png").exists()
     write_segment(tmp_path / "d2_w32", 15000, 15000, (0.01, 0.002), 500.0)
     write_segment(tmp_path / "d2_w64", 7000, 15000, (0.02, 0.003), 300.0)
     points = study.score_points(tmp_path)
     assert points == {2: [(32, pytest.approx(1.2), True), (64, pytest.approx(2.3), False)]}
-    assert study.figure(tmp_path, tmp_path / "fig" / "t2.png", "t") is True
+    assert study.figure(points, tmp_path / "fig" / "t2.png", "t") is True
     assert (tmp_path / "fig" / "t2.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
