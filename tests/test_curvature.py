@@ -336,21 +336,48 @@ def test_ekfac_diagonal_on_its_own_points_is_the_whole_evaluations():
         assert whole.abs().max() > 0 and torch.allclose(own, whole, atol=1e-13, rtol=0)
 
 
-def test_ekfac_subsampled_diagonal_is_unbiased():
-    from crowd_pinn.optim.second_order import sample_rows
+def row_weights(ev, select, weight):
+    """The weight N_k/m_k of every row of the whole factor that ``select`` holds, 0 elsewhere (the
+    whole factor's layout of sketch_from_rows: block b's component c at first_row[b, c] + point)."""
+    first_row, at = {}, 0
+    for b, (_, R, _, _) in enumerate(ev.blocks):
+        for c in range(R.shape[1]):
+            first_row[b, c], at = at, at + len(R)
+    out = torch.zeros(at, dtype=torch.float64)
+    for (b, c), idx in select.items():
+        term = ev.blocks[b][0]
+        out[first_row[b, c] + idx] = weight[term] / ev.scale[term]
+    return out
 
+
+def test_ekfac_subsampled_diagonal_is_unbiased():
+    """E[sampled EK-FAC diagonal] = the whole one, in two parts that make the whole, as for the
+    sketch: the sampled diagonal is, to round-off, the sum of the drawn rows' own projected squares
+    (Q_G^T J_row Q_A)^2 (from the whole Gramian factor's rows, not from ekfac_diagonal), each times
+    N_k/m_k, on several draws of the function itself; and the sampler's row weights average to 1 on
+    every row (12,000 draws of the sampler alone), which makes any such weighted sum unbiased."""
     pb = tiny(n_obs=6, n_col=4)
     ev = evaluate(pb.net, pb.residuals, pb.weights)
-    n = len(ev.linears)
-    bases = [(torch.linalg.qr(torch.randn(m.out_features, m.out_features, dtype=torch.float64))[0],
-              torch.linalg.qr(torch.randn(m.in_features + 1, m.in_features + 1, dtype=torch.float64))[0])
+    gen = torch.Generator().manual_seed(3)
+    bases = [(torch.linalg.qr(torch.randn(m.out_features, m.out_features, dtype=torch.float64, generator=gen))[0],
+              torch.linalg.qr(torch.randn(m.in_features + 1, m.in_features + 1, dtype=torch.float64, generator=gen))[0])
              for m in ev.linears]
-    full = ekfac_diagonal(ev, bases)
-    gen = torch.Generator().manual_seed(2)
-    acc = [torch.zeros_like(f) for f in full]
-    for _ in range(2000):
-        sel, w = sample_rows(ev, 8, gen)
-        for a, d in zip(acc, ekfac_diagonal(ev, bases, sel, w)):
-            a += d / 2000
-    for l in range(n):
-        assert (acc[l] - full[l]).norm() / full[l].norm() < 0.05
+    B_all = sketched_gramian_factor(ev, pb, [], 0, torch.Generator())  # rows sqrt(w_k/N_k) J_row
+    per_row = []  # per layer, (rows, out, in+1): each row's projected square
+    for l, (qg, qa) in enumerate(bases):
+        blocks = B_all[:, layer_order(pb, ev.linears, l)].reshape(len(B_all), qg.shape[0], qa.shape[0])
+        per_row.append((qg.T @ blocks @ qa).pow(2))
+    for whole, rows in zip(ekfac_diagonal(ev, bases), per_row):
+        assert torch.allclose(whole, rows.sum(0), atol=1e-12, rtol=1e-10)
+    for seed in range(4):
+        select, weight = sample_rows(ev, 8, torch.Generator().manual_seed(seed))
+        r = row_weights(ev, select, weight)
+        assert 0 < int((r > 0).sum()) < len(r)
+        for sampled, rows in zip(ekfac_diagonal(ev, bases, select, weight), per_row):
+            assert torch.allclose(sampled, torch.einsum("r,roi->oi", r, rows), atol=1e-12, rtol=1e-10)
+    draws, gen = 12000, torch.Generator().manual_seed(1)
+    mean = sum(row_weights(ev, *sample_rows(ev, 8, gen)) for _ in range(draws)) / draws
+    assert (mean - 1).abs().max() < 0.1 and (mean - 1).abs().mean() < 0.03
+    for rows in per_row:
+        whole = rows.sum(0)
+        assert (torch.einsum("r,roi->oi", mean, rows) - whole).norm() / whole.norm() < 0.02
