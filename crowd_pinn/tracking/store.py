@@ -19,7 +19,7 @@ log = logging.getLogger(__name__)
 MAX_BATCH = 1000
 from crowd_pinn.core.resolvers import register_resolvers
 
-__all__ = ["MAX_BATCH", "STORE_LOCK_TIMEOUT_S", "MetricBuffer", "MlflowSetupCallback", "ensure_experiment", "flatten", "job_experiment", "store_lock", "uri_problem"]
+__all__ = ["MAX_BATCH", "STORE_LOCK_TIMEOUT_S", "MetricBuffer", "MlflowSetupCallback", "artifact_root", "ensure_experiment", "flatten", "job_experiment", "store_lock", "uri_problem"]
 
 register_resolvers()
 
@@ -71,8 +71,21 @@ def ensure_experiment(uri: str, name: str) -> str:
         client.search_experiments(max_results=1)  # opens the store: schema creation and migration
         exp = client.get_experiment_by_name(name)
         if exp is None:
-            return client.create_experiment(name)
+            return client.create_experiment(name, artifact_location=artifact_root(uri, name))
     return exp.experiment_id
+
+
+def artifact_root(uri: str, experiment: str) -> str | None:
+    """Where a new experiment of a SQLite store keeps its runs' files: ``mlruns/<experiment>``
+    beside the store. MLflow's own default is ``./mlruns`` of the process that creates the
+    experiment, so a store given elsewhere (``tracking.uri=sqlite:////data/mlflow.db``) would have
+    its figures and checkpoints written into whatever folder the command was launched from. For the
+    default store (``mlflow.db`` in the launch directory) the two agree. Other stores (a tracking
+    server) keep their own default: None."""
+    if not uri.startswith("sqlite:///"):
+        return None
+    safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in experiment)
+    return (Path(uri[len("sqlite:///"):]).resolve().parent / "mlruns" / safe).as_uri()
 
 
 def job_experiment(uri: str, name: str) -> tuple[str, str | None]:
