@@ -103,10 +103,10 @@ def test_simulate_refuses_a_users_folder_and_the_launch_directory(tmp_path):
                 tmp_path / "cache")
     assert r.returncode == 2 and "already holds files that crowd_pinn did not write" in r.stderr, r.stderr[-2000:]
     assert "Traceback" not in r.stderr and _snapshot(tmp_path / "box") == before
-    r = run_cli(["crowd-pinn-simulate", *SMALL_DATA, "+out=.", f"hydra.run.dir={tmp_path / 'h2'}"], tmp_path / "box",
-                tmp_path / "cache")
+    assert not (tmp_path / "h1").exists()  # refused before Hydra makes its run directory: nothing left behind
+    r = run_cli(["crowd-pinn-simulate", *SMALL_DATA, "+out=."], tmp_path / "box", tmp_path / "cache")
     assert r.returncode == 2 and "did not write" in r.stderr and "Traceback" not in r.stderr, r.stderr[-2000:]
-    assert _snapshot(tmp_path / "box") == before  # not even an MLflow store: simulate logs nothing
+    assert _snapshot(tmp_path / "box") == before  # no outputs/DATE/TIME/, and no MLflow store: simulate logs nothing
 
 
 def test_convert_refuses_a_users_folder(tmp_path):
@@ -115,7 +115,7 @@ def test_convert_refuses_a_users_folder(tmp_path):
                  "data.frames=[800,831]", f"+out={tmp_path / 'box'}", f"hydra.run.dir={tmp_path / 'h'}"],
                 tmp_path, tmp_path / "cache")
     assert r.returncode == 2 and "did not write" in r.stderr and "Traceback" not in r.stderr, r.stderr[-2000:]
-    assert _snapshot(tmp_path / "box") == before
+    assert _snapshot(tmp_path / "box") == before and not (tmp_path / "h").exists()
 
 
 def test_simulate_writes_what_the_readme_says_and_can_rewrite_its_own_output(tmp_path):

@@ -39,7 +39,7 @@ def _main(cfg: DictConfig):
     run_cli(run, cfg)
 
 
-main = entry(_main)
+main = entry(_main, writes_out=True)
 
 if __name__ == "__main__":
     main()

@@ -18,8 +18,8 @@ from crowd_pinn.core.resolvers import register_resolvers
 from crowd_pinn.core.runtime import busy_cores, default_threads
 from crowd_pinn.tracking.store import uri_problem
 
-__all__ = ["CONFIG_PATH", "check_paths", "config_dir", "entry", "hydra_context", "hydra_log", "override_problem",
-           "run_command", "run_dir_problem", "torch_threads"]
+__all__ = ["CONFIG_PATH", "check_paths", "config_dir", "entry", "hydra_context", "hydra_log", "out_dir_problem",
+           "override_problem", "run_command", "run_dir_problem", "torch_threads"]
 
 log = logging.getLogger("crowd_pinn")
 
@@ -75,6 +75,21 @@ def run_dir_problem(args: list[str]) -> str | None:
                     return (f"hydra.run.dir={d}: {d.resolve()} already holds files that crowd_pinn did not write "
                             f"({', '.join(foreign[:3])}{', ...' if len(foreign) > 3 else ''}), and a run never replaces "
                             "those; choose a new directory for hydra.run.dir (nothing was written)")
+    return None
+
+
+def out_dir_problem(args: list[str]) -> str | None:
+    """A ``+out`` (crowd-pinn-simulate, -convert) that a command may not write to, refused before Hydra
+    makes its run directory and log: a refused command then leaves nothing behind."""
+    from crowd_pinn.core.owned_dir import check_writable
+
+    for arg in args:
+        key, _, value = arg.partition("=")
+        if key.lstrip("+") == "out" and value:
+            try:
+                check_writable(value.strip("'\""))
+            except ConfigError as e:
+                return str(e)
     return None
 
 
@@ -139,11 +154,14 @@ def run_command(run, cfg, what_is_marked: str = "the MLflow run is marked KILLED
         sys.exit(130)
 
 
-def entry(hydra_main):
+def entry(hydra_main, writes_out: bool = False):
     """The console-script entry point around a ``@hydra.main`` function: overrides that need
-    quoting get one sentence and exit code 2 before Hydra starts."""
+    quoting, a hydra.run.dir holding a user's files and, for a command that writes to ``+out``
+    (``writes_out``), a ``+out`` it may not write to, get one sentence and exit code 2 before Hydra
+    starts (so no run directory is left behind)."""
     def main():
-        problem = override_problem(sys.argv[1:]) or run_dir_problem(sys.argv[1:])
+        args = sys.argv[1:]
+        problem = override_problem(args) or run_dir_problem(args) or (out_dir_problem(args) if writes_out else None)
         if problem:
             print(f"crowd-pinn: error: {problem}", file=sys.stderr)
             sys.exit(2)
