@@ -380,6 +380,14 @@ def naive_accuracy(budget, threads, out: Path) -> dict:
             "c_err": 100 * last["rel_error_c"], **thresholds(res["history"]), "extra": ""}
 
 
+def variant_override(entry: str) -> str:
+    """A ``+key=value`` of an --optimizers entry as a command-line override: a bare key is the
+    optimizer's (rows=512: optimizer.rows=512), a dotted one is the whole config's
+    (loss.weights.bc=0)."""
+    key = entry.split("=", 1)[0]
+    return entry if "." in key else f"optimizer.{entry}"
+
+
 def accuracy(budget, threads, optimizers, out: Path, noise_best=True):
     exe = str(Path(sys.executable).parent / "crowd-pinn-train")
     store = f"sqlite:///{out.resolve()}/mlflow.db"
@@ -408,9 +416,9 @@ def accuracy(budget, threads, optimizers, out: Path, noise_best=True):
         print(json.dumps(r), flush=True)
         return r
 
-    for entry in optimizers:  # NAME or NAME+key=value+...: a variant of the optimizer's config
+    for entry in optimizers:  # NAME or NAME+key=value+...: a variant of the run's config
         name, *extra = entry.split("+")
-        one(name, [e if e.startswith("optimizer.") else f"optimizer.{e}" for e in extra], entry)
+        one(name, [variant_override(e) for e in extra], entry)
     rows.append(naive_accuracy(budget, threads, out))
     print(json.dumps(rows[-1]), flush=True)
     if noise_best:
@@ -508,7 +516,8 @@ def main():
     ap.add_argument("--compile", action="store_true", help="also time torch.compile of the closure")
     ap.add_argument("--budget", type=float, default=240.0, help="wall seconds per optimizer (accuracy)")
     ap.add_argument("--optimizers", default="adam,lbfgs,adam_lbfgs,natgrad,lm,kfac,ekfac",
-                    help="accuracy: NAME or NAME+key=value+... (optimizer.key overrides, e.g. natgrad+rows=512)")
+                    help="accuracy: NAME or NAME+key=value+... (a bare key is the optimizer's, natgrad+rows=512; "
+                         "a dotted one the config's, natgrad+loss.weights.bc=0)")
     ap.add_argument("--out", type=Path, default=ROOT / "study" / "performance")
     ap.add_argument("--docs", type=Path, default=ROOT / "docs" / "performance.md")
     ap.add_argument("--no-noise", action="store_true", help="accuracy: skip the two runs on 20 %% noisy data")

@@ -51,6 +51,16 @@ def test_the_benchmark_baseline_computes_the_same_loss():
     assert float(loss_fn()) != mine
 
 
+def test_an_accuracy_variant_overrides_the_optimizer_or_the_whole_config():
+    spec = importlib.util.spec_from_file_location("perf", Path(__file__).parents[1] / "benchmarks" / "performance.py")
+    perf = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(perf)
+    assert perf.variant_override("rows=512") == "optimizer.rows=512"
+    assert perf.variant_override("optimizer.damping_decay=0.95") == "optimizer.damping_decay=0.95"
+    assert perf.variant_override("loss.weights.bc=0") == "loss.weights.bc=0"
+    assert perf.variant_override("damping=1.0e-3") == "optimizer.damping=1.0e-3"  # a dot in the value only
+
+
 def test_allocator_setting_and_bad_value():
     from crowd_pinn.core.errors import ConfigError
     from crowd_pinn.core.runtime import configure, tune_allocator
