@@ -201,9 +201,11 @@ def supports_jet(net, laplacian: bool = False) -> bool:
 
 class FourierMLP(nn.Module):
     """Random Fourier features [sin(2 pi B z), cos(2 pi B z)], B ~ N(0, sigma^2), then an MLP
-    (Tancik et al. 2020): counters the spectral bias of plain MLPs towards low frequencies."""
+    (Tancik et al. 2020): counters the spectral bias of plain MLPs towards low frequencies. z is
+    normalized to [-1, 1], so sigma = 1 already puts about 1.6 periods of a typical feature across
+    the domain along each axis; a smooth crowd field is fitted far better with sigma = 0.25."""
 
-    def __init__(self, lo, hi, depth=3, width=64, activation="tanh", n_features=32, sigma=1.0, seed=0):
+    def __init__(self, lo, hi, depth=3, width=64, activation="tanh", n_features=32, sigma=0.25, seed=0):
         super().__init__()
         self.normalize = Normalize(lo, hi)
         g = torch.Generator().manual_seed(int(seed))
