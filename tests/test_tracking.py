@@ -27,3 +27,12 @@ def test_a_store_given_elsewhere_keeps_its_runs_files_beside_it(tmp_path, monkey
     assert root == store / "mlruns" / "crowd_pinn" / run.info.run_id / "artifacts"
     assert (root / "note.txt").read_text() == "a file to keep"
     assert list(launch.iterdir()) == []
+
+
+def test_an_experiment_folder_stays_inside_the_stores_mlruns(tmp_path):
+    from crowd_pinn.tracking.store import artifact_root
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    for name, folder in (("..", "experiment"), ("../../etc", "_.._etc"), ("a b", "a_b")):
+        assert Path(unquote(urlparse(artifact_root(uri, name)).path)) == tmp_path / "mlruns" / folder
+    assert artifact_root("http://localhost:5000", "crowd_pinn") is None

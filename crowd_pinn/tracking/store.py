@@ -84,7 +84,7 @@ def artifact_root(uri: str, experiment: str) -> str | None:
     server) keep their own default: None."""
     if not uri.startswith("sqlite:///"):
         return None
-    safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in experiment)
+    safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in experiment).lstrip(".") or "experiment"
     return (Path(uri[len("sqlite:///"):]).resolve().parent / "mlruns" / safe).as_uri()
 
 
