@@ -179,8 +179,9 @@ def refit_table(out: Path, names) -> str:
 
 
 def detection_points(out: Path) -> dict:
-    """{effect: [(magnitude / the main study's, explained fraction on data, on the twin, selected)]}
-    from the main and detection sets present under ``out``."""
+    """{effect: [(magnitude / the main study's, explained fraction on data, on the twin, verdict)]}
+    from the main and detection sets present under ``out``; the verdict is "kept" (selected, and
+    the refit test kept it), "rejected" (selected, the refit test did not keep it) or "not selected"."""
     points = {}
     for name in [*SETS, *GROUPS["detection"]]:
         effect, _, frac = name.partition("@")
@@ -192,9 +193,12 @@ def detection_points(out: Path) -> dict:
         if row is None:
             continue
         twin = row.get("null_explained_fraction", float("nan"))
-        points.setdefault(effect, []).append((float(frac) if frac else 1.0, row["explained_fraction"], twin,
-                                              effect in r["selected"]))
+        verdict = "not selected" if effect not in r["selected"] else ("kept" if effect in r.get("kept", []) else "rejected")
+        points.setdefault(effect, []).append((float(frac) if frac else 1.0, row["explained_fraction"], twin, verdict))
     return {k: sorted(v) for k, v in points.items()}
+
+
+MARKER_FILL = {"kept": "full", "rejected": "bottom", "not selected": "none"}
 
 
 def detection_plot(out: Path) -> Path | None:
@@ -209,13 +213,14 @@ def detection_plot(out: Path) -> Path | None:
         x = [p[0] for p in pts]
         line, = ax.plot(x, [p[1] for p in pts], "-", label=effect)
         for xi, p in zip(x, pts):
-            ax.plot(xi, p[1], "o", color=line.get_color(), fillstyle="full" if p[3] else "none", ms=8)
+            ax.plot(xi, p[1], "o", color=line.get_color(), fillstyle=MARKER_FILL[p[3]], ms=8)
             ax.plot(xi, p[2], "x", color=line.get_color(), ms=6)
     ax.set_xscale("log")
     ax.set_ylim(0, 1)
     ax.set_xlabel("effect magnitude / the main study's (kappa 0.3, beta 1, mu 0.5, eta 1, ell 1)")
     ax.set_ylabel("fraction of the base residual explained")
-    ax.set_title("Detection limit: filled = selected, open = not; x = on the null twin")
+    ax.set_title("Detection limit: filled = kept, half = selected, refit rejected,\nopen = not selected; x = on the null twin",
+                 fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
     path = out / "detection.png"

@@ -103,3 +103,26 @@ def test_a_column_per_accuracy_threshold(study, tmp_path):
     rows = {line.split("|")[1].strip(): line for line in lines[2:]}
     assert "| 90 | 400 | 400 | – |" in rows["3 x 64"]  # 0.05 % and 0.02 %: under 0.1 %, not 0.01 %
     assert "| 60 | 400 | – | – |" in rows["2 x 32"]
+
+
+def write_diagnosis(d: Path, effect: str, explained: float, selected: bool, kept: bool):
+    d.mkdir(parents=True)
+    (d / "diagnosis.json").write_text(json.dumps({
+        "candidates": [{"effect": effect, "explained_fraction": explained, "null_explained_fraction": 0.001},
+                       {"effect": "anticipation", "explained_fraction": 0.01, "null_explained_fraction": 0.0}],
+        "selected": [effect] if selected else [], "kept": [effect] if kept else []}))
+
+
+def test_detection_points_tell_kept_from_rejected_and_not_selected(tmp_path):
+    diag = load("diagnosis_study")
+    write_diagnosis(tmp_path / "viscosity", "viscosity", 0.9, True, True)
+    write_diagnosis(tmp_path / "viscosity@0.333", "viscosity", 0.4, True, True)
+    write_diagnosis(tmp_path / "viscosity@0.111", "viscosity", 0.11, True, False)  # the refit test said no
+    write_diagnosis(tmp_path / "pressure@0.111", "pressure", 0.05, False, False)
+    write_diagnosis(tmp_path / "noisy_pressure", "pressure", 0.8, True, True)  # not a detection point
+    points = diag.detection_points(tmp_path)
+    assert points == {"viscosity": [(0.111, 0.11, 0.001, "rejected"), (0.333, 0.4, 0.001, "kept"),
+                                    (1.0, 0.9, 0.001, "kept")],
+                      "pressure": [(0.111, 0.05, 0.001, "not selected")]}
+    assert diag.detection_plot(tmp_path) == tmp_path / "detection.png" and (tmp_path / "detection.png").stat().st_size > 0
+    assert diag.detection_plot(tmp_path / "empty") is None
