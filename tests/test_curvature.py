@@ -310,6 +310,28 @@ def test_infinite_damping_gives_the_scaled_gradient(name):
     assert torch.allclose(d * 1e16, -g, rtol=1e-5, atol=1e-14)
 
 
+def test_scaled_physical_damping_solves_the_dense_marquardt_system():
+    """natgrad with scale_physical: d solves (G + lam D^2) d = -g on the dense exact Gramian, D = 1
+    on the weights and, on each physical parameter, its Jacobian column's norm over the root mean
+    square of the weights' columns (all from jacrev, not from the optimizer's factor)."""
+    pb = tiny(effects=("viscosity",))
+    opt = _build("natgrad", pb, damping=1e-3, scale_physical=True)
+    ev = opt.evaluate(pb.residuals)
+    d, g = opt.direction(ev)
+    J = exact_jacobian(pb)
+    w = row_scales(ev)
+    G = (J * w[:, None]).T @ J
+    n_phys = len(pb.raw)
+    norms = G.diagonal().sqrt()
+    D = torch.ones(len(G), dtype=G.dtype)
+    D[-n_phys:] = norms[-n_phys:] / norms[:-n_phys].pow(2).mean().sqrt()
+    assert D[-n_phys:].min() < 0.5 or D[-n_phys:].max() > 2  # the scaling changes something here
+    expected = torch.linalg.solve(G + 1e-3 * torch.diag(D ** 2), -g)
+    assert torch.allclose(d, expected, rtol=1e-8, atol=1e-12 * float(expected.abs().max()))
+    plain, _ = _build("natgrad", pb, damping=1e-3).direction(ev)
+    assert (plain - d).norm() > 1e-3 * d.norm()
+
+
 @pytest.mark.parametrize("name", sorted(SECOND_ORDER))
 @pytest.mark.parametrize("effects", [(), ("viscosity",)])
 def test_each_method_decreases_the_loss_on_a_small_identification(name, effects):

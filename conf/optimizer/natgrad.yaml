@@ -9,3 +9,4 @@ rows: 1024
 damping: 1.0e-3
 damping_decay: 0.995
 damping_min: 1.0e-10
+scale_physical: false   # true: Marquardt's scaling of the physical parameters' damping (second_order.physical_column_scales)

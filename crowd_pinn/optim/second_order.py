@@ -231,16 +231,39 @@ def damped_solve(B, g, lam: float) -> torch.Tensor:
     return -torch.cholesky_solve(g[:, None], L)[:, 0]
 
 
+def physical_column_scales(B: torch.Tensor, n_phys: int) -> torch.Tensor:
+    """Column scales D for the damping lam D^2 (Marquardt's scaling, for the physical parameters
+    only): 1 for every network weight, and for each of the last ``n_phys`` columns its norm over
+    the root-mean-square norm of the network's columns. The network's damping stays lam I; a
+    physical parameter's becomes lam times its own curvature in units of a typical weight's. Why:
+    an effect of small magnitude trained as log(kappa) has a column kappa dr/dkappa that is small
+    with kappa, so under lam I its step is damped far more than the weights' until lam has decayed
+    below its own curvature, and the parameter lags the network for much of the fit. A column of
+    zero keeps scale 1 (nothing to rescale: no curvature, lam I as before)."""
+    net = B[:, :B.shape[1] - n_phys]
+    typical = net.pow(2).sum(0).mean().sqrt()
+    phys = B[:, B.shape[1] - n_phys:].norm(dim=0) / typical.clamp_min(torch.finfo(B.dtype).tiny)
+    phys = torch.where(phys > 0, phys, torch.ones_like(phys))
+    return torch.cat([torch.ones(net.shape[1], dtype=B.dtype, device=B.device), phys])
+
+
 @OPTIMIZERS.register("natgrad")
 class NaturalGradient(_SecondOrder):
-    def __init__(self, params, weights, iterations, rows=1024, damping_decay=1.0, **kw):
+    def __init__(self, params, weights, iterations, rows=1024, damping_decay=1.0, scale_physical=False, **kw):
         super().__init__(params, weights, iterations, **kw)
         self.rows, self.decay = int(rows), float(damping_decay)
+        self.scale_physical = bool(scale_physical)
 
     def direction(self, ev):
-        g = self._grad(ev)
-        B = sketched_gramian_factor(ev, self.problem, self.phys, self.rows, self.gen)
-        return damped_solve(B.detach(), g.detach(), self.damping), g.detach()
+        """d = -(G_S + lam D^2)^-1 g: D = I, or with ``scale_physical`` Marquardt's scaling of the
+        physical parameters' damping (physical_column_scales), solved as the plain system of the
+        rescaled columns B D^-1 and gradient D^-1 g, then d = D^-1 d'."""
+        g = self._grad(ev).detach()
+        B = sketched_gramian_factor(ev, self.problem, self.phys, self.rows, self.gen).detach()
+        if not (self.scale_physical and self.phys):
+            return damped_solve(B, g, self.damping), g
+        scale = physical_column_scales(B, len(self.phys))
+        return damped_solve(B / scale, g / scale, self.damping) / scale, g
 
 
 
@@ -410,4 +433,5 @@ class EKFAC(_Kronecker):
         self.bases, self.diag = [tuple(b) for b in pre["bases"]], pre["diag"]
 
 
-__all__ = ["EKFAC", "KFAC", "KernelSolver", "LevenbergMarquardt", "NaturalGradient", "damped_solve", "restricted_evaluation", "sample_rows", "sketched_gramian_factor"]
+__all__ = ["EKFAC", "KFAC", "KernelSolver", "LevenbergMarquardt", "NaturalGradient", "damped_solve", "physical_column_scales",
+           "restricted_evaluation", "sample_rows", "sketched_gramian_factor"]
