@@ -215,6 +215,10 @@ def detection_plot(out: Path) -> Path | None:
         for xi, p in zip(x, pts):
             ax.plot(xi, p[1], "o", color=line.get_color(), fillstyle=MARKER_FILL[p[3]], ms=8)
             ax.plot(xi, p[2], "x", color=line.get_color(), ms=6)
+    rules = {json.loads(f.read_text()).get("rule", {}).get("min_explained") for f in out.glob("*/diagnosis.json")}
+    rules.discard(None)
+    if len(rules) == 1:  # the selection's floor, where every diagnosis here used the same one
+        ax.axhline(rules.pop(), ls=":", color="grey", lw=1, label="min_explained")
     ax.set_xscale("log")
     ax.set_ylim(0, 1)
     ax.set_xlabel("effect magnitude / the main study's (kappa 0.3, beta 1, mu 0.5, eta 1, ell 1)")
