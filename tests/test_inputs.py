@@ -152,8 +152,36 @@ def test_registry_build_keeps_a_bug_inside_a_constructor_a_bug():
 
     with pytest.raises(TypeError, match="has no len"):
         reg.build({"name": "buggy", "size": 3})
-    with pytest.raises(ConfigError, match="thing 'buggy': .*unexpected keyword argument 'colour'; fix the keys"):
+    with pytest.raises(ConfigError, match="thing 'buggy' has no setting 'colour'; its settings are size "):
         reg.build({"name": "buggy", "colour": "red"})
+
+
+def test_registry_build_refuses_a_key_that_only_a_base_class_would_refuse():
+    """A class that hands **kw on to its base (the optimizers do) takes the base's keys as its own;
+    any other key is one sentence with the valid ones, not a TypeError from inside the build. The
+    keys the builder passes itself (params) are not listed as settings."""
+    reg = Registry("thing")
+
+    class Base:
+        def __init__(self, params, damping: float = 1.0):
+            self.params, self.damping = params, damping
+
+    @reg.register("child")
+    class Child(Base):
+        def __init__(self, params, rows: int = 8, **kw):
+            super().__init__(params, **kw)
+            self.rows = rows
+
+    built = reg.build({"name": "child", "rows": 4.0, "damping": 2}, params=[1])
+    assert (built.rows, built.damping) == (4, 2) and isinstance(built.rows, int)
+    with pytest.raises(ConfigError, match=r"thing 'child' has no setting 'scale'; its settings are damping, rows \(remove"):
+        reg.build({"name": "child", "scale": True}, params=[1])
+
+    @reg.register("open")
+    def open_ended(**kwargs):  # nothing to check a key against: passed as it is
+        return kwargs
+
+    assert reg.build({"name": "open", "anything": 1}) == {"anything": 1}
 
 
 def test_report_refuses_a_key_no_run_has(tmp_path, capsys):

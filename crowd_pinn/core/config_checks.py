@@ -13,7 +13,7 @@ import math
 from crowd_pinn.core.errors import ConfigError
 
 __all__ = ["integer", "positive_int", "non_negative_int", "number", "positive_float", "fraction",
-           "check_arguments"]
+           "check_arguments", "keyword_parameters"]
 
 
 def integer(value, key: str) -> int:
@@ -62,14 +62,33 @@ def fraction(value, key: str, upper: float = 1.0) -> float:
     return x
 
 
-def check_arguments(fn, kwargs: dict, prefix: str) -> dict:
-    """Type-check ``kwargs`` against the defaults of ``fn``'s signature: a parameter whose default
-    is an int takes an integer, one whose default is a float takes a number. Returns the kwargs
-    with integral floats turned into ints. Parameters without a typed default pass as they are."""
+def keyword_parameters(fn) -> tuple[dict, bool]:
+    """({name: inspect.Parameter}, open) of what ``fn`` takes by keyword. For a class whose
+    ``__init__`` hands ``**kw`` on to its base class (the optimizers), the bases' parameters are
+    followed up the MRO, so they count as its own; ``open`` is True where a ``**kw`` is left that no
+    known signature closes (a plain function with ``**kwargs``: anything may be meant)."""
     try:
-        params = inspect.signature(fn).parameters
+        chain = [c.__init__ for c in fn.__mro__ if "__init__" in vars(c) and c is not object] if inspect.isclass(fn) else [fn]
+        if not chain:
+            return {}, False
+        params = {}
+        for f in chain:
+            sig = inspect.signature(f).parameters
+            params.update({k: p for k, p in sig.items() if k not in params and k != "self"
+                           and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)})
+            if not any(p.kind is p.VAR_KEYWORD for p in sig.values()):
+                return params, False
+        return params, not inspect.isclass(fn)
     except (TypeError, ValueError):
-        return dict(kwargs)
+        return {}, True
+
+
+def check_arguments(fn, kwargs: dict, prefix: str) -> dict:
+    """Type-check ``kwargs`` against the defaults of ``fn``'s signature (with a class's bases, see
+    keyword_parameters): a parameter whose default is an int takes an integer, one whose default is
+    a float takes a number. Returns the kwargs with integral floats turned into ints. Parameters
+    without a typed default pass as they are."""
+    params, _ = keyword_parameters(fn)
     out = dict(kwargs)
     for name, value in kwargs.items():
         p = params.get(name)

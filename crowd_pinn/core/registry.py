@@ -6,7 +6,7 @@ from __future__ import annotations
 import inspect
 from typing import Any, Callable
 
-from crowd_pinn.core.config_checks import check_arguments
+from crowd_pinn.core.config_checks import check_arguments, keyword_parameters
 from crowd_pinn.core.errors import ConfigError
 
 __all__ = ["Registry"]
@@ -51,6 +51,12 @@ class Registry:
             raise ConfigError(f"the {self.kind} config has no 'name'; valid names: {', '.join(self.names())}")
         name = cfg.pop("name")
         fn = self.get(name)
+        params, open_ = keyword_parameters(fn)
+        unknown = sorted(k for k in cfg if k not in params)
+        if unknown and not open_:  # also a key that a base class's __init__ would refuse, deep in the build
+            settings = sorted(k for k in params if k not in extra)
+            raise ConfigError(f"{self.kind} '{name}' has no setting '{unknown[0]}'; its settings are "
+                              f"{', '.join(settings) or 'none'} (remove the key or fix its spelling)")
         cfg = check_arguments(fn, cfg, self.kind)
         try:  # only a signature mismatch is the user's: a TypeError inside the constructor is a bug
             inspect.signature(fn).bind(**cfg, **extra)
