@@ -7,7 +7,8 @@ defaults:
 name: default
 fit:                    # where the configured optimizer is fit.optimizer: its settings and each fit's
   optimizer: natgrad    # iterations (another optimizer keeps its own: diagnosis/pipeline.py fit_config)
-  settings: {rows: 512, damping_decay: 0.95}  # these replace optimizer.*: set them here
+  settings: {rows: 512, damping_decay: 0.95, scale_physical: true}  # these replace optimizer.*: set them here;
+                        # scale_physical: Marquardt scaling of the parameters' damping (small effects converge)
   base: 150
   twin: 100             # warm-started from the base fit (twin.warm_start)
   augmented: 300        # warm-started from the base fit (warm_start)
