@@ -144,6 +144,26 @@ def test_region_finds_a_box():
     assert 6 <= r["x"][0] < r["x"][1] <= 8 and 1 <= r["y"][0] < r["y"][1] <= 2
 
 
+def test_a_diverged_fit_ends_the_diagnosis_with_one_sentence_and_a_failed_run(tmp_path):
+    """With the physical parameters' damping scaled from scratch on a tiny problem, the 12-iteration
+    base fit sends c to infinity (docs/optimizers.md); the diagnosis says so in one sentence, exit 2,
+    and its parent run is FAILED, instead of scipy's traceback from the regression's start."""
+    from mlflow.tracking import MlflowClient
+
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    r = run_cli(["crowd-pinn-diagnose", "data=hidden_pressure", *SMALL_DATA, "data.refinement_check=false",
+                 "diagnosis.fit.base=12", "diagnosis.fit.twin=6", "diagnosis.fit.augmented=6",
+                 "diagnosis.fit.settings.rows=256", "diagnosis.fit.settings.scale_physical=true", "trainer.progress=false",
+                 "diagnosis.n_eval=512", "diagnosis.twin.cell=0.5", "sampler.n_collocation=256",
+                 f"hydra.run.dir={tmp_path / 'run'}", f"tracking.uri={uri}"], tmp_path, tmp_path / "cache")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr[-3000:]
+    assert "the base fit diverged (c = inf); give it more iterations (diagnosis.fit.base)" in r.stderr
+    client = MlflowClient(uri)
+    runs = client.search_runs([client.get_experiment_by_name("crowd_pinn").experiment_id])
+    assert {x.info.run_name: x.info.status for x in runs}["diagnose"] == "FAILED"
+    assert not (tmp_path / "run" / "diagnosis.json").exists()
+
+
 def test_diagnose_command_writes_the_report_and_the_runs(tmp_path):
     out = tmp_path / "run"
     uri = f"sqlite:///{tmp_path}/mlflow.db"

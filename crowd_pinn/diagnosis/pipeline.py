@@ -125,6 +125,10 @@ class ChildFits:
                              {"mlflow.parentRunId": self.parent, "diagnosis.role": name})
         torch.save({"net": problem.net.state_dict(), "raw": {k: v.detach() for k, v in problem.raw.items()},
                     "key": key}, folder / "net.pt")
+        diverged = {k: v for k, v in problem.values().items() if not np.isfinite(v)}
+        if diverged:  # the residual regression and the twin cannot start from it: say so, not scipy's traceback
+            raise ConfigError(f"the {name} fit diverged ({', '.join(f'{k} = {v}' for k, v in diverged.items())}); "
+                              f"give it more iterations (diagnosis.fit.{budget or name}) or change diagnosis.fit.settings")
         return problem, result
 
     @staticmethod
