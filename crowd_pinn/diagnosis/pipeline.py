@@ -96,6 +96,15 @@ def fit_config(c: dict, name: str) -> tuple[dict, int, int]:
     return c, iterations, log_every
 
 
+def check_finite(name: str, budget: str, problem):
+    """One sentence where a fit ended with a parameter that is not finite: the residual regression
+    and the twin cannot start from it (scipy would stop with a traceback)."""
+    diverged = {k: v for k, v in problem.values().items() if not np.isfinite(v)}
+    if diverged:
+        raise ConfigError(f"the {name} fit diverged ({', '.join(f'{k} = {v}' for k, v in diverged.items())}); "
+                          f"give it more iterations (diagnosis.fit.{budget}) or change diagnosis.fit.settings")
+
+
 class ChildFits:
     """The fits of one diagnosis, each a tracked run under the parent and a folder of the run
     directory; a fit of the same data and config is reused (diagnosis.reuse)."""
@@ -116,6 +125,7 @@ class ChildFits:
         key = fit_key(c, data, name)
         reused = self.reuse(name, folder, key, problem) if c["diagnosis"].get("reuse") else None
         if reused is not None:
+            check_finite(name, budget or name, problem)  # a saved fit that diverged, loaded again
             return problem, reused
         stages = build_stages(c, problem, iterations)
         log.info(f"[{name}] fitting {', '.join(problem.model.parameter_names)} on {data.source}")
@@ -125,10 +135,7 @@ class ChildFits:
                              {"mlflow.parentRunId": self.parent, "diagnosis.role": name})
         torch.save({"net": problem.net.state_dict(), "raw": {k: v.detach() for k, v in problem.raw.items()},
                     "key": key}, folder / "net.pt")
-        diverged = {k: v for k, v in problem.values().items() if not np.isfinite(v)}
-        if diverged:  # the residual regression and the twin cannot start from it: say so, not scipy's traceback
-            raise ConfigError(f"the {name} fit diverged ({', '.join(f'{k} = {v}' for k, v in diverged.items())}); "
-                              f"give it more iterations (diagnosis.fit.{budget or name}) or change diagnosis.fit.settings")
+        check_finite(name, budget or name, problem)
         return problem, result
 
     @staticmethod
