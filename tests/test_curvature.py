@@ -315,7 +315,7 @@ def test_scaled_physical_damping_solves_the_dense_marquardt_system():
     on the weights and, on each physical parameter, its Jacobian column's norm over the root mean
     square of the weights' columns (all from jacrev, not from the optimizer's factor)."""
     pb = tiny(effects=("viscosity",))
-    opt = _build("natgrad", pb, damping=1e-3, scale_physical=True)
+    opt = _build("natgrad", pb, damping=1e-3, scale_physical=True, max_log_step=1e9)  # the solve itself, unbounded
     ev = opt.evaluate(pb.residuals)
     d, g = opt.direction(ev)
     J = exact_jacobian(pb)
@@ -330,6 +330,24 @@ def test_scaled_physical_damping_solves_the_dense_marquardt_system():
     assert torch.allclose(d, expected, rtol=1e-8, atol=1e-12 * float(expected.abs().max()))
     plain, _ = _build("natgrad", pb, damping=1e-3).direction(ev)
     assert (plain - d).norm() > 1e-3 * d.norm()
+
+
+def test_the_scaled_step_is_shrunk_whole_to_the_bound_on_the_physical_logs():
+    """With scale_physical, max_log_step bounds every physical parameter's change of log per full
+    step by shrinking the whole direction (so it stays the same descent direction); a bound above
+    the step changes nothing."""
+    pb = tiny(effects=("viscosity",))
+    ev = _build("natgrad", pb).evaluate(pb.residuals)
+    free, g = _build("natgrad", pb, damping=1e-3, scale_physical=True, max_log_step=1e9).direction(ev)
+    n_phys = len(pb.raw)
+    largest = float(free[-n_phys:].abs().max())
+    bound = largest / 7
+    bounded, _ = _build("natgrad", pb, damping=1e-3, scale_physical=True, max_log_step=bound).direction(ev)
+    assert float(bounded[-n_phys:].abs().max()) == pytest.approx(bound, rel=1e-12)
+    assert torch.allclose(bounded, free / 7, rtol=1e-10, atol=0)
+    assert float(g @ bounded) < 0
+    loose, _ = _build("natgrad", pb, damping=1e-3, scale_physical=True, max_log_step=2 * largest).direction(ev)
+    assert torch.equal(loose, free)
 
 
 @pytest.mark.parametrize("name", sorted(SECOND_ORDER))

@@ -145,15 +145,17 @@ def test_region_finds_a_box():
 
 
 def test_a_diverged_fit_ends_the_diagnosis_with_one_sentence_and_a_failed_run(tmp_path):
-    """With the physical parameters' damping scaled from scratch on a tiny problem, the 12-iteration
-    base fit sends c to infinity (docs/optimizers.md); the diagnosis says so in one sentence, exit 2,
-    and its parent run is FAILED, instead of scipy's traceback from the regression's start."""
+    """With the physical parameters' damping scaled and the bound on their step lifted, the
+    12-iteration base fit of a tiny problem sends c to infinity (docs/optimizers.md); the diagnosis
+    says so in one sentence, exit 2, and its parent run is FAILED, instead of scipy's traceback from
+    the regression's start. (The same command with the bound, the default, is the next test.)"""
     from mlflow.tracking import MlflowClient
 
     uri = f"sqlite:///{tmp_path}/mlflow.db"
     r = run_cli(["crowd-pinn-diagnose", "data=hidden_pressure", *SMALL_DATA, "data.refinement_check=false",
                  "diagnosis.fit.base=12", "diagnosis.fit.twin=6", "diagnosis.fit.augmented=6",
-                 "diagnosis.fit.settings.rows=256", "diagnosis.fit.settings.scale_physical=true", "trainer.progress=false",
+                 "diagnosis.fit.settings.rows=256", "diagnosis.fit.settings.scale_physical=true",
+                 "++diagnosis.fit.settings.max_log_step=1e9", "trainer.progress=false",
                  "diagnosis.n_eval=512", "diagnosis.twin.cell=0.5", "sampler.n_collocation=256",
                  f"hydra.run.dir={tmp_path / 'run'}", f"tracking.uri={uri}"], tmp_path, tmp_path / "cache")
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr[-3000:]

@@ -7,7 +7,7 @@ defaults:
 name: default
 fit:                    # where the configured optimizer is fit.optimizer: its settings and each fit's
   optimizer: natgrad    # iterations (another optimizer keeps its own: diagnosis/pipeline.py fit_config)
-  settings: {rows: 512, damping_decay: 0.95, scale_physical: false}  # these replace optimizer.*: set them here;
+  settings: {rows: 512, damping_decay: 0.95, scale_physical: true}  # these replace optimizer.*: set them here;
                         # scale_physical: true brings small effects much closer (docs/diagnosis.md) but on a tiny
                         # problem sent c to infinity in a 12-iteration base fit: not the default until guarded
   base: 150

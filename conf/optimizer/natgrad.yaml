@@ -10,3 +10,4 @@ damping: 1.0e-3
 damping_decay: 0.995
 damping_min: 1.0e-10
 scale_physical: false   # true: Marquardt's scaling of the physical parameters' damping (second_order.physical_column_scales)
+max_log_step: 0.5       # with scale_physical: the largest change of a physical parameter's log in one step (the whole step shrinks)

@@ -247,12 +247,27 @@ def physical_column_scales(B: torch.Tensor, n_phys: int) -> torch.Tensor:
     return torch.cat([torch.ones(net.shape[1], dtype=B.dtype, device=B.device), phys])
 
 
+def bounded_physical_step(d: torch.Tensor, n_phys: int, max_log_step: float) -> torch.Tensor:
+    """d shrunk as a whole (its direction kept, so it stays a descent direction) until no physical
+    parameter's component, the last ``n_phys``, exceeds ``max_log_step``. The physical parameters
+    are trained as logarithms, so the bound is a factor exp(max_log_step) per full step. Why: under
+    Marquardt's scaling a parameter whose column is nearly zero (c early in a fit from scratch,
+    where v_e barely depends on it) gets nearly no damping, and one step can carry it to where its
+    column vanishes for good (c = inf: v_e = v_max, the loss finite), which the line search accepts."""
+    largest = float(d[len(d) - n_phys:].abs().max()) if n_phys else 0.0
+    return d * (max_log_step / largest) if largest > max_log_step else d
+
+
 @OPTIMIZERS.register("natgrad")
 class NaturalGradient(_SecondOrder):
-    def __init__(self, params, weights, iterations, rows=1024, damping_decay=1.0, scale_physical=False, **kw):
+    def __init__(self, params, weights, iterations, rows=1024, damping_decay=1.0, scale_physical=False,
+                 max_log_step=0.5, **kw):
         super().__init__(params, weights, iterations, **kw)
         self.rows, self.decay = int(rows), float(damping_decay)
         self.scale_physical = bool(scale_physical)
+        if not float(max_log_step) > 0:
+            raise ConfigError(f"optimizer.max_log_step must be positive, got {max_log_step}")
+        self.max_log_step = float(max_log_step)
 
     def direction(self, ev):
         """d = -(G_S + lam D^2)^-1 g: D = I, or with ``scale_physical`` Marquardt's scaling of the
@@ -263,7 +278,8 @@ class NaturalGradient(_SecondOrder):
         if not (self.scale_physical and self.phys):
             return damped_solve(B, g, self.damping), g
         scale = physical_column_scales(B, len(self.phys))
-        return damped_solve(B / scale, g / scale, self.damping) / scale, g
+        d = damped_solve(B / scale, g / scale, self.damping) / scale
+        return bounded_physical_step(d, len(self.phys), self.max_log_step), g
 
 
 
@@ -433,5 +449,5 @@ class EKFAC(_Kronecker):
         self.bases, self.diag = [tuple(b) for b in pre["bases"]], pre["diag"]
 
 
-__all__ = ["EKFAC", "KFAC", "KernelSolver", "LevenbergMarquardt", "NaturalGradient", "damped_solve", "physical_column_scales",
-           "restricted_evaluation", "sample_rows", "sketched_gramian_factor"]
+__all__ = ["EKFAC", "KFAC", "KernelSolver", "LevenbergMarquardt", "NaturalGradient", "bounded_physical_step", "damped_solve",
+           "physical_column_scales", "restricted_evaluation", "sample_rows", "sketched_gramian_factor"]
