@@ -8,8 +8,8 @@ name: default
 fit:                    # where the configured optimizer is fit.optimizer: its settings and each fit's
   optimizer: natgrad    # iterations (another optimizer keeps its own: diagnosis/pipeline.py fit_config)
   settings: {rows: 512, damping_decay: 0.95, scale_physical: true}  # these replace optimizer.*: set them here;
-                        # scale_physical: true brings small effects much closer (docs/diagnosis.md) but on a tiny
-                        # problem sent c to infinity in a 12-iteration base fit: not the default until guarded
+                        # scale_physical: Marquardt's scaling of the physical parameters' damping, which brings
+                        # small effects much closer (docs/diagnosis.md); natgrad's max_log_step (0.5) guards it
   base: 150
   twin: 100             # warm-started from the base fit (twin.warm_start)
   augmented: 300        # warm-started from the base fit (warm_start)
