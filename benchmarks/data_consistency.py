@@ -1,12 +1,17 @@
 """The data floor (an oracle): is the reference data set consistent with the model it claims, and
-how well could any optimizer identify (alpha, c) from it? A check independent of the PINN: central finite differences of the solver's snapshots give
-v_t + (v . grad) v and f1 = rho_t + div(rho v); a nonlinear least-squares fit of
-v_t + (v . grad) v = alpha (v_e(rho; c) v0 - v) over all interior cells then recovers (alpha, c).
-A fit far from the truth would mean the data (not the PINN) carry a bias; its error is the floor
-below which no optimizer of the PINN can be trusted to go. The source term is the one of
-crowd_pinn.model.physics.CrowdModel (physics written once).
+how well could any optimizer identify (alpha, c) from it? A check independent of the PINN: central
+finite differences of the solver's snapshots give v_t + (v . grad) v and f1 = rho_t + div(rho v);
+a nonlinear least-squares fit of v_t + (v . grad) v = alpha (v_e(rho; c) v0 - v) over all interior
+cells then recovers (alpha, c). A fit far from the truth would mean the data (not the PINN) carry a
+bias; its error is the floor below which no optimizer of the PINN can be trusted to go. The source
+term is the one of crowd_pinn.model.physics.CrowdModel (physics written once).
 
-    python benchmarks/data_consistency.py [--grid 200 100] [--snapshot-dt 0.05]
+``--at corners`` runs the same fit on the fields as the PINN's observations see them: the solver's
+own observation operator (``Solution.sample``: bilinear in space between cell averages, linear in
+time) evaluated at the interior cell corners, where it averages 2 x 2 cells. The difference to the
+cell-value fit is the bias the observation operator adds (its smoothing of order dx^2 f'').
+
+    python benchmarks/data_consistency.py [--grid 200 100] [--snapshot-dt 0.05] [--at cells|corners]
 """
 from __future__ import annotations
 
@@ -24,18 +29,19 @@ from crowd_pinn.data.synthetic import simulate
 CONF = Path(__file__).resolve().parents[1] / "conf" / "data" / "synthetic.yaml"
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--grid", type=int, nargs=2, default=None)
-    ap.add_argument("--snapshot-dt", type=float, default=None, help="snapshot spacing (default: the scenario's)")
-    a = ap.parse_args()
-    cfg = OmegaConf.to_container(OmegaConf.load(CONF))
-    if a.snapshot_dt:
-        cfg["snapshot_dt"] = a.snapshot_dt
-    nx, ny = a.grid or cfg["grid"]
-    sc, sol = simulate(cfg, nx, ny)
-    S, dt, dx, dy = sol.states, sol.times[1] - sol.times[0], sol.grid.dx, sol.grid.dy
-    rho, vx, vy = S[:, 0], S[:, 1], S[:, 2]
+def corner_fields(sol):
+    """(states (T, 3, ny-1, nx-1), X, Y) from sol.sample at the interior cell corners."""
+    grid = sol.grid
+    X, Y = np.meshgrid(grid.x[0] + grid.dx * np.arange(1, grid.nx), grid.y[0] + grid.dy * np.arange(1, grid.ny))
+    at = lambda t: sol.sample(np.full(X.size, t), X.ravel(), Y.ravel()).reshape(*X.shape, 3)
+    return np.moveaxis(np.stack([at(t) for t in sol.times]), -1, 1), X, Y
+
+
+def fit_source(model, states, X, Y, dt, dx, dy):
+    """(alpha, c) by least squares of v_t + (v . grad) v - S(alpha, c) over the interior points of
+    gridded fields ``states`` (T, 3, ny, nx), all derivatives central. Returns them, the RMS of the
+    mass residual f1, and the momentum residual as a function of (alpha, c)."""
+    rho, vx, vy = states[:, 0], states[:, 1], states[:, 2]
     d_t = lambda f: (f[2:] - f[:-2]) / (2 * dt)
     d_x = lambda f: (f[:, :, 2:] - f[:, :, :-2]) / (2 * dx)
     d_y = lambda f: (f[:, 2:, :] - f[:, :-2, :]) / (2 * dy)
@@ -43,22 +49,41 @@ def main():
     adv = lambda f: d_t(f)[:, 1:-1, 1:-1] + vx[inner] * d_x(f)[1:-1, 1:-1, :] + vy[inner] * d_y(f)[1:-1, :, 1:-1]
     ax, ay = adv(vx).ravel(), adv(vy).ravel()
     f1 = d_t(rho)[:, 1:-1, 1:-1] + d_x(rho * vx)[1:-1, 1:-1, :] + d_y(rho * vy)[1:-1, :, 1:-1]
-    r, u, w = (torch.from_numpy(f[inner].ravel()) for f in (rho, vx, vy))
-    X, Y = (torch.from_numpy(np.broadcast_to(g[1:-1, 1:-1], rho[inner].shape).ravel().copy()) for g in sol.grid.centres())
-    model = CrowdModel(sc.v_max, tuple(sc.v0))
+    r, u, w = (torch.from_numpy(np.ascontiguousarray(f[inner]).ravel()) for f in (rho, vx, vy))
+    XX, YY = (torch.from_numpy(np.broadcast_to(g[1:-1, 1:-1], rho[inner].shape).ravel().copy()) for g in (X, Y))
 
     def residual(p):
         with torch.no_grad():
             pp = {"alpha": torch.tensor(p[0]), "c": torch.tensor(p[1])}
-            sx, sy = model.source(model.fields(r, u, w, X, Y, pp), pp)
+            sx, sy = model.source(model.fields(r, u, w, XX, YY, pp), pp)
         return np.concatenate([ax - sx.numpy(), ay - sy.numpy()])
 
-    fit = least_squares(residual, [1.0, 1.0])
+    return least_squares(residual, [1.0, 1.0]).x, float(np.sqrt(np.mean(f1 ** 2))), residual
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--grid", type=int, nargs=2, default=None)
+    ap.add_argument("--snapshot-dt", type=float, default=None, help="snapshot spacing (default: the scenario's)")
+    ap.add_argument("--at", choices=("cells", "corners"), default="cells",
+                    help="the cell values, or the observation operator's values at the cell corners")
+    a = ap.parse_args()
+    cfg = OmegaConf.to_container(OmegaConf.load(CONF))
+    if a.snapshot_dt:
+        cfg["snapshot_dt"] = a.snapshot_dt
+    nx, ny = a.grid or cfg["grid"]
+    sc, sol = simulate(cfg, nx, ny)
+    if a.at == "cells":
+        states, (X, Y) = sol.states, sol.grid.centres()
+    else:
+        states, X, Y = corner_fields(sol)
+    model = CrowdModel(sc.v_max, tuple(sc.v0))
+    (alpha, c), rms_f1, residual = fit_source(model, states, X, Y, sol.times[1] - sol.times[0], sol.grid.dx, sol.grid.dy)
     truth = sc.truth
-    print(f"grid {nx}x{ny}, snapshots every {dt:.3g} s: alpha = {fit.x[0]:.5f} ({100 * abs(fit.x[0] / truth['alpha'] - 1):.3f} %), "
-          f"c = {fit.x[1]:.5f} ({100 * abs(fit.x[1] / truth['c'] - 1):.3f} %); "
-          f"RMS f1 = {np.sqrt(np.mean(f1 ** 2)):.2e}, RMS f2 at the truth = "
-          f"{np.sqrt(np.mean(residual([truth['alpha'], truth['c']]) ** 2)):.2e}")
+    rms_f2 = np.sqrt(np.mean(residual([truth["alpha"], truth["c"]]) ** 2))
+    print(f"grid {nx}x{ny}, snapshots every {sol.times[1] - sol.times[0]:.3g} s, at the {a.at}: alpha = {alpha:.5f} "
+          f"({100 * (alpha / truth['alpha'] - 1):+.4f} %), c = {c:.5f} ({100 * (c / truth['c'] - 1):+.4f} %); "
+          f"RMS f1 = {rms_f1:.2e}, RMS f2 at the truth = {rms_f2:.2e}")
 
 
 if __name__ == "__main__":
