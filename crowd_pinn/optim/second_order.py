@@ -272,7 +272,8 @@ class NaturalGradient(_SecondOrder):
     def direction(self, ev):
         """d = -(G_S + lam D^2)^-1 g: D = I, or with ``scale_physical`` Marquardt's scaling of the
         physical parameters' damping (physical_column_scales), solved as the plain system of the
-        rescaled columns B D^-1 and gradient D^-1 g, then d = D^-1 d'."""
+        rescaled columns B D^-1 and gradient D^-1 g, then d = D^-1 d', bounded on the physical logs
+        by ``max_log_step`` (bounded_physical_step)."""
         g = self._grad(ev).detach()
         B = sketched_gramian_factor(ev, self.problem, self.phys, self.rows, self.gen).detach()
         if not (self.scale_physical and self.phys):
