@@ -13,7 +13,9 @@ describes, of other shapes and strengths than slow_zone (a band across the corri
 two zones), and the simulator-only entries of crowd_pinn.data.unmodelled: a zone
 that forms after 1 s, a band that slows people for 1.2 s, a side door and a stair feeding people
 in (sources) and a side exit taking them out (a sink); ``forced``, the slow_zone and outside sets
-with a selection that lets the best candidate through, so the refit test alone decides.
+with a selection that lets the best candidate through, so the refit test alone decides; ``unseen``,
+one set per library effect and a null on corridors unlike the study's (horizons of 4 to 6 s, other
+initial states, alpha, c and magnitudes).
 
 Runs the diagnoses (--jobs at a time, one torch thread each), then reads every diagnosis.json
 under --out and prints / writes the tables (``--table-only`` skips the runs).
@@ -93,6 +95,39 @@ FORCED = ["diagnosis.selector.significance=0", "diagnosis.selector.min_explained
           "diagnosis.selector.null_factor=0", "diagnosis.selector.max_effects=1"]
 GROUPS["forced"] = {f"{name}_forced": [*ov, *FORCED]
                     for name, ov in {"slow_zone": SETS["slow_zone"], **GROUPS["outside"]}.items()}
+
+
+def ridges(*items) -> str:
+    """A data.initial.ridges override: each (amplitude, y, sigma_y, x_front, width)."""
+    body = ",".join(f"{{amplitude:{a},y:{y},sigma_y:{s},x_front:{x},width:{w}}}" for a, y, s, x, w in items)
+    return f"data.initial.ridges=[{body}]"
+
+
+def unseen(effect: str | None, horizon: float, truth: dict, ridge_items, velocity_fraction: float,
+           vy_amplitude: float) -> list[str]:
+    """A corridor set unlike the study's (its horizon, initial state, alpha, c and effect magnitude):
+    what the issue's sets on data the project never saw looked like."""
+    data = f"data=hidden_{effect or 'none'}"
+    return [data, f"data.domain.t=[0.0,{horizon}]", ridges(*ridge_items),
+            f"data.initial.velocity_fraction={velocity_fraction}", f"data.initial.vy_amplitude={vy_amplitude}",
+            *(f"data.truth.{k}={v}" for k, v in truth.items())]
+
+
+# Sets of other horizons, initial states, parameters and magnitudes than the study's, one per
+# library effect and a null: the check that the default generalizes beyond the sets it was chosen on.
+GROUPS["unseen"] = {
+    "none@unseen": unseen(None, 5.0, {"alpha": 1.5, "c": 1.2}, [(0.40, 3.0, 1.5, 6.0, 2.0), (0.35, 7.0, 1.8, 11.0, 3.0)], 0.6, 0.2),
+    "pressure@unseen": unseen("pressure", 5.0, {"alpha": 1.5, "c": 1.2, "kappa": 0.3},
+                              [(0.40, 3.0, 1.5, 6.0, 2.0), (0.35, 7.0, 1.8, 11.0, 3.0)], 0.6, 0.2),
+    "gradient_avoidance@unseen": unseen("gradient_avoidance", 4.0, {"alpha": 2.5, "c": 1.8, "beta": 1.5},
+                                        [(0.50, 4.0, 2.0, 8.0, 2.0)], 0.4, 0.25),
+    "viscosity@unseen": unseen("viscosity", 6.0, {"alpha": 1.2, "c": 1.5, "mu": 0.2},
+                               [(0.45, 2.0, 1.5, 5.0, 2.5), (0.30, 6.5, 2.0, 9.0, 2.0)], 0.5, 0.3),
+    "density_relaxation@unseen": unseen("density_relaxation", 4.0, {"alpha": 1.8, "c": 1.3, "eta": 0.6},
+                                        [(0.40, 5.0, 2.5, 8.0, 2.0)], 0.7, 0.2),
+    "anticipation@unseen": unseen("anticipation", 5.0, {"alpha": 2.2, "c": 1.6, "ell": 0.7},
+                                  [(0.45, 3.0, 1.5, 7.0, 2.0), (0.35, 7.5, 1.5, 12.0, 2.5)], 0.5, 0.3),
+}
 ALL_SETS = {name: ov for group in GROUPS.values() for name, ov in group.items()}
 
 
