@@ -128,6 +128,20 @@ GROUPS["unseen"] = {
     "anticipation@unseen": unseen("anticipation", 5.0, {"alpha": 2.2, "c": 1.6, "ell": 0.7},
                                   [(0.45, 3.0, 1.5, 7.0, 2.0), (0.35, 7.5, 1.5, 12.0, 2.5)], 0.5, 0.3),
 }
+# ... and a hall of another size and speed (14 m x 8 m, v_max 1.2, on a grid of the study's 0.1 m cells)
+HALL = ["data.domain.x=[0.0,14.0]", "data.domain.y=[0.0,8.0]", "data.grid=[140,80]", "data.v_max=1.2",
+        "data.initial.background=0.1"]
+HALL_RIDGES = [(0.45, 2.5, 1.2, 5.0, 1.5), (0.30, 5.5, 1.2, 8.0, 2.0)]
+GROUPS["unseen"].update({
+    "none@hall": [*unseen(None, 3.5, {"alpha": 1.7, "c": 1.1}, HALL_RIDGES, 0.6, 0.2), *HALL],
+    "pressure@hall": [*unseen("pressure", 3.5, {"alpha": 1.7, "c": 1.1, "kappa": 0.2}, HALL_RIDGES, 0.6, 0.2), *HALL],
+    "viscosity@hall": [*unseen("viscosity", 3.5, {"alpha": 1.7, "c": 1.1, "mu": 0.3}, HALL_RIDGES, 0.6, 0.2), *HALL],
+    # effects outside the library on these scenes: a band on the unseen corridor, a stair feeding the hall
+    "band@unseen": [*unseen(None, 5.0, {"alpha": 1.5, "c": 1.2}, [(0.40, 3.0, 1.5, 6.0, 2.0), (0.35, 7.0, 1.8, 11.0, 3.0)],
+                            0.6, 0.2), zones((9, 12, 0, 10, 0.75))],
+    "source@hall": [*unseen(None, 3.5, {"alpha": 1.7, "c": 1.1}, HALL_RIDGES, 0.6, 0.2), *HALL,
+                    unmodelled("source", (6, 8, 7, 8), rate=0.25)],
+})
 ALL_SETS = {name: ov for group in GROUPS.values() for name, ov in group.items()}
 
 
