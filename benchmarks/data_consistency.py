@@ -11,7 +11,11 @@ own observation operator (``Solution.sample``: bilinear in space between cell av
 time) evaluated at the interior cell corners, where it averages 2 x 2 cells. The difference to the
 cell-value fit is the bias the observation operator adds (its smoothing of order dx^2 f'').
 
+``--data hidden_viscosity`` (any data config of conf/data, with ``--set`` overrides) fits the
+declared effects' parameters too: the floor of an effect's parameter in its own data.
+
     python benchmarks/data_consistency.py [--grid 200 100] [--snapshot-dt 0.05] [--at cells|corners]
+                                          [--data NAME] [--set truth.mu=0.2 ...]
 """
 from __future__ import annotations
 
@@ -37,28 +41,52 @@ def corner_fields(sol):
     return np.moveaxis(np.stack([at(t) for t in sol.times]), -1, 1), X, Y
 
 
-def fit_source(model, states, X, Y, dt, dx, dy):
-    """(alpha, c) by least squares of v_t + (v . grad) v - S(alpha, c) over the interior points of
-    gridded fields ``states`` (T, 3, ny, nx), all derivatives central. Returns them, the RMS of the
-    mass residual f1, and the momentum residual as a function of (alpha, c)."""
+def fit_source(model, states, X, Y, dt, dx, dy, start):
+    """The model's parameters (alpha, c and the declared effects') by least squares of
+    v_t + (v . grad) v - S(params) over the interior points of gridded fields ``states``
+    (T, 3, ny, nx), all derivatives central (grad rho and lap v too, for the effects that need
+    them), from ``start``. Returns {name: value}, the RMS of the mass residual f1, and the momentum
+    residual as a function of the parameter vector (in model.parameter_names order)."""
     rho, vx, vy = states[:, 0], states[:, 1], states[:, 2]
     d_t = lambda f: (f[2:] - f[:-2]) / (2 * dt)
     d_x = lambda f: (f[:, :, 2:] - f[:, :, :-2]) / (2 * dx)
     d_y = lambda f: (f[:, 2:, :] - f[:, :-2, :]) / (2 * dy)
     inner = (slice(1, -1), slice(1, -1), slice(1, -1))
+    lap = lambda f: ((f[:, :, 2:] - 2 * f[:, :, 1:-1] + f[:, :, :-2])[:, 1:-1, :] / dx ** 2
+                     + (f[:, 2:, :] - 2 * f[:, 1:-1, :] + f[:, :-2, :])[:, :, 1:-1] / dy ** 2)[1:-1]
     adv = lambda f: d_t(f)[:, 1:-1, 1:-1] + vx[inner] * d_x(f)[1:-1, 1:-1, :] + vy[inner] * d_y(f)[1:-1, :, 1:-1]
     ax, ay = adv(vx).ravel(), adv(vy).ravel()
     f1 = d_t(rho)[:, 1:-1, 1:-1] + d_x(rho * vx)[1:-1, 1:-1, :] + d_y(rho * vy)[1:-1, :, 1:-1]
-    r, u, w = (torch.from_numpy(np.ascontiguousarray(f[inner]).ravel()) for f in (rho, vx, vy))
+    flat = lambda f: torch.from_numpy(np.ascontiguousarray(f).ravel())
+    r, u, w = (flat(f[inner]) for f in (rho, vx, vy))
+    rho_x, rho_y = flat(d_x(rho)[1:-1, 1:-1, :]), flat(d_y(rho)[1:-1, :, 1:-1])
+    lap_vx, lap_vy = flat(lap(vx)), flat(lap(vy))
     XX, YY = (torch.from_numpy(np.broadcast_to(g[1:-1, 1:-1], rho[inner].shape).ravel().copy()) for g in (X, Y))
+    names = model.parameter_names
 
     def residual(p):
         with torch.no_grad():
-            pp = {"alpha": torch.tensor(p[0]), "c": torch.tensor(p[1])}
-            sx, sy = model.source(model.fields(r, u, w, XX, YY, pp), pp)
+            pp = {k: torch.tensor(v) for k, v in zip(names, p)}
+            sx, sy = model.source(model.fields(r, u, w, XX, YY, pp, rho_x, rho_y, lap_vx, lap_vy), pp)
         return np.concatenate([ax - sx.numpy(), ay - sy.numpy()])
 
-    return least_squares(residual, [1.0, 1.0]).x, float(np.sqrt(np.mean(f1 ** 2))), residual
+    fitted = least_squares(residual, [start[k] for k in names]).x
+    return dict(zip(names, fitted)), float(np.sqrt(np.mean(f1 ** 2))), residual
+
+
+def data_config(name: str, overrides) -> dict:
+    """conf/data/NAME.yaml over the reference (synthetic.yaml), as its defaults list composes it,
+    with OmegaConf dot-list overrides (truth.mu=0.2)."""
+    cfg = OmegaConf.load(CONF)
+    if name != "synthetic":
+        path = CONF.parent / f"{name}.yaml"
+        if not path.is_file():
+            raise SystemExit(f"data_consistency: no data config {path}; valid: "
+                             f"{', '.join(sorted(q.stem for q in CONF.parent.glob('*.yaml')))}")
+        own = OmegaConf.load(path)
+        own.pop("defaults", None)
+        cfg = OmegaConf.merge(cfg, own)
+    return OmegaConf.to_container(OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides))))
 
 
 def main():
@@ -67,8 +95,11 @@ def main():
     ap.add_argument("--snapshot-dt", type=float, default=None, help="snapshot spacing (default: the scenario's)")
     ap.add_argument("--at", choices=("cells", "corners"), default="cells",
                     help="the cell values, or the observation operator's values at the cell corners")
+    ap.add_argument("--data", default="synthetic", help="a data config of conf/data (hidden_viscosity: the "
+                    "effect's parameter is fitted too)")
+    ap.add_argument("--set", nargs="*", default=[], help="overrides of the data config, e.g. truth.mu=0.2")
     a = ap.parse_args()
-    cfg = OmegaConf.to_container(OmegaConf.load(CONF))
+    cfg = data_config(a.data, a.set)
     if a.snapshot_dt:
         cfg["snapshot_dt"] = a.snapshot_dt
     nx, ny = a.grid or cfg["grid"]
@@ -77,13 +108,15 @@ def main():
         states, (X, Y) = sol.states, sol.grid.centres()
     else:
         states, X, Y = corner_fields(sol)
-    model = CrowdModel(sc.v_max, tuple(sc.v0))
-    (alpha, c), rms_f1, residual = fit_source(model, states, X, Y, sol.times[1] - sol.times[0], sol.grid.dx, sol.grid.dy)
+    model = CrowdModel(sc.v_max, tuple(sc.v0), effects=list(cfg.get("effects", [])))
     truth = sc.truth
-    rms_f2 = np.sqrt(np.mean(residual([truth["alpha"], truth["c"]]) ** 2))
-    print(f"grid {nx}x{ny}, snapshots every {sol.times[1] - sol.times[0]:.3g} s, at the {a.at}: alpha = {alpha:.5f} "
-          f"({100 * (alpha / truth['alpha'] - 1):+.4f} %), c = {c:.5f} ({100 * (c / truth['c'] - 1):+.4f} %); "
-          f"RMS f1 = {rms_f1:.2e}, RMS f2 at the truth = {rms_f2:.2e}")
+    start = {k: 1.0 if k in ("alpha", "c") else 0.5 * truth[k] for k in model.parameter_names}
+    fitted, rms_f1, residual = fit_source(model, states, X, Y, sol.times[1] - sol.times[0], sol.grid.dx,
+                                          sol.grid.dy, start)
+    rms_f2 = np.sqrt(np.mean(residual([truth[k] for k in model.parameter_names]) ** 2))
+    found = ", ".join(f"{k} = {v:.5f} ({100 * (v / truth[k] - 1):+.4f} %)" for k, v in fitted.items())
+    print(f"{a.data}, grid {nx}x{ny}, snapshots every {sol.times[1] - sol.times[0]:.3g} s, at the {a.at}: "
+          f"{found}; RMS f1 = {rms_f1:.2e}, RMS f2 at the truth = {rms_f2:.2e}")
 
 
 if __name__ == "__main__":
