@@ -412,8 +412,9 @@ def verdict(selected, unexplained, at_floor, warn, region: dict) -> str:
     if not selected:
         return ("the base residual exceeds the noise floor but no candidate explains it significantly: an effect "
                 f"outside the library, where half of the excess lies in {where(region)}")
+    verb = "explains" if len(selected) == 1 else "explain"
     if unexplained > warn:
-        return (f"{', '.join(selected)} explain part of the residual, but {100 * unexplained:.0f} % of its excess over "
+        return (f"{', '.join(selected)} {verb} part of the residual, but {100 * unexplained:.0f} % of its excess over "
                 f"the noise floor remains (above {100 * warn:.0f} %): the model still lacks an effect outside the "
                 f"library, where half of what remains lies in {where(region)}")
-    return f"{', '.join(selected)} explain the residual: {100 * unexplained:.0f} % of its excess over the noise floor remains"
+    return f"{', '.join(selected)} {verb} the residual: {100 * unexplained:.0f} % of its excess over the noise floor remains"
