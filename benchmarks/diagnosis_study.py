@@ -15,7 +15,8 @@ that forms after 1 s, a band that slows people for 1.2 s, a side door and a stai
 in (sources) and a side exit taking them out (a sink); ``forced``, the slow_zone and outside sets
 with a selection that lets the best candidate through, so the refit test alone decides; ``unseen``,
 one set per library effect and a null on corridors unlike the study's (horizons of 4 to 6 s, other
-initial states, alpha, c and magnitudes).
+initial states, alpha, c and magnitudes), a hall of another size and speed, and two effects outside
+the library on these scenes.
 
 Runs the diagnoses (--jobs at a time, one torch thread each), then reads every diagnosis.json
 under --out and prints / writes the tables (``--table-only`` skips the runs).
@@ -105,8 +106,8 @@ def ridges(*items) -> str:
 
 def unseen(effect: str | None, horizon: float, truth: dict, ridge_items, velocity_fraction: float,
            vy_amplitude: float) -> list[str]:
-    """A corridor set unlike the study's (its horizon, initial state, alpha, c and effect magnitude):
-    what the issue's sets on data the project never saw looked like."""
+    """The overrides of a set unlike the study's (its horizon, initial state, alpha, c and effect
+    magnitude), as the issue's sets on data the project never saw were; ``effect`` None: no effect."""
     data = f"data=hidden_{effect or 'none'}"
     return [data, f"data.domain.t=[0.0,{horizon}]", ridges(*ridge_items),
             f"data.initial.velocity_fraction={velocity_fraction}", f"data.initial.vy_amplitude={vy_amplitude}",
@@ -115,10 +116,11 @@ def unseen(effect: str | None, horizon: float, truth: dict, ridge_items, velocit
 
 # Sets of other horizons, initial states, parameters and magnitudes than the study's, one per
 # library effect and a null: the check that the default generalizes beyond the sets it was chosen on.
+FIVE_S_RIDGES = [(0.40, 3.0, 1.5, 6.0, 2.0), (0.35, 7.0, 1.8, 11.0, 3.0)]  # the 5 s corridor's null, pressure and band
 GROUPS["unseen"] = {
-    "none@unseen": unseen(None, 5.0, {"alpha": 1.5, "c": 1.2}, [(0.40, 3.0, 1.5, 6.0, 2.0), (0.35, 7.0, 1.8, 11.0, 3.0)], 0.6, 0.2),
+    "none@unseen": unseen(None, 5.0, {"alpha": 1.5, "c": 1.2}, FIVE_S_RIDGES, 0.6, 0.2),
     "pressure@unseen": unseen("pressure", 5.0, {"alpha": 1.5, "c": 1.2, "kappa": 0.3},
-                              [(0.40, 3.0, 1.5, 6.0, 2.0), (0.35, 7.0, 1.8, 11.0, 3.0)], 0.6, 0.2),
+                              FIVE_S_RIDGES, 0.6, 0.2),
     "gradient_avoidance@unseen": unseen("gradient_avoidance", 4.0, {"alpha": 2.5, "c": 1.8, "beta": 1.5},
                                         [(0.50, 4.0, 2.0, 8.0, 2.0)], 0.4, 0.25),
     "viscosity@unseen": unseen("viscosity", 6.0, {"alpha": 1.2, "c": 1.5, "mu": 0.2},
@@ -137,8 +139,7 @@ GROUPS["unseen"].update({
     "pressure@hall": [*unseen("pressure", 3.5, {"alpha": 1.7, "c": 1.1, "kappa": 0.2}, HALL_RIDGES, 0.6, 0.2), *HALL],
     "viscosity@hall": [*unseen("viscosity", 3.5, {"alpha": 1.7, "c": 1.1, "mu": 0.3}, HALL_RIDGES, 0.6, 0.2), *HALL],
     # effects outside the library on these scenes: a band on the unseen corridor, a stair feeding the hall
-    "band@unseen": [*unseen(None, 5.0, {"alpha": 1.5, "c": 1.2}, [(0.40, 3.0, 1.5, 6.0, 2.0), (0.35, 7.0, 1.8, 11.0, 3.0)],
-                            0.6, 0.2), zones((9, 12, 0, 10, 0.75))],
+    "band@unseen": [*unseen(None, 5.0, {"alpha": 1.5, "c": 1.2}, FIVE_S_RIDGES, 0.6, 0.2), zones((9, 12, 0, 10, 0.75))],
     "source@hall": [*unseen(None, 3.5, {"alpha": 1.7, "c": 1.1}, HALL_RIDGES, 0.6, 0.2), *HALL,
                     unmodelled("source", (6, 8, 7, 8), rate=0.25)],
 })
