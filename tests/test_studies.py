@@ -126,3 +126,33 @@ def test_detection_points_tell_kept_from_rejected_and_not_selected(tmp_path):
                       "pressure": [(0.111, 0.05, 0.001, "not selected")]}
     assert diag.detection_plot(tmp_path) == tmp_path / "detection.png" and (tmp_path / "detection.png").stat().st_size > 0
     assert diag.detection_plot(tmp_path / "empty") is None
+
+
+SMALL_HALL = ["domain.t=[0.0,0.5]", "domain.x=[0.0,12.0]", "domain.y=[0.0,6.0]",
+              "initial.ridges=[{amplitude: 0.45, y: 2.0, sigma_y: 1.2, x_front: 4.0, width: 1.5}]"]
+
+
+@pytest.mark.parametrize("data, key", [("hidden_viscosity", "mu"), ("hidden_density_relaxation", "eta")])
+def test_the_data_floor_fits_the_declared_effect_from_the_solver_fields(data, key):
+    """The solver's own fields (central differences, 0.2 m cells) give back the truth of an effect
+    the oracle did not start from: the data floor is a fit, not the truth read back."""
+    from crowd_pinn.data.synthetic import simulate
+    from crowd_pinn.model import CrowdModel
+    dc = load("data_consistency")
+    cfg = dc.data_config(data, [*SMALL_HALL, f"truth.{key}=0.4"])
+    sc, sol = simulate(cfg, 60, 30)
+    model = CrowdModel(sc.v_max, tuple(sc.v0), effects=cfg["effects"])
+    states, (X, Y) = sol.states, sol.grid.centres()
+    start = {"alpha": 1.0, "c": 1.0, key: 0.1}
+    fitted, _, residual = dc.fit_source(model, states, X, Y, sol.times[1] - sol.times[0], sol.grid.dx, sol.grid.dy, start)
+    assert list(fitted) == ["alpha", "c", key]
+    for name, value in fitted.items():
+        assert value == pytest.approx(sc.truth[name], rel=5e-3), name  # measured: under 0.1 % each
+    wrong = [fitted["alpha"], fitted["c"], 0.5 * fitted[key]]
+    assert (residual(wrong) ** 2).mean() > 4 * (residual(list(fitted.values())) ** 2).mean()
+
+
+def test_the_data_floor_names_an_unknown_data_config():
+    dc = load("data_consistency")
+    with pytest.raises(SystemExit, match="no data config .*nosuch.yaml; valid: .*hidden_viscosity"):
+        dc.data_config("nosuch", [])
