@@ -97,7 +97,8 @@ def main():
                     help="the cell values, or the observation operator's values at the cell corners")
     ap.add_argument("--data", default="synthetic", help="a data config of conf/data (hidden_viscosity: the "
                     "effect's parameter is fitted too)")
-    ap.add_argument("--set", nargs="*", default=[], help="overrides of the data config, e.g. truth.mu=0.2")
+    ap.add_argument("--set", nargs="*", default=[], help="overrides of the data config, OmegaConf dot-list entries with YAML values, e.g. truth.mu=0.2 "
+                    "(a mapping needs spaces: 'initial.ridges=[{amplitude: 0.4, y: 3, ...}]')")
     a = ap.parse_args()
     cfg = data_config(a.data, a.set)
     if a.snapshot_dt:
