@@ -237,6 +237,7 @@ def test_the_diagnosis_fit_settings_apply_to_the_optimizer_they_name_only():
     ("data=dataset", "data=dataset needs data.path"),
     ("diagnosis.fit.augmented=0", "diagnosis.fit.augmented must be a positive integer, got 0"),
     ("diagnosis.refit_seeds=-1", "diagnosis.refit_seeds must be a whole number of base fits from other seeds"),
+    ("diagnosis.refit_max_unexplained=1.5", "diagnosis.refit_max_unexplained must be a share between 0 and 1"),
 ])
 def test_diagnose_rejects_bad_input_before_any_run_opens(tmp_path, override, message):
     """One sentence, exit code 2, and no MLflow run at all (not even a FAILED one): the inputs are
@@ -304,3 +305,23 @@ def test_the_refit_must_also_win_beyond_the_seed_spread_of_the_base_fit():
     rejected = refit_test(["pressure"], {"kappa": 0.3}, base, after, heldout, pred_seeds=[steady, lucky])
     assert not rejected.kept and rejected.seed_spread > gain and "within the seed spread" in rejected.why
     assert rejected.record()["heldout_mse_seeds"] == pytest.approx([mse(steady), mse(lucky)])
+
+
+def test_a_refit_that_predicts_better_but_leaves_the_residual_is_rejected():
+    """Better held-out predictions do not suffice: a refit whose own residual keeps more of the
+    base residual's excess than diagnosis.refit_max_unexplained absorbed something, it did not
+    describe it; at the limit or without a share the test is the held-out one alone."""
+    from crowd_pinn.diagnosis.refit_test import refit_test
+
+    _, truth, heldout, scale, fit = held_out_rows(5)
+    base, after = fit(0.3), fit(0.05)
+    absorbed = refit_test(["density_relaxation"], {"eta": 1.04}, base, after, heldout, unexplained=1.0,
+                          max_unexplained=0.9)
+    assert not absorbed.kept and absorbed.gain > 2 * absorbed.gain_se
+    assert "leaves 100 % of the base residual's excess over the noise floor (above 90 %" in absorbed.why
+    assert absorbed.record()["unexplained"] == 1.0
+    assert refit_test(["density_relaxation"], {"eta": 1.04}, base, after, heldout, unexplained=0.9,
+                      max_unexplained=0.9).kept
+    assert refit_test(["density_relaxation"], {"eta": 1.04}, base, after, heldout, unexplained=0.02).kept
+    untested = refit_test(["density_relaxation"], {"eta": 1.04}, None, None, None, unexplained=0.95, max_unexplained=0.9)
+    assert not untested.kept and "no held-out observations" in untested.why and "leaves 95 %" in untested.why

@@ -36,6 +36,9 @@ region_share: 0.5       # the unexplained region holds this share of the excess 
 unexplained_warn: 0.3   # the report says the model still lacks an effect above this unexplained fraction
 refit_z: 2.0            # the refit is kept when its held-out error is lower by this many standard errors
                         # (paired over held-out points) and its values are plausible (refit_test.py)
+refit_max_unexplained: 0.9  # ... and its own residual leaves at most this share of the base residual's excess
+                        # (a refit that explains nothing but predicts a little better absorbed an effect
+                        # outside the library: mild_zone_forced, docs/diagnosis.md)
 refit_seeds: 1          # ... and lower by more than it moves between base fits from this many other seeds
                         # (fresh networks, the base fit's budget; run only for a refit that passes the rest; 0: off)
 floor_excess: 1.0       # a base residual less than this many noise floors above the twin's counts as at the floor

@@ -254,6 +254,10 @@ def prepare(c: dict) -> Prepared:
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 0:
         raise ConfigError(f"diagnosis.refit_seeds must be a whole number of base fits from other seeds (0 or more), "
                           f"got {seeds!r}")
+    limit = dg.get("refit_max_unexplained", 1.0)
+    if isinstance(limit, bool) or not isinstance(limit, (int, float)) or not 0 <= limit <= 1:
+        raise ConfigError(f"diagnosis.refit_max_unexplained must be a share between 0 and 1 of the base residual's "
+                          f"excess, got {limit!r}")
     selector = SELECTORS.build(dg["selector"])
     c = copy.deepcopy(c)
     c["loss"]["weights"]["pde"] = float(c["loss"]["weights"].get("pde", 1.0)) * float(dg["pde_weight"])
@@ -282,11 +286,12 @@ def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, p
     if selected:
         tried = refit(fits, c, data, base, selected, reg_params, points)
         control = train_on(fits, data, base)
-        test = held_out_test(dg, data, control, tried, selected)
+        left = unexplained_share(dg, base, tried, floor)[1]
+        test = held_out_test(dg, data, control, tried, selected, left)
         if test.kept and int(dg.get("refit_seeds", 0)) > 0:  # the seed spread is needed only by a refit that wins
             others = [fits(f"base_seed{seed + k}", data, seed=seed + k, budget="base")[0]
                       for k in range(1, int(dg["refit_seeds"]) + 1)]
-            test = held_out_test(dg, data, control, tried, selected, others, base)
+            test = held_out_test(dg, data, control, tried, selected, left, others, base)
         augmented = tried if test.kept else None
     report = report_record(data, dg, base, base_summary, augmented, twin, twin_info, floor,
                            ranking, selected, reg_params, selector.rule, points)
@@ -314,19 +319,22 @@ def train_on(fits: ChildFits, data: RunData, base: Fitted):
     return problem
 
 
-def held_out_test(dg, data: RunData, control, tried: Fitted, selected, others=(), base: Fitted | None = None) -> RefitTest:
+def held_out_test(dg, data: RunData, control, tried: Fitted, selected, unexplained: float, others=(),
+                  base: Fitted | None = None) -> RefitTest:
     """The refit as a test (diagnosis/refit_test.py): the augmented fit against the control (the
     base model with the refit's budget, a problem) on the held-out observations, beyond the spread
-    of base fits from other seeds (``others``, problems, against ``base``), and its parameters
-    against their plausible ranges."""
+    of base fits from other seeds (``others``, problems, against ``base``), its parameters against
+    their plausible ranges, and the share of the base residual's excess it leaves (``unexplained``)
+    against diagnosis.refit_max_unexplained."""
     rows = data.heldout
+    limit = {"unexplained": unexplained, "max_unexplained": float(dg.get("refit_max_unexplained", 1.0))}
     if rows is None or not len(rows):
-        return refit_test(selected, tried.problem.values(), None, None, rows, float(dg.get("refit_z", 2.0)))
+        return refit_test(selected, tried.problem.values(), None, None, rows, float(dg.get("refit_z", 2.0)), **limit)
     control_pred, tried_pred = control.predict(rows[:, :3]), tried.problem.predict(rows[:, :3])
     seeds = [p.predict(rows[:, :3]) for p in others]
     reference = base.problem.predict(rows[:, :3]) if base is not None else None
     return refit_test(selected, tried.problem.values(), control_pred, tried_pred, rows, float(dg.get("refit_z", 2.0)),
-                      seeds, reference)
+                      seeds, reference, **limit)
 
 
 def unexplained_share(dg, base: Fitted, final: Fitted | None, floor: dict) -> tuple[float, float, bool]:

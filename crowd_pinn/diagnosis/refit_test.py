@@ -16,6 +16,13 @@ spread: with base-model fits from other seeds (diagnosis.refit_seeds of them, fr
 base fit's budget), s = max_k |MSE(base) - MSE(base, seed k)| is how much the held-out error moves
 when nothing but the fit's seed changes, and the gain must exceed it too. A gain inside either
 band, or a loss, rejects the effect.
+
+It must also describe what the residual shows: the augmented model's own residual must leave at
+most ``max_unexplained`` (diagnosis.refit_max_unexplained) of the base residual's excess over the
+noise floor. Why: a refit can predict the held-out points a little better by the freedom one more
+parameter gives the network while its residual stays as large as before; that is an effect outside
+the library absorbed, not found (a mild slow-down zone kept as density relaxation, eta 1.04, with
+alpha going from 15 % to 28 % off and 100 % of the excess left: docs/diagnosis.md).
 """
 from __future__ import annotations
 
@@ -39,6 +46,7 @@ class RefitTest:
     why: str = ""
     seed_spread: float | None = None    # max |MSE(base) - MSE(base, other seed)|; None: no other seed
     heldout_mse_seeds: list = field(default_factory=list)
+    unexplained: float | None = None    # share of the base residual's excess the refit leaves; None: not given
 
     def record(self) -> dict:
         return asdict(self)
@@ -75,16 +83,24 @@ def seed_spread(pred_base, pred_seeds, observed) -> tuple[float | None, list[flo
 
 
 def refit_test(effects, params_after: dict, pred_base, pred_after, heldout, z: float = 2.0,
-               pred_seeds=(), pred_reference=None) -> RefitTest:
+               pred_seeds=(), pred_reference=None, unexplained: float | None = None,
+               max_unexplained: float = 1.0) -> RefitTest:
     """The verdict on the refit with ``effects`` added (module docstring). ``pred_base``: the
     held-out predictions of the model the refit must beat (the pipeline passes the control: the base
     model trained on with the refit's budget); ``pred_seeds``: those of base-model fits from other
     seeds, whose spread is measured against ``pred_reference`` (the base fit with the same budget as
-    theirs; default ``pred_base``)."""
+    theirs; default ``pred_base``); ``unexplained``: the share of the base residual's excess the
+    refit leaves, rejected above ``max_unexplained``."""
     outside = implausible(effects, params_after)
+    flaws = [f"{k} = {v:.3g} lies outside its plausible range [{lo:g}, {hi:g}]" for k, (v, lo, hi) in outside.items()]
+    if unexplained is not None and unexplained > max_unexplained:
+        flaws.append(f"it leaves {100 * unexplained:.0f} % of the base residual's excess over the noise floor "
+                     f"(above {100 * max_unexplained:.0f} %, diagnosis.refit_max_unexplained): it does not describe "
+                     f"what the residual shows")
     if heldout is None or len(heldout) < 3:
         why = "no held-out observations to test the refit on: the selection stands untested"
-        return RefitTest(not outside, None, None, None, None, outside, why if not outside else why + "; implausible values")
+        return RefitTest(not flaws, None, None, None, None, outside, "; ".join([why, *flaws]),
+                         unexplained=unexplained)
     observed = heldout[:, 3:6]
     gain, se, mse_base, mse_after = heldout_gain(pred_base, pred_after, observed)
     spread, mse_seeds = seed_spread(pred_base if pred_reference is None else pred_reference, pred_seeds, observed)
@@ -95,8 +111,8 @@ def refit_test(effects, params_after: dict, pred_base, pred_after, heldout, z: f
     elif spread is not None and not gain > spread:
         reasons.append(f"its held-out gain {gain:.3g} is within the seed spread {spread:.3g} (scaled MSE of the base "
                        f"model {mse_base:.4g}, from other seeds {', '.join(f'{m:.4g}' for m in mse_seeds)})")
-    reasons += [f"{k} = {v:.3g} lies outside its plausible range [{lo:g}, {hi:g}]" for k, (v, lo, hi) in outside.items()]
+    reasons += flaws
     kept = not reasons
     beyond = "its standard error and the seed spread" if spread is not None else "its standard error"
     why = f"kept: held-out error lower beyond {beyond}, values plausible" if kept else "rejected: " + "; ".join(reasons)
-    return RefitTest(kept, gain, se, mse_base, mse_after, outside, why, spread, mse_seeds)
+    return RefitTest(kept, gain, se, mse_base, mse_after, outside, why, spread, mse_seeds, unexplained)
