@@ -1,4 +1,5 @@
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -17,6 +18,28 @@ def _cache(tmp_path_factory, monkeypatch):
     root = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "cache"
     monkeypatch.setenv("CROWD_PINN_CACHE", str(root))
     yield
+
+
+@pytest.fixture(scope="session")
+def store_template(tmp_path_factory):
+    """An empty MLflow store with its schema in place. Creating a store runs MLflow's schema
+    migrations (about 5 s on this machine); a test that needs a store, but does not test how one
+    is created, starts from a copy of this one (seed_store). Tests of a store that does not
+    exist yet (the sweeps, concurrent jobs) keep creating their own."""
+    from mlflow.tracking import MlflowClient
+
+    path = tmp_path_factory.getbasetemp() / "store_template" / "mlflow.db"
+    path.parent.mkdir(exist_ok=True)
+    MlflowClient(f"sqlite:///{path}").search_experiments()
+    return path
+
+
+def seed_store(template: Path, directory: Path) -> str:
+    """Copy the empty store ``template`` to ``directory``/mlflow.db (the default store of a
+    command launched there); returns its URI."""
+    target = Path(directory) / "mlflow.db"
+    shutil.copyfile(template, target)
+    return f"sqlite:///{target}"
 
 
 SMALL_DATA = [

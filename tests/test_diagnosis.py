@@ -4,6 +4,7 @@ import copy
 import json
 import math
 import sqlite3
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,7 +18,7 @@ from crowd_pinn.data.synthetic import simulate
 from crowd_pinn.diagnosis import SELECTORS
 from crowd_pinn.diagnosis.twin import scatter_noise, twin_dataset
 
-from conftest import SMALL_DATA, run_cli
+from conftest import SMALL_DATA, run_cli, seed_store
 
 CANDIDATES = ["pressure", "gradient_avoidance", "viscosity", "density_relaxation", "anticipation"]
 RULE = dict(significance=1.0, min_explained=0.25, null_factor=2.0, max_effects=2)
@@ -144,14 +145,14 @@ def test_region_finds_a_box():
     assert 6 <= r["x"][0] < r["x"][1] <= 8 and 1 <= r["y"][0] < r["y"][1] <= 2
 
 
-def test_a_diverged_fit_ends_the_diagnosis_with_one_sentence_and_a_failed_run(tmp_path):
+def test_a_diverged_fit_ends_the_diagnosis_with_one_sentence_and_a_failed_run(tmp_path, store_template):
     """With the physical parameters' damping scaled and the bound on their step lifted, the
     12-iteration base fit of a tiny problem sends c to infinity (docs/optimizers.md); the diagnosis
     says so in one sentence, exit 2, and its parent run is FAILED, instead of scipy's traceback from
     the regression's start. (The same command with the bound, the default, is the next test.)"""
     from mlflow.tracking import MlflowClient
 
-    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    uri = seed_store(store_template, tmp_path)
     r = run_cli(["crowd-pinn-diagnose", "data=hidden_pressure", *SMALL_DATA, "data.refinement_check=false",
                  "diagnosis.fit.base=12", "diagnosis.fit.twin=6", "diagnosis.fit.augmented=6",
                  "diagnosis.fit.settings.rows=256", "diagnosis.fit.settings.scale_physical=true",
@@ -166,9 +167,9 @@ def test_a_diverged_fit_ends_the_diagnosis_with_one_sentence_and_a_failed_run(tm
     assert not (tmp_path / "run" / "diagnosis.json").exists()
 
 
-def test_diagnose_command_writes_the_report_and_the_runs(tmp_path):
+def test_diagnose_command_writes_the_report_and_the_runs(tmp_path, store_template):
     out = tmp_path / "run"
-    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    uri = seed_store(store_template, tmp_path)
     r = run_cli(["crowd-pinn-diagnose", "data=hidden_pressure", *SMALL_DATA, "data.refinement_check=false",
                  "diagnosis.fit.base=12", "diagnosis.fit.twin=6", "diagnosis.fit.augmented=6",
                  "diagnosis.fit.settings.rows=256", "trainer.progress=false", "diagnosis.n_eval=512",
@@ -231,17 +232,40 @@ def test_the_diagnosis_fit_settings_apply_to_the_optimizer_they_name_only():
         fit_config({**c, "diagnosis": {"fit": {**fit, "base": 0}}}, "base")
 
 
-@pytest.mark.parametrize("override,message", [
+BAD_INPUTS = [
     ("diagnosis.candidates=[pressure,telepathy]", "diagnosis.candidates: unknown effect 'telepathy'; valid names:"),
     ("diagnosis.selector.name=lasso", "unknown diagnosis.selector 'lasso'; valid names: stepwise"),
     ("data=dataset", "data=dataset needs data.path"),
     ("diagnosis.fit.augmented=0", "diagnosis.fit.augmented must be a positive integer, got 0"),
     ("diagnosis.refit_seeds=-1", "diagnosis.refit_seeds must be a whole number of base fits from other seeds"),
     ("diagnosis.refit_max_unexplained=1.5", "diagnosis.refit_max_unexplained must be a share between 0 and 1"),
-])
+]
+
+
+@pytest.mark.parametrize("override,message", BAD_INPUTS)
+def test_the_diagnosis_checks_its_inputs_before_it_fits(override, message):
+    """prepare() checks the candidates, the selector, each fit's budget, the refit's rules and the
+    data source, and raises one of crowd_pinn's errors with the sentence the command prints."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from crowd_pinn.core.errors import CrowdPinnError
+    from crowd_pinn.diagnosis.pipeline import prepare
+
+    with initialize_config_dir(config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base="1.3"):
+        small = [] if override.startswith("data=") else SMALL_DATA  # data=dataset has no grid to shrink
+        composed = compose("diagnose", overrides=[override, *small])
+    with pytest.raises(CrowdPinnError) as caught:
+        prepare(OmegaConf.to_container(composed, resolve=True))
+    assert message in str(caught.value)
+
+
+@pytest.mark.parametrize("override,message", [BAD_INPUTS[2], BAD_INPUTS[5]])
 def test_diagnose_rejects_bad_input_before_any_run_opens(tmp_path, override, message):
     """One sentence, exit code 2, and no MLflow run at all (not even a FAILED one): the inputs are
-    checked and the data loaded before the parent run is created."""
+    checked and the data loaded before the parent run is created. (Every bad input of BAD_INPUTS
+    goes through prepare(), the test above; these two reach the command through the data source
+    and through the diagnosis's own checks.)"""
     uri = f"sqlite:///{tmp_path}/mlflow.db"
     r = run_cli(["crowd-pinn-diagnose", override, f"hydra.run.dir={tmp_path}/o", f"tracking.uri={uri}"], tmp_path,
                 tmp_path / "cache")

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import run_cli
+from conftest import run_cli, seed_store
 from crowd_pinn.core.errors import DataError
 from crowd_pinn.data.dataset import Dataset, Scenario
 from crowd_pinn.data.kernel import fwhm_to_sigma, kernel_fields
@@ -261,8 +261,9 @@ def run_states(tmp_path):
     return [r.info.status for e in client.search_experiments() for r in client.search_runs([e.experiment_id])]
 
 
-def test_forecast_command_writes_the_table_figures_and_one_run(tmp_path):
+def test_forecast_command_writes_the_table_figures_and_one_run(tmp_path, store_template):
     out = tmp_path / "run"
+    seed_store(store_template, tmp_path)
     r = run_cli(["crowd-pinn-forecast", *SMALL, f"hydra.run.dir={out}"], tmp_path, tmp_path / "cache")
     assert r.returncode == 0, r.stderr[-2000:]
     record = json.loads((out / "forecast.json").read_text())

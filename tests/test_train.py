@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from mlflow.tracking import MlflowClient
 
-from conftest import SMALL_DATA, run_cli, sigterm_once_started
+from conftest import SMALL_DATA, run_cli, seed_store, sigterm_once_started
 
 
 
@@ -14,8 +14,10 @@ def _run(args, cwd, env_cache):
 
 
 @pytest.fixture(scope="module")
-def workdir(tmp_path_factory):
-    return tmp_path_factory.mktemp("work")
+def workdir(tmp_path_factory, store_template):
+    work = tmp_path_factory.mktemp("work")
+    seed_store(store_template, work)
+    return work
 
 
 @pytest.fixture(scope="module")
@@ -123,7 +125,8 @@ def test_sigterm_marks_the_run_killed(workdir):
     assert latest.info.status == "KILLED"
 
 
-def test_multirun_sweep_logs_one_run_per_job_into_one_experiment(tmp_path):
+def test_multirun_sweep_logs_one_run_per_job_into_one_experiment(tmp_path, store_template):
+    seed_store(store_template, tmp_path)
     r = _run(["crowd-pinn-train", "-m", "trainer.seed=0,1", "trainer.iterations=5", "trainer.log_every=5",
               *SMALL_DATA, f"hydra.sweep.dir={tmp_path / 'sweep'}"], tmp_path, tmp_path / "cache")
     assert r.returncode == 0, r.stderr[-3000:]
