@@ -156,3 +156,24 @@ def test_the_data_floor_names_an_unknown_data_config():
     dc = load("data_consistency")
     with pytest.raises(SystemExit, match="no data config .*nosuch.yaml; valid: .*hidden_viscosity"):
         dc.data_config("nosuch", [])
+
+
+def test_lap_fidelity_takes_the_laplacian_to_second_order_and_the_slope_of_a_scaled_field():
+    """The check of a network's lap v (benchmarks/lap_fidelity.py) against an exact Laplacian:
+    lap(sin x cos 2y) = -5 sin x cos 2y, with the error falling 4x per halving of the cell; and
+    the regression slope of 0.97 times a field on it is 0.97."""
+    import numpy as np
+
+    lap_fidelity = load("lap_fidelity")
+    errors = []
+    for n in (40, 80):
+        h = np.pi / n
+        x = h * (np.arange(2 * n) + 0.5)
+        X, Y = np.meshgrid(x, x)
+        field = np.sin(X) * np.cos(2 * Y)
+        exact = (-5 * field)[1:-1, 1:-1]
+        lap = lap_fidelity.central_laplacian(field, h, h)
+        errors.append(np.abs(lap - exact).max())
+        assert lap_fidelity.slope(0.97 * lap, lap) == pytest.approx(0.97, rel=1e-12)
+        assert errors[-1] <= h ** 2 / 12 * (1 + 16)  # the truncation term: h^2/12 (f_xxxx + f_yyyy)
+    assert errors[0] / errors[1] == pytest.approx(4.0, rel=0.05)
