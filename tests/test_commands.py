@@ -120,6 +120,10 @@ def test_diagnosis_reuse_is_keyed_on_the_data_and_the_config():
     base = fit_key(c, _data(), "base")
     assert fit_key({**c, "tracking": {"uri": "b"}, "trainer": {**c["trainer"], "progress": False}}, _data(), "base") == base
     assert fit_key({**c, "diagnosis": {"reuse": False, "pde_weight": 0.1}}, _data(), "base") == base
+    verdict_only = {"refit_z": 3.0, "refit_seeds": 2, "refit_max_unexplained": 0.5, "map_times": 5}
+    assert fit_key({**c, "diagnosis": {**c["diagnosis"], **verdict_only}}, _data(), "base") == base
+    assert fit_key({**c, "diagnosis": {**c["diagnosis"], "pde_weight": 1.0}}, _data(), "base") != base
+    assert fit_key({**c, "diagnosis": {**c["diagnosis"], "fit": {"base": 200}}}, _data(), "base") != base
     other = _data()
     other.train = other.train + 1e-9  # other data, however slightly
     assert fit_key(c, other, "base") != base

@@ -312,23 +312,32 @@ def test_the_refit_must_also_win_beyond_the_seed_spread_of_the_base_fit():
     from crowd_pinn.diagnosis.refit_test import heldout_gain, refit_test, seed_spread
 
     _, truth, heldout, scale, fit = held_out_rows(4)
-    base = fit(0.2)
-    after = fit(0.15)   # better than the base, well beyond its SE
-    steady = fit(0.2)   # another seed that lands where the base did
-    lucky = fit(0.1)    # another seed that does better than both
-    gain, se, mse_base, _ = heldout_gain(base, after, truth)
+    base = fit(0.3)      # the base fit, at the seed fits' budget
+    control = fit(0.2)   # the base model trained on: the error the gain is measured at
+    after = fit(0.15)    # better than the control, well beyond its SE
+    steady = fit(0.3)    # another seed that lands where the base did
+    off = fit(0.25)      # another seed that lands better than the base, by more than the gain
+    wild = fit(0.5)      # another seed that lands far worse
+    gain, se, mse_control, _ = heldout_gain(control, after, truth)
     assert gain > 2 * se
-    # the spread, by hand: the largest change of the scaled held-out MSE between seeds
+    # the spread, by hand: the mean move of the scaled held-out MSE between seeds, as a share of the
+    # base fit's MSE, applied at the control's
     mse = lambda p: (((p - truth) / scale) ** 2).sum(1).mean()
-    spread, mses = seed_spread(base, [steady, lucky], truth)
-    assert spread == pytest.approx(max(abs(mse(steady) - mse(base)), abs(mse(lucky) - mse(base))))
-    assert mses == pytest.approx([mse(steady), mse(lucky)])
-    assert seed_spread(base, [], truth) == (None, [])
-    kept = refit_test(["pressure"], {"kappa": 0.3}, base, after, heldout, pred_seeds=[steady])
+    moves = [abs(mse(p) - mse(base)) for p in (steady, off)]
+    spread, mses, mse_reference = seed_spread(base, [steady, off], truth, mse_control)
+    assert spread == pytest.approx(np.mean(moves) * mse_control / mse(base))
+    assert mses == pytest.approx([mse(steady), mse(off)]) and mse_reference == pytest.approx(mse(base))
+    assert seed_spread(base, [steady, off], truth)[0] == pytest.approx(np.mean(moves))  # no level: unscaled
+    assert seed_spread(base, [], truth) == (None, [], None)
+    # one seed whose move exceeds the gain at the base fit's budget, but not at the control's
+    assert abs(mse(off) - mse(base)) > gain > abs(mse(off) - mse(base)) * mse_control / mse(base)
+    kept = refit_test(["pressure"], {"kappa": 0.3}, control, after, heldout, pred_seeds=[off], pred_reference=base)
     assert kept.kept and kept.seed_spread < gain and "seed spread" in kept.why
-    rejected = refit_test(["pressure"], {"kappa": 0.3}, base, after, heldout, pred_seeds=[steady, lucky])
+    assert kept.record()["heldout_mse_reference"] == pytest.approx(mse(base))
+    rejected = refit_test(["pressure"], {"kappa": 0.3}, control, after, heldout, pred_seeds=[steady, wild],
+                          pred_reference=base)
     assert not rejected.kept and rejected.seed_spread > gain and "within the seed spread" in rejected.why
-    assert rejected.record()["heldout_mse_seeds"] == pytest.approx([mse(steady), mse(lucky)])
+    assert rejected.record()["heldout_mse_seeds"] == pytest.approx([mse(steady), mse(wild)])
 
 
 def test_a_refit_that_predicts_better_but_leaves_the_residual_is_rejected():

@@ -40,6 +40,7 @@ refit_max_unexplained: 0.9  # ... and its own residual leaves at most this share
                         # (a refit that explains nothing but predicts a little better absorbed an effect
                         # outside the library: mild_zone_forced, docs/diagnosis.md)
 refit_seeds: 1          # ... and lower by more than it moves between base fits from this many other seeds
-                        # (fresh networks, the base fit's budget; run only for a refit that passes the rest; 0: off)
+                        # (fresh networks, the base fit's budget; the mean move, as a share of the base fit's error,
+                        # applied at the control's: refit_test.py; run only for a refit that passes the rest; 0: off)
 floor_excess: 1.0       # a base residual less than this many noise floors above the twin's counts as at the floor
                         # (a fit's residual energy varies by tens of per cent between seeds)

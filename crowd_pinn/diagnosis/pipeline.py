@@ -68,13 +68,19 @@ def problem_train(problem) -> np.ndarray:
     return np.c_[X[:, 2], X[:, 0], X[:, 1], problem.u_obs.double().cpu().numpy()]
 
 
+# diagnosis keys read only after every fit has run (the refit's verdict and the report): a rerun that
+# changes one of them, e.g. diagnosis.refit_z, reuses the fits
+VERDICT_KEYS = ("reuse", "refit_z", "refit_seeds", "refit_max_unexplained", "floor_excess", "unexplained_warn",
+                "region_share", "map_times")
+
+
 def fit_key(c: dict, data: RunData, name: str) -> str:
     """A fingerprint of one fit: its config (all but the keys that cannot change the fit) and the
     bytes of its data (training, held-out and initial rows). diagnosis.reuse loads a saved fit only
     when this matches, so a rerun on other data into the same directory fits again."""
     cfg = {k: v for k, v in c.items() if k not in ("tracking", "hydra")}
     cfg["trainer"] = {k: v for k, v in cfg["trainer"].items() if k not in ("progress", "threads", "resume")}
-    cfg["diagnosis"] = {k: v for k, v in cfg["diagnosis"].items() if k != "reuse"}
+    cfg["diagnosis"] = {k: v for k, v in cfg["diagnosis"].items() if k not in VERDICT_KEYS}
     h = hashlib.sha256(json.dumps({"name": name, "config": cfg}, sort_keys=True, default=str).encode())
     for rows in (data.train, data.heldout, data.initial):
         h.update(np.ascontiguousarray(rows, dtype=np.float64).tobytes() if rows is not None else b"none")

@@ -13,9 +13,17 @@ beyond what the choice of held-out points alone would give. "base" here is the c
 model, from the base fit, trained on for as many iterations as the refit, so that a refit that wins
 only by its longer training (an effect whose parameter goes to zero) does not count as a win. It must also win beyond the seed
 spread: with base-model fits from other seeds (diagnosis.refit_seeds of them, fresh networks, the
-base fit's budget), s = max_k |MSE(base) - MSE(base, seed k)| is how much the held-out error moves
-when nothing but the fit's seed changes, and the gain must exceed it too. A gain inside either
-band, or a loss, rejects the effect.
+base fit's budget), how much the held-out error moves when nothing but the fit's seed changes,
+
+    s = mean_k |MSE(base) - MSE(base, seed k)| / MSE(base) * MSE(control),
+
+and the gain must exceed it too. A gain inside either band, or a loss, rejects the effect. Why the
+last factor: the seed fits stop at the base fit's budget, where the held-out error is still about
+twice the control's, while the gain is measured at the control's; the move between seeds is taken
+as a share of the error at its own budget and applied at the control's. Unscaled, a gain of 21 % of
+the control's error was rejected by a spread of 11 % of the base fit's (viscosity, 4,096
+collocation points: docs/diagnosis.md). Why the mean: one seed fit far from the rest is a sample of
+the spread, not the spread (the maximum over seeds grows with their number).
 
 It must also describe what the residual shows: the augmented model's own residual must leave at
 most ``max_unexplained`` (diagnosis.refit_max_unexplained) of the base residual's excess over the
@@ -44,8 +52,9 @@ class RefitTest:
     heldout_mse_after: float | None
     implausible: dict = field(default_factory=dict)  # {parameter: (value, low, high)}
     why: str = ""
-    seed_spread: float | None = None    # max |MSE(base) - MSE(base, other seed)|; None: no other seed
+    seed_spread: float | None = None    # the seed spread at the control's error level; None: no other seed
     heldout_mse_seeds: list = field(default_factory=list)
+    heldout_mse_reference: float | None = None  # the base fit's, at the seed fits' budget
     unexplained: float | None = None    # share of the base residual's excess the refit leaves; None: not given
 
     def record(self) -> dict:
@@ -72,14 +81,18 @@ def implausible(effects, params: dict) -> dict:
     return out
 
 
-def seed_spread(pred_base, pred_seeds, observed) -> tuple[float | None, list[float]]:
-    """(max_k |MSE(base) - MSE(seed k)|, [MSE(seed k)]), scaled as in :func:`heldout_gain`; (None, [])
-    without other seeds."""
+def seed_spread(pred_reference, pred_seeds, observed, mse_level: float | None = None) -> tuple[float | None, list[float], float | None]:
+    """(spread, [MSE(seed k)], MSE(reference)), scaled as in :func:`heldout_gain`: the mean over
+    seeds k of |MSE(reference) - MSE(seed k)|, times ``mse_level`` / MSE(reference) where a level is
+    given (module docstring); (None, [], None) without other seeds."""
     if not len(pred_seeds):
-        return None, []
-    mses = [heldout_gain(pred_base, p, observed)[3] for p in pred_seeds]
-    mse_base = heldout_gain(pred_base, pred_base, observed)[2]
-    return max(abs(m - mse_base) for m in mses), mses
+        return None, [], None
+    mses = [heldout_gain(pred_reference, p, observed)[3] for p in pred_seeds]
+    mse_reference = heldout_gain(pred_reference, pred_reference, observed)[2]
+    spread = float(np.mean([abs(m - mse_reference) for m in mses]))
+    if mse_level is not None:
+        spread *= mse_level / max(mse_reference, 1e-300)
+    return spread, mses, mse_reference
 
 
 def refit_test(effects, params_after: dict, pred_base, pred_after, heldout, z: float = 2.0,
@@ -103,16 +116,18 @@ def refit_test(effects, params_after: dict, pred_base, pred_after, heldout, z: f
                          unexplained=unexplained)
     observed = heldout[:, 3:6]
     gain, se, mse_base, mse_after = heldout_gain(pred_base, pred_after, observed)
-    spread, mse_seeds = seed_spread(pred_base if pred_reference is None else pred_reference, pred_seeds, observed)
+    reference = pred_base if pred_reference is None else pred_reference
+    spread, mse_seeds, mse_reference = seed_spread(reference, pred_seeds, observed, mse_base)
     reasons = []
     if not gain > z * se:
         reasons.append(f"the augmented model does not predict the held-out observations better (gain {gain:.3g} "
                        f"< {z:g} x its standard error {se:.3g}; scaled MSE {mse_base:.4g} -> {mse_after:.4g})")
     elif spread is not None and not gain > spread:
         reasons.append(f"its held-out gain {gain:.3g} is within the seed spread {spread:.3g} (scaled MSE of the base "
-                       f"model {mse_base:.4g}, from other seeds {', '.join(f'{m:.4g}' for m in mse_seeds)})")
+                       f"fit {mse_reference:.4g}, from other seeds {', '.join(f'{m:.4g}' for m in mse_seeds)}, at "
+                       f"their budget; of the control {mse_base:.4g})")
     reasons += flaws
     kept = not reasons
     beyond = "its standard error and the seed spread" if spread is not None else "its standard error"
     why = f"kept: held-out error lower beyond {beyond}, values plausible" if kept else "rejected: " + "; ".join(reasons)
-    return RefitTest(kept, gain, se, mse_base, mse_after, outside, why, spread, mse_seeds, unexplained)
+    return RefitTest(kept, gain, se, mse_base, mse_after, outside, why, spread, mse_seeds, mse_reference, unexplained)
