@@ -229,6 +229,27 @@ def refit_table(out: Path, names) -> str:
     return head + "\n".join(rows) + "\n"
 
 
+def bias_table(out: Path, names) -> str:
+    """One row per diagnosis whose kept refit had its bias twin (diagnosis.bias_correction): each
+    parameter's error after the refit and after removing the bias the twin shows, and that bias."""
+    head = ("| data set | effect parameter: refit → corrected (true) | alpha err refit → corrected | "
+            "c err refit → corrected | bias of the effect parameter |\n|---|---|---|---|---|\n")
+    rows = []
+    for name in names:
+        f = out / name / "diagnosis.json"
+        r = json.loads(f.read_text()) if f.exists() else {}
+        if not r.get("bias_correction") or "truth" not in r:
+            continue
+        fitted, bias = r["augmented"]["params"], r["bias_correction"]["bias"]
+        corrected, truth = r["bias_correction"]["corrected"], r["truth"]
+        err = lambda v, k: f"{100 * abs(v[k] - truth[k]) / truth[k]:.2f} %"
+        k = next(n for n in fitted if n not in ("alpha", "c"))
+        rows.append(f"| {name} | {k} = {fitted[k]:.4g} → {corrected[k]:.4g} ({truth[k]:g}): {err(fitted, k)} → "
+                    f"{err(corrected, k)} | {err(fitted, 'alpha')} → {err(corrected, 'alpha')} | "
+                    f"{err(fitted, 'c')} → {err(corrected, 'c')} | {bias[k]:+.3g} |")
+    return head + "\n".join(rows) + "\n"
+
+
 def detection_points(out: Path) -> dict:
     """{effect: [(magnitude / the main study's, explained fraction on data, on the twin, verdict)]}
     from the main and detection sets present under ``out``; the verdict is "kept" (selected, and
@@ -317,6 +338,9 @@ def main():
     refits = refit_table(a.out, done)
     print(refits)
     (a.out / "refit.md").write_text(refits)
+    corrected = bias_table(a.out, done)
+    print(corrected)
+    (a.out / "bias.md").write_text(corrected)
     plot = detection_plot(a.out)
     if plot:
         print(f"detection limit: {plot}")

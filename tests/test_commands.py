@@ -124,6 +124,14 @@ def test_diagnosis_reuse_is_keyed_on_the_data_and_the_config():
     assert fit_key({**c, "diagnosis": {**c["diagnosis"], **verdict_only}}, _data(), "base") == base
     assert fit_key({**c, "diagnosis": {**c["diagnosis"], "pde_weight": 1.0}}, _data(), "base") != base
     assert fit_key({**c, "diagnosis": {**c["diagnosis"], "fit": {"base": 200}}}, _data(), "base") != base
+    # the bias twin runs after every other fit: switching it on or changing its budget reuses them,
+    # but its own budget is part of its own key
+    fit = {"base": 150, "bias_twin": 150}
+    with_twin = lambda extra: {**c, "diagnosis": {**c["diagnosis"], "fit": {**fit, **extra}, "bias_correction": True}}
+    assert fit_key(with_twin({}), _data(), "base") == fit_key(with_twin({"bias_twin": 50}), _data(), "base")
+    assert fit_key(with_twin({}), _data(), "base") == fit_key({**c, "diagnosis": {**c["diagnosis"], "fit": {"base": 150}}},
+                                                             _data(), "base")
+    assert fit_key(with_twin({}), _data(), "bias_twin") != fit_key(with_twin({"bias_twin": 50}), _data(), "bias_twin")
     other = _data()
     other.train = other.train + 1e-9  # other data, however slightly
     assert fit_key(c, other, "base") != base

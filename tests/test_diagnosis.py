@@ -137,6 +137,55 @@ def test_twin_reproduces_the_declared_model_from_the_fitted_state():
     assert np.sqrt(np.mean((ds.observations[:, 3:] - ref) ** 2)) < 5e-3
 
 
+def test_the_bias_twin_is_the_augmented_model_fitted_as_the_refit_was():
+    """The bias correction's twin is simulated with the augmented model (its effect included) at
+    the refit's values from the refit's state at t0, fitted with the refit's config, warm start and
+    budget; what that fit moves the values by is subtracted from them."""
+    from types import SimpleNamespace
+
+    from crowd_pinn.diagnosis.pipeline import Fitted, fit_bias_twin
+    from crowd_pinn.training.build import RunData
+
+    values = {"alpha": 1.6, "c": 1.2, "mu": 0.4}
+    sc, viscous = _solve(["viscosity"], {"mu": values["mu"]})
+    _, inviscid = _solve()
+    state_t0 = lambda rows: viscous.sample(rows[:, 0], rows[:, 1], rows[:, 2])
+    refit = SimpleNamespace(predict=state_t0, values=lambda: dict(values))
+    augmented = Fitted(refit, CrowdModel(sc.v_max, sc.v0, ["viscosity"]), None, {})
+    rng = np.random.default_rng(2)
+    pts = np.c_[rng.uniform(0, 2, 800), rng.uniform(0.5, 11.5, 800), rng.uniform(0.5, 5.5, 800)]
+    data = RunData(SimpleNamespace(scenario=sc), pts, pts[:0], None, "hall", [])
+    moved = {"alpha": 1.61, "c": 1.19, "mu": 0.43}  # what the fit of the twin ends at
+    calls = []
+    config = {"identify": {"effects": [], "init": {"alpha": 1.0, "c": 1.0}}}
+
+    class Fits:  # the diagnosis's ChildFits, recording what it is asked to fit
+        c = config
+
+        def __call__(self, name, twin_data, config, warm=None, budget=None):
+            calls.append((name, twin_data, config, warm, budget))
+            return SimpleNamespace(values=lambda: dict(moved)), None
+
+    dg = {"twin": {"cell": 12 / 96, "snapshot_dt": 0.02}}
+    out = fit_bias_twin(Fits(), data, augmented, {"rho": 0.0, "vx": 0.0, "vy": 0.0}, dg, 0)
+    (name, twin_data, cb, warm, budget), = calls
+    assert (name, warm, budget) == ("bias_twin", refit, None)
+    assert cb["identify"]["effects"] == ["viscosity"] and cb["identify"]["init"] == values
+    assert config["identify"]["effects"] == []  # the diagnosis's own config is left as it was
+    obs = twin_data.train[:, 3:]
+    miss = lambda sol: np.sqrt(np.mean((obs - sol.sample(pts[:, 0], pts[:, 1], pts[:, 2])) ** 2))
+    assert miss(viscous) < 5e-3 < miss(inviscid), (miss(viscous), miss(inviscid))
+    assert twin_data.dataset.scenario.truth == values
+    for k in values:
+        assert out["bias"][k] == pytest.approx(moved[k] - values[k])
+        assert out["corrected"][k] == pytest.approx(2 * values[k] - moved[k])
+    assert out["applied"] and out["why"] == "applied"
+    moved["mu"] = 0.9  # the twin's fit moves mu by more than its value: the bias is not constant there
+    wild = fit_bias_twin(Fits(), data, augmented, {"rho": 0.0, "vx": 0.0, "vy": 0.0}, dg, 0)
+    assert not wild["applied"] and wild["corrected"] == values and "mu would be -0.1" in wild["why"]
+    assert wild["bias"]["mu"] == pytest.approx(0.5)
+
+
 def test_region_finds_a_box():
     rng = np.random.default_rng(0)
     X = rng.uniform([0, 0, 0], [10, 5, 2], (5000, 3))
@@ -194,7 +243,10 @@ def test_diagnose_command_writes_the_report_and_the_runs(tmp_path, store_templat
     # base and twin; with a selection also the refit and its control, and the seed fit when the
     # refit passed the held-out test against the control
     seeded = bool(rep["selected"]) and rep["refit_test"]["seed_spread"] is not None
-    assert kids == 2 + 2 * bool(rep["selected"]) + seeded
+    # and the bias twin when the refit was kept (diagnosis.bias_correction)
+    corrected = rep.get("bias_correction") is not None
+    assert corrected == bool(rep.get("kept")) and corrected == (runs.get("bias_twin") == "FINISHED")
+    assert kids == 2 + 2 * bool(rep["selected"]) + seeded + corrected
     if rep["selected"]:  # the refit ran; it is the "after" only if it passed its test
         assert (rep["augmented"] is not None) == rep["refit_test"]["kept"] == bool(rep["kept"])
         assert runs["control"] == "FINISHED" and (out / "control" / "result.json").exists()

@@ -7,5 +7,6 @@ defaults:
   - _self_
 name: adam
 fit: null
+bias_correction: false  # as the earlier configuration ran (its bias twin would be 15,000 Adam steps)
 twin:
   warm_start: false

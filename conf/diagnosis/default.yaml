@@ -14,6 +14,7 @@ fit:                    # where the configured optimizer is fit.optimizer: its s
   twin: 100             # warm-started from the base fit (twin.warm_start)
   augmented: 450        # warm-started from the base fit (warm_start); 300 until session 15 left density
                         # relaxation's alpha 0.38 % off with the scaling, still converging (docs/diagnosis.md)
+  bias_twin: 150        # warm-started from the refit (bias_correction below); its values settle in tens of iterations
 candidates: [pressure, gradient_avoidance, viscosity, density_relaxation, anticipation]
 pde_weight: 0.1         # every fit of a diagnosis weights the PDE term by this times loss.weights.pde:
                         # the state follows the data, and the residual shows what the model lacks
@@ -42,5 +43,8 @@ refit_max_unexplained: 0.9  # ... and its own residual leaves at most this share
 refit_seeds: 1          # ... and lower by more than it moves between base fits from this many other seeds
                         # (fresh networks, the base fit's budget; the mean move, as a share of the base fit's error,
                         # applied at the control's: refit_test.py; run only for a refit that passes the rest; 0: off)
+bias_correction: true   # after a kept refit, fit the augmented model's own twin as the refit was fitted and
+                        # report each value less the bias the fit shows there (a parametric bootstrap:
+                        # pipeline.py fit_bias_twin; docs/diagnosis.md)
 floor_excess: 1.0       # a base residual less than this many noise floors above the twin's counts as at the floor
                         # (a fit's residual energy varies by tens of per cent between seeds)

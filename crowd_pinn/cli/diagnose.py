@@ -27,7 +27,7 @@ __all__ = ["DIAGNOSIS_FILES", "main", "print_table", "run"]
 log = logging.getLogger("crowd_pinn")
 
 # what a diagnosis writes into its run directory: one folder per fit, the figures, the report
-DIAGNOSIS_FILES = ["base", "twin", "augmented", "residual_base.png", "candidates.png", "parameters.png",
+DIAGNOSIS_FILES = ["base", "twin", "augmented", "control", "bias_twin", "residual_base.png", "candidates.png", "parameters.png",
                    "residual_augmented.png", "diagnosis.json", "config.yaml"]
 
 
@@ -38,6 +38,8 @@ def print_table(r: dict, stream=sys.stdout):
     a = r["augmented"]
     fmt = lambda d: ", ".join(f"{k} {v:.4g}" for k, v in d.items())
     w(f"{'params':14s}{fmt(r['base']['params']):>34s}{(fmt(a['params']) if a else '-'):>34s}\n")
+    if r.get("bias_correction"):  # the refit's values less the bias its own twin shows
+        w(f"{'corrected':14s}{'':>34s}{fmt(r['bias_correction']['corrected']):>34s}\n")
     for key in ("data_rmse", "heldout_rmse", "residual_rms"):
         w(f"{key:14s}{fmt(r['base'][key]):>34s}{(fmt(a[key]) if a else '-'):>34s}\n")
     w(f"noise floor   {fmt(r['noise_floor'])}\n")
@@ -48,10 +50,12 @@ def print_table(r: dict, stream=sys.stdout):
     w(f"selected      {r['selected'] or 'nothing'}\n")
     if r.get("refit_test"):
         w(f"refit test    {r['refit_test']['why']}\n")
+    if r.get("bias_correction"):
+        w(f"bias twin     the correction is {r['bias_correction'].get('why', 'applied')}\n")
     w(f"unexplained   {r['unexplained_fraction']:.3f} of the excess residual; region {r['unexplained_region']}\n")
     if "rel_error" in r:
-        for k in ("base", "augmented"):
-            if r["rel_error"][k]:
+        for k in ("base", "augmented", "corrected"):
+            if r["rel_error"].get(k):
                 w(f"rel. error    {k}: " + ", ".join(f"{n} {100 * v:.2f} %" for n, v in r["rel_error"][k].items()) + "\n")
     w(f"verdict       {r['verdict']}\n")
     w(f"wall          {r['wall_s']:.0f} s\n")
@@ -64,6 +68,8 @@ def parent_metrics(report: dict) -> dict:
         if report[role]:
             for key in ("heldout_rmse", "data_rmse", "residual_rms"):
                 metrics.update({f"{role}_{key}_{k}": v for k, v in report[role][key].items()})
+    if report.get("bias_correction"):
+        metrics.update({f"corrected_{k}": v for k, v in report["bias_correction"]["corrected"].items()})
     return metrics
 
 

@@ -19,9 +19,12 @@ model lacks, add that effect, and report the error before and after.
    observations better than the control (the base model trained on from the base fit with the
    refit's budget), beyond the spread between base fits from other seeds, and its values are
    plausible (refit_test.py); else reported as tried and rejected, the base model staying the result.
-5. report: the record written as diagnosis.json, residual maps, parameter trajectories and the
-   candidate ranking; in MLflow one child run per fit (base, twin, augmented, control, base_seedK)
-   under the command's.
+5. bias: a kept refit's values have the pipeline's own bias removed (``diagnosis.bias_correction``,
+   fit_bias_twin): the augmented model's twin, fitted as the refit was, shows how far the fit moves
+   values it knows exactly; the values less that move are reported beside the refit's.
+6. report: the record written as diagnosis.json, residual maps, parameter trajectories and the
+   candidate ranking; in MLflow one child run per fit (base, twin, augmented, control, base_seedK,
+   bias_twin) under the command's.
 """
 from __future__ import annotations
 
@@ -42,7 +45,7 @@ from crowd_pinn.core.config_checks import positive_int
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.diagnosis import attribution as A
 from crowd_pinn.diagnosis import plots as dplots
-from crowd_pinn.diagnosis.refit_test import RefitTest, refit_test
+from crowd_pinn.diagnosis.refit_test import RefitTest, implausible, refit_test
 from crowd_pinn.diagnosis.selection import SELECTORS
 from crowd_pinn.diagnosis.twin import scatter_noise, twin_dataset
 from crowd_pinn.model import EFFECTS, get_effect, inside_boxes
@@ -68,10 +71,10 @@ def problem_train(problem) -> np.ndarray:
     return np.c_[X[:, 2], X[:, 0], X[:, 1], problem.u_obs.double().cpu().numpy()]
 
 
-# diagnosis keys read only after every fit has run (the refit's verdict and the report): a rerun that
-# changes one of them, e.g. diagnosis.refit_z, reuses the fits
+# diagnosis keys that cannot change a fit (the refit's verdict, the report, whether the bias twin
+# runs after the rest): a rerun that changes one of them, e.g. diagnosis.refit_z, reuses the fits
 VERDICT_KEYS = ("reuse", "refit_z", "refit_seeds", "refit_max_unexplained", "floor_excess", "unexplained_warn",
-                "region_share", "map_times")
+                "region_share", "map_times", "bias_correction")
 
 
 def fit_key(c: dict, data: RunData, name: str) -> str:
@@ -81,6 +84,8 @@ def fit_key(c: dict, data: RunData, name: str) -> str:
     cfg = {k: v for k, v in c.items() if k not in ("tracking", "hydra")}
     cfg["trainer"] = {k: v for k, v in cfg["trainer"].items() if k not in ("progress", "threads", "resume")}
     cfg["diagnosis"] = {k: v for k, v in cfg["diagnosis"].items() if k not in VERDICT_KEYS}
+    if name != "bias_twin" and isinstance(cfg["diagnosis"].get("fit"), dict):  # the last fit: its budget moves no other
+        cfg["diagnosis"]["fit"] = {k: v for k, v in cfg["diagnosis"]["fit"].items() if k != "bias_twin"}
     h = hashlib.sha256(json.dumps({"name": name, "config": cfg}, sort_keys=True, default=str).encode())
     for rows in (data.train, data.heldout, data.initial):
         h.update(np.ascontiguousarray(rows, dtype=np.float64).tobytes() if rows is not None else b"none")
@@ -191,28 +196,63 @@ def noise_floor(residual: dict) -> dict:
     return {k: max(v, 1e-3 * top, 1e-12) for k, v in r.items()}
 
 
+def twin_data_of(data: RunData, fitted: Fitted, sigma: dict, dg: dict, seed: int, label: str) -> tuple[RunData, dict]:
+    """A twin of the data made by the model ``fitted`` declares: simulated by the solver at its
+    fitted values from its fitted state at t0, observed at the data's points (training and
+    held-out) with noise ``sigma``. Returns (its RunData, the twin's description)."""
+    sc = data.dataset.scenario
+
+    def at_t0(x, y):
+        u = fitted.problem.predict(np.c_[np.full(len(x), sc.domain["t"][0]), x, y])
+        return u[:, 0], u[:, 1], u[:, 2]
+
+    twin_ds, info = twin_dataset(sc, at_t0, fitted.problem.values(), fitted.model.effects, data.train, data.heldout,
+                                 sigma, float(dg["twin"]["cell"]), float(dg["twin"]["snapshot_dt"]), seed,
+                                 fitted.model.constants)
+    info.pop("solution")
+    heldout = twin_ds.heldout if twin_ds.heldout is not None else np.empty((0, 6))
+    return RunData(twin_ds, twin_ds.observations, heldout, twin_ds.initial, f"{label} of {data.source}", []), info
+
+
 def fit_twin(fits: ChildFits, data: RunData, base: Fitted, data_rmse: dict, dg: dict, seed: int, points):
     """The null-effect twin: the declared model at the fitted parameters, simulated by the solver
     from the fitted initial state, observed like the data, with noise at the data's scatter (at
     most the base fit's misfit), and fitted alike. Returns (its fit, the twin's description)."""
-    sc = data.dataset.scenario
-    sigma = scatter_noise(data.train, sc.domain)
+    sigma = scatter_noise(data.train, data.dataset.scenario.domain)
     sigma = {k: min(sigma[k], data_rmse[k]) for k in FIELDS}
-
-    def at_t0(x, y):
-        u = base.problem.predict(np.c_[np.full(len(x), sc.domain["t"][0]), x, y])
-        return u[:, 0], u[:, 1], u[:, 2]
-
-    twin_ds, info = twin_dataset(sc, at_t0, base.problem.values(), base.model.effects, data.train, data.heldout, sigma,
-                                 float(dg["twin"]["cell"]), float(dg["twin"]["snapshot_dt"]), seed,
-                                 base.model.constants)
-    info.pop("solution")
-    heldout = twin_ds.heldout if twin_ds.heldout is not None else np.empty((0, 6))
-    twin_data = RunData(twin_ds, twin_ds.observations, heldout, twin_ds.initial, f"twin of {data.source}", [])
+    twin_data, info = twin_data_of(data, base, sigma, dg, seed, "twin")
     # warm: the twin is simulated from the base fit's state and values, so the base network starts
     # near it (its parameters start from identify.init, as the base fit's did)
     problem, _ = fits("twin", twin_data, warm=base.problem if dg["twin"].get("warm_start") else None)
     return Fitted.of(problem, base.model, points), {**info, "noise": sigma}
+
+
+def fit_bias_twin(fits: ChildFits, data: RunData, augmented: Fitted, sigma: dict, dg: dict, seed: int) -> dict:
+    """The refit's own bias, by a parametric bootstrap: the augmented model's twin (its fitted
+    values and state, observed like the data with noise ``sigma``) is fitted exactly as the refit
+    was, warm-started from the refit's network and values (diagnosis.fit.bias_twin iterations; its
+    values settle within the first tens, docs/diagnosis.md). Whatever the
+    fit moves away from the values the twin was made with is the pipeline's bias b near those
+    values (the network's smoothing of lap v, the observation operator, the PDE weight's pull), so
+    value - b is the estimate with it removed (to first order: b is taken as constant between the
+    truth and the fitted values). A correction that would leave a value not positive or outside its
+    effect's plausible range says the bias is not that constant: it is then recorded, not applied.
+    Returns {fitted_on_twin, bias, corrected, applied, why}."""
+    twin_data, _ = twin_data_of(data, augmented, sigma, dg, seed + 1, "bias twin")
+    values = augmented.problem.values()
+    cb = copy.deepcopy(fits.c)
+    cb["identify"]["effects"] = list(augmented.model.effects)
+    cb["identify"]["init"] = {**cb["identify"]["init"], **values}
+    problem, _ = fits("bias_twin", twin_data, cb, warm=augmented.problem)
+    on_twin = problem.values()
+    bias = {k: on_twin[k] - values[k] for k in values}
+    corrected = {k: values[k] - bias[k] for k in values}
+    flaws = [f"{k} would be {v:.3g}" for k, v in corrected.items() if not v > 0]
+    flaws += [f"{k} would be {v:.3g}, outside its plausible range [{lo:g}, {hi:g}]"
+              for k, (v, lo, hi) in implausible(augmented.model.effects, corrected).items() if v > 0]
+    why = "applied" if not flaws else "not applied: " + "; ".join(flaws)
+    return {"fitted_on_twin": on_twin, "bias": bias, "corrected": corrected if not flaws else dict(values),
+            "applied": not flaws, "why": why}
 
 
 def refit(fits: ChildFits, c: dict, data: RunData, base: Fitted, selected: list, reg_params: dict, points):
@@ -254,7 +294,7 @@ def prepare(c: dict) -> Prepared:
     started = time.perf_counter()
     dg = c["diagnosis"]
     check_candidates(dg["candidates"])
-    for name in ("base", "twin", "augmented"):  # a bad iteration count is refused before any run opens
+    for name in ("base", "twin", "augmented", "bias_twin"):  # a bad iteration count is refused before any run opens
         fit_config(c, name)
     seeds = dg.get("refit_seeds", 0)
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 0:
@@ -299,6 +339,9 @@ def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, p
                       for k in range(1, int(dg["refit_seeds"]) + 1)]
             test = held_out_test(dg, data, control, tried, selected, left, others, base)
         augmented = tried if test.kept else None
+    bias = None
+    if augmented is not None and dg.get("bias_correction"):
+        bias = fit_bias_twin(fits, data, augmented, twin_info["noise"], dg, seed)
     report = report_record(data, dg, base, base_summary, augmented, twin, twin_info, floor,
                            ranking, selected, reg_params, selector.rule, points)
     if test is not None:
@@ -309,6 +352,10 @@ def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, p
             report["verdict"] = (f"{', '.join(selected)} explained part of the residual but the refit was "
                                  f"{test.why}; the model stays the base model, and what the residual shows "
                                  f"lies outside the library, half of its excess in {where(report['unexplained_region'])}")
+    if bias is not None:
+        report["bias_correction"] = bias
+        if sc.truth:
+            report["rel_error"]["corrected"] = relative_errors(bias["corrected"], sc.truth)
     figs = report_figures(out_dir, dg, sc, base, augmented, floor, ranking, selector.rule)
     report["wall_s"] = time.perf_counter() - prepared.started
     report["figures"] = [p.name for p in figs]
