@@ -291,6 +291,8 @@ BAD_INPUTS = [
     ("diagnosis.fit.augmented=0", "diagnosis.fit.augmented must be a positive integer, got 0"),
     ("diagnosis.refit_seeds=-1", "diagnosis.refit_seeds must be a whole number of base fits from other seeds"),
     ("diagnosis.refit_max_unexplained=1.5", "diagnosis.refit_max_unexplained must be a share between 0 and 1"),
+    ("diagnosis.fit.bias_twin=0", "diagnosis.fit.bias_twin must be a positive integer, got 0"),
+    ("diagnosis.bias_correction=maybe", "diagnosis.bias_correction must be true or false, got 'maybe'"),
 ]
 
 

@@ -14,7 +14,7 @@ fit:                    # where the configured optimizer is fit.optimizer: its s
   twin: 100             # warm-started from the base fit (twin.warm_start)
   augmented: 450        # warm-started from the base fit (warm_start); 300 until session 15 left density
                         # relaxation's alpha 0.38 % off with the scaling, still converging (docs/diagnosis.md)
-  bias_twin: 150        # warm-started from the refit (bias_correction below); its values settle in tens of iterations
+  bias_twin: 100        # warm-started from the refit (bias_correction below); its values move in the first iterations
 candidates: [pressure, gradient_avoidance, viscosity, density_relaxation, anticipation]
 pde_weight: 0.1         # every fit of a diagnosis weights the PDE term by this times loss.weights.pde:
                         # the state follows the data, and the residual shows what the model lacks

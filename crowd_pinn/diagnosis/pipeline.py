@@ -304,6 +304,8 @@ def prepare(c: dict) -> Prepared:
     if isinstance(limit, bool) or not isinstance(limit, (int, float)) or not 0 <= limit <= 1:
         raise ConfigError(f"diagnosis.refit_max_unexplained must be a share between 0 and 1 of the base residual's "
                           f"excess, got {limit!r}")
+    if not isinstance(dg.get("bias_correction", False), bool):
+        raise ConfigError(f"diagnosis.bias_correction must be true or false, got {dg['bias_correction']!r}")
     selector = SELECTORS.build(dg["selector"])
     c = copy.deepcopy(c)
     c["loss"]["weights"]["pde"] = float(c["loss"]["weights"].get("pde", 1.0)) * float(dg["pde_weight"])
