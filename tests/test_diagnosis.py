@@ -251,6 +251,10 @@ def test_diagnose_command_writes_the_report_and_the_runs(tmp_path, store_templat
         assert (rep["augmented"] is not None) == rep["refit_test"]["kept"] == bool(rep["kept"])
         assert runs["control"] == "FINISHED" and (out / "control" / "result.json").exists()
         assert seeded == (runs.get("base_seed1") == "FINISHED")
+    # the manifest lists every folder the diagnosis wrote, the seed fit's and the bias twin's too
+    manifest = json.loads((out / ".crowd_pinn-manifest.json").read_text())["files"]
+    assert {p.name for p in out.iterdir() if p.is_dir() and p.name != ".hydra"} <= set(manifest)
+    assert "base_seed1" in manifest and "bias_twin" in manifest
 
 
 def test_a_residual_no_candidate_explains_is_called_outside_the_library_with_its_region():

@@ -22,7 +22,7 @@ from crowd_pinn.tracking.run import tracked_run
 from crowd_pinn.tracking.store import job_experiment
 from crowd_pinn.training.build import check_trainer
 
-__all__ = ["DIAGNOSIS_FILES", "main", "print_table", "run"]
+__all__ = ["DIAGNOSIS_FILES", "main", "print_table", "run", "seed_fit_folders"]
 
 log = logging.getLogger("crowd_pinn")
 
@@ -73,6 +73,15 @@ def parent_metrics(report: dict) -> dict:
     return metrics
 
 
+def seed_fit_folders(config: dict) -> list[str]:
+    """The folders of the refit test's base fits from other seeds (base_seed<K>), which the run
+    directory's manifest lists too (a bad diagnosis.refit_seeds lists none: prepare() refuses it)."""
+    seeds, first = config["diagnosis"].get("refit_seeds", 0), config["trainer"]["seed"]
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or not isinstance(first, int):
+        return []
+    return [f"base_seed{first + k}" for k in range(1, seeds + 1)]
+
+
 def run(cfg: DictConfig) -> dict:
     # compose
     config = OmegaConf.to_container(cfg, resolve=True)
@@ -80,7 +89,7 @@ def run(cfg: DictConfig) -> dict:
     configure(torch_threads(config["trainer"].get("threads")), config["trainer"].get("allocator", "tuned"))
     out_dir, choices, _ = hydra_context()
     check_paths(out_dir.resolve(), config["tracking"]["uri"])
-    claim_run_dir(out_dir, "crowd-pinn-diagnose", DIAGNOSIS_FILES, hydra_log())
+    claim_run_dir(out_dir, "crowd-pinn-diagnose", DIAGNOSIS_FILES + seed_fit_folders(config), hydra_log())
     # build: the candidates, the selector and the data, checked before any run opens
     prepared = prepare(config)
     from mlflow.tracking import MlflowClient
