@@ -16,7 +16,7 @@ from crowd_pinn.cli.entry import (CONFIG_PATH, check_paths, entry, hydra_context
                                   torch_threads)
 from crowd_pinn.core.owned_dir import claim_run_dir
 from crowd_pinn.core.runtime import configure
-from crowd_pinn.diagnosis.pipeline import diagnose, prepare
+from crowd_pinn.diagnosis.pipeline import diagnose, prepare, seed_fit_names
 from crowd_pinn.reporting.outputs import write_json
 from crowd_pinn.tracking.run import tracked_run
 from crowd_pinn.tracking.store import job_experiment
@@ -27,8 +27,8 @@ __all__ = ["DIAGNOSIS_FILES", "main", "print_table", "run", "seed_fit_folders"]
 log = logging.getLogger("crowd_pinn")
 
 # what a diagnosis writes into its run directory: one folder per fit, the figures, the report
-DIAGNOSIS_FILES = ["base", "twin", "augmented", "control", "bias_twin", "residual_base.png", "candidates.png", "parameters.png",
-                   "residual_augmented.png", "diagnosis.json", "config.yaml"]
+DIAGNOSIS_FILES = ["base", "twin", "augmented", "control", "bias_twin", "residual_base.png", "candidates.png",
+                   "parameters.png", "residual_augmented.png", "diagnosis.json", "config.yaml"]
 
 
 def print_table(r: dict, stream=sys.stdout):
@@ -79,7 +79,7 @@ def seed_fit_folders(config: dict) -> list[str]:
     seeds, first = config["diagnosis"].get("refit_seeds", 0), config["trainer"]["seed"]
     if isinstance(seeds, bool) or not isinstance(seeds, int) or not isinstance(first, int):
         return []
-    return [f"base_seed{first + k}" for k in range(1, seeds + 1)]
+    return seed_fit_names(first, seeds)
 
 
 def run(cfg: DictConfig) -> dict:

@@ -52,7 +52,8 @@ from crowd_pinn.model import EFFECTS, get_effect, inside_boxes
 from crowd_pinn.training.metrics import FIELDS, field_rmse, relative_errors
 from crowd_pinn.training.tracked_fit import FitPlan, tracked_fit
 
-__all__ = ["ChildFits", "Fitted", "Prepared", "diagnose", "eval_points", "fit_key", "prepare", "problem_train"]
+__all__ = ["ChildFits", "Fitted", "Prepared", "diagnose", "eval_points", "fit_key", "prepare", "problem_train",
+           "seed_fit_names"]
 
 log = logging.getLogger("crowd_pinn")
 
@@ -90,6 +91,11 @@ def fit_key(c: dict, data: RunData, name: str) -> str:
     for rows in (data.train, data.heldout, data.initial):
         h.update(np.ascontiguousarray(rows, dtype=np.float64).tobytes() if rows is not None else b"none")
     return h.hexdigest()
+
+
+def seed_fit_names(seed: int, count: int) -> list[str]:
+    """The names (and run folders) of the refit test's base fits from the ``count`` seeds after ``seed``."""
+    return [f"base_seed{seed + k}" for k in range(1, count + 1)]
 
 
 def fit_config(c: dict, name: str) -> tuple[dict, int, int]:
@@ -231,8 +237,8 @@ def fit_bias_twin(fits: ChildFits, data: RunData, augmented: Fitted, sigma: dict
     """The refit's own bias, by a parametric bootstrap: the augmented model's twin (its fitted
     values and state, observed like the data with noise ``sigma``) is fitted exactly as the refit
     was, warm-started from the refit's network and values (diagnosis.fit.bias_twin iterations; its
-    values settle within the first tens, docs/diagnosis.md). Whatever the
-    fit moves away from the values the twin was made with is the pipeline's bias b near those
+    values move in the first iterations, docs/diagnosis.md). Whatever the fit moves away from the
+    values the twin was made with is the pipeline's bias b near those
     values (the network's smoothing of lap v, the observation operator, the PDE weight's pull), so
     value - b is the estimate with it removed (to first order: b is taken as constant between the
     truth and the fitted values). A correction that would leave a value not positive or outside its
@@ -337,8 +343,8 @@ def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, p
         left = unexplained_share(dg, base, tried, floor)[1]
         test = held_out_test(dg, data, control, tried, selected, left)
         if test.kept and int(dg.get("refit_seeds", 0)) > 0:  # the seed spread is needed only by a refit that wins
-            others = [fits(f"base_seed{seed + k}", data, seed=seed + k, budget="base")[0]
-                      for k in range(1, int(dg["refit_seeds"]) + 1)]
+            others = [fits(name, data, seed=seed + k, budget="base")[0]
+                      for k, name in enumerate(seed_fit_names(seed, int(dg["refit_seeds"])), start=1)]
             test = held_out_test(dg, data, control, tried, selected, left, others, base)
         augmented = tried if test.kept else None
     bias = None
