@@ -257,6 +257,119 @@ def test_diagnose_command_writes_the_report_and_the_runs(tmp_path, store_templat
     assert "base_seed1" in manifest and "bias_twin" in manifest
 
 
+# a tiny diagnosis that always selects one effect and keeps its refit (every selection test and the
+# held-out rule switched off), so that every fit of the loop runs
+EVERY_FIT = ["data=hidden_pressure", *SMALL_DATA, "data.refinement_check=false", "diagnosis.fit.base=12",
+             "diagnosis.fit.twin=6", "diagnosis.fit.augmented=6", "diagnosis.fit.bias_twin=4",
+             "diagnosis.fit.settings.rows=256", "trainer.progress=false", "diagnosis.n_eval=512",
+             "diagnosis.twin.cell=0.5", "sampler.n_collocation=256", "diagnosis.selector.significance=0",
+             "diagnosis.selector.min_explained=0", "diagnosis.selector.null_factor=0",
+             "diagnosis.selector.max_effects=1", "diagnosis.refit_max_unexplained=1"]
+
+
+def fit_values(out: Path) -> dict:
+    return {p.name: json.loads((p / "result.json").read_text())["params"]
+            for p in sorted(out.iterdir()) if (p / "result.json").exists()}
+
+
+def test_split_threads_never_gives_a_diagnosis_more_threads_than_it_has():
+    from crowd_pinn.diagnosis.fits import split_threads
+
+    assert split_threads(2, 2) == (2, 1) and split_threads(1, 2) == (1, 1) and split_threads(2, 1) == (1, 2)
+    assert split_threads(8, 3) == (3, 2) and split_threads(3, 8) == (3, 1)
+    with pytest.raises(ConfigError, match="diagnosis.workers must be a whole number"):
+        split_threads(2, True)
+
+
+def test_fits_in_a_second_process_come_out_as_one_after_another(tmp_path, store_template):
+    """At 2 threads with diagnosis.workers=2, the seed fit runs beside the base fit and the control
+    beside the refit, each in a spawned process at one thread, while the bias twin is fitted
+    here; at one thread the same fits run one after another. Every fit, the refit test and the
+    correction come out the same to the last digit, every child run is FINISHED under its parent,
+    and the log says which fits ran in their own process."""
+    uri = seed_store(store_template, tmp_path)
+    runs = {}
+    for label, extra in (("parallel", ["trainer.threads=2", "diagnosis.workers=2"]),
+                         ("serial", ["trainer.threads=1", "diagnosis.workers=2"])):
+        out = tmp_path / label
+        r = run_cli(["crowd-pinn-diagnose", *EVERY_FIT, "diagnosis.refit_z=-100", *extra, f"hydra.run.dir={out}",
+                     f"tracking.uri={uri}"], tmp_path, tmp_path / "cache")
+        assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-3000:]
+        runs[label] = (out, json.loads((out / "diagnosis.json").read_text()), r.stdout + r.stderr)
+    (par, rep_par, err_par), (ser, rep_ser, err_ser) = runs["parallel"], runs["serial"]
+    assert rep_par["kept"] and rep_par["bias_correction"]["applied"]
+    assert set(fit_values(par)) == {"base", "twin", "augmented", "control", "base_seed1", "bias_twin"}
+    assert fit_values(par) == fit_values(ser)
+    for key in ("refit_test", "bias_correction", "kept", "selected", "unexplained_fraction"):
+        assert rep_par[key] == rep_ser[key], key
+    assert "unused_fits" not in rep_par and "unused_fits" not in rep_ser
+    log_par = (par / "diagnose.log").read_text()  # the fits' processes append to the command's log
+    for name in ("base_seed1", "control"):
+        assert f"[{name}] started in a second process" in err_par and f"[{name}] fitting alpha, c" in log_par
+        assert f"[{name}] done in its own process" in log_par
+    assert "second process" not in err_ser
+    db = sqlite3.connect(f"{tmp_path}/mlflow.db")
+    for out in (par, ser):
+        parent = json.loads((out / "diagnosis.json").read_text())["mlflow_run_id"]
+        kids = db.execute("select r.name, r.status from runs r join tags t on t.run_uuid = r.run_uuid "
+                          "where t.key = 'mlflow.parentRunId' and t.value = ?", (parent,)).fetchall()
+        assert sorted(kids) == sorted((n, "FINISHED") for n in fit_values(out))
+    threads = dict(db.execute("select r.name, t.value from runs r join tags t on t.run_uuid = r.run_uuid "
+                              "where t.key = 'torch.threads' and r.name = 'control'").fetchall())
+    assert threads == {"control": "1"}
+
+
+@pytest.mark.slow  # a system test: CI runs it (pytest -m slow)
+def test_a_fit_run_ahead_and_not_needed_is_on_record_and_not_in_the_result(tmp_path, store_template):
+    """A refit the held-out test rejects: with a second process the seed fit (run beside the base
+    fit) and the bias twin (fitted while the control ran) were run for nothing. Their runs are
+    FINISHED and the report lists them under unused_fits, with why; no correction is reported
+    and the "after" stays the base model, as one after another (where neither runs)."""
+    uri = seed_store(store_template, tmp_path)
+    out = tmp_path / "run"
+    r = run_cli(["crowd-pinn-diagnose", *EVERY_FIT, "diagnosis.refit_z=100", "trainer.threads=2",
+                 "diagnosis.workers=2", f"hydra.run.dir={out}", f"tracking.uri={uri}"], tmp_path, tmp_path / "cache")
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-3000:]
+    rep = json.loads((out / "diagnosis.json").read_text())
+    assert rep["selected"] and not rep["kept"] and rep["augmented"] is None and "bias_correction" not in rep
+    assert set(rep["unused_fits"]) == {"base_seed1", "bias_twin"}
+    assert "the refit was rejected" in rep["unused_fits"]["bias_twin"]
+    assert set(fit_values(out)) == {"base", "twin", "augmented", "control", "base_seed1", "bias_twin"}
+    db = sqlite3.connect(f"{tmp_path}/mlflow.db")
+    assert set(db.execute("select status from runs").fetchall()) == {("FINISHED",)}
+
+
+@pytest.mark.slow  # a system test: CI runs it (pytest -m slow)
+def test_a_stopped_diagnosis_stops_the_fit_in_its_second_process(tmp_path, store_template):
+    """SIGTERM to the command while the seed fit runs in its own process: the command says one
+    line (exit 130), and every run it opened, the second process's included, ends KILLED, none
+    left RUNNING; the second process is gone."""
+    from conftest import sigterm_once_started
+
+    uri = seed_store(store_template, tmp_path)
+    out = tmp_path / "run"
+    code, err = sigterm_once_started(["crowd-pinn-diagnose", *EVERY_FIT, "diagnosis.fit.base=2000",
+                                      "trainer.threads=2", "diagnosis.workers=2", f"hydra.run.dir={out}",
+                                      f"tracking.uri={uri}"], tmp_path, tmp_path / "cache", out / "base_seed1")
+    assert code == 130 and "Traceback" not in err, err[-3000:]
+    db = sqlite3.connect(f"{tmp_path}/mlflow.db")
+    status = dict(db.execute("select name, status from runs").fetchall())
+    assert status == {"diagnose": "KILLED", "base": "KILLED", "base_seed1": "KILLED"}
+    assert not spawned_with(str(tmp_path / "cache"))
+
+
+def spawned_with(marker: str) -> list[int]:
+    """The pids of live multiprocessing-spawned processes whose environment holds ``marker``."""
+    found = []
+    for proc in Path("/proc").glob("[0-9]*"):
+        try:
+            if b"spawn_main" in (proc / "cmdline").read_bytes() and marker.encode() in (proc / "environ").read_bytes():
+                found.append(int(proc.name))
+        except OSError:
+            continue
+    return found
+
+
 def test_a_residual_no_candidate_explains_is_called_outside_the_library_with_its_region():
     from crowd_pinn.diagnosis.pipeline import verdict
 
@@ -270,7 +383,7 @@ def test_a_residual_no_candidate_explains_is_called_outside_the_library_with_its
 
 
 def test_the_diagnosis_fit_settings_apply_to_the_optimizer_they_name_only():
-    from crowd_pinn.diagnosis.pipeline import fit_config
+    from crowd_pinn.diagnosis.fits import fit_config
 
     fit = {"optimizer": "natgrad", "settings": {"rows": 512}, "base": 200, "twin": 100, "augmented": None}
     c = {"trainer": {"iterations": 15000, "log_every": 100},
@@ -297,6 +410,7 @@ BAD_INPUTS = [
     ("diagnosis.refit_max_unexplained=1.5", "diagnosis.refit_max_unexplained must be a share between 0 and 1"),
     ("diagnosis.fit.bias_twin=0", "diagnosis.fit.bias_twin must be a positive integer, got 0"),
     ("diagnosis.bias_correction=maybe", "diagnosis.bias_correction must be true or false, got 'maybe'"),
+    ("diagnosis.workers=0", "diagnosis.workers must be a whole number of processes running fits at once"),
 ]
 
 

@@ -46,5 +46,8 @@ refit_seeds: 1          # ... and lower by more than it moves between base fits 
 bias_correction: true   # after a kept refit, fit the augmented model's own twin as the refit was fitted and
                         # report each value less the bias the fit shows there (a parametric bootstrap:
                         # pipeline.py fit_bias_twin; docs/diagnosis.md)
+workers: 2              # processes running fits at once, within the diagnosis's torch threads (trainer.threads,
+                        # or up to 2), split evenly: at 2 threads, the control beside the refit and the seed fits
+                        # beside the base fit, one thread each (diagnosis/fits.py); 1: one fit after another
 floor_excess: 1.0       # a base residual less than this many noise floors above the twin's counts as at the floor
                         # (a fit's residual energy varies by tens of per cent between seeds)

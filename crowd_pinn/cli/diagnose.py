@@ -16,7 +16,8 @@ from crowd_pinn.cli.entry import (CONFIG_PATH, check_paths, entry, hydra_context
                                   torch_threads)
 from crowd_pinn.core.owned_dir import claim_run_dir
 from crowd_pinn.core.runtime import configure
-from crowd_pinn.diagnosis.pipeline import diagnose, prepare, seed_fit_names
+from crowd_pinn.diagnosis.fits import seed_fit_names, split_threads
+from crowd_pinn.diagnosis.pipeline import diagnose, prepare
 from crowd_pinn.reporting.outputs import write_json
 from crowd_pinn.tracking.run import tracked_run
 from crowd_pinn.tracking.store import job_experiment
@@ -86,12 +87,15 @@ def run(cfg: DictConfig) -> dict:
     # compose
     config = OmegaConf.to_container(cfg, resolve=True)
     config["trainer"] = check_trainer(config["trainer"])
-    configure(torch_threads(config["trainer"].get("threads")), config["trainer"].get("allocator", "tuned"))
+    threads = torch_threads(config["trainer"].get("threads"))
+    configure(threads, config["trainer"].get("allocator", "tuned"))
     out_dir, choices, _ = hydra_context()
     check_paths(out_dir.resolve(), config["tracking"]["uri"])
     claim_run_dir(out_dir, "crowd-pinn-diagnose", DIAGNOSIS_FILES + seed_fit_folders(config), hydra_log())
     # build: the candidates, the selector and the data, checked before any run opens
     prepared = prepare(config)
+    processes, per_process = split_threads(threads, config["diagnosis"].get("workers", 1))
+    configure(per_process, config["trainer"].get("allocator", "tuned"))
     from mlflow.tracking import MlflowClient
 
     uri = config["tracking"]["uri"]
@@ -102,7 +106,9 @@ def run(cfg: DictConfig) -> dict:
         tags["mlflow.parentRunId"] = sweep_parent
     # run: the loop, its fits as child runs of this one
     with tracked_run(client, exp_id, "diagnose", tags, params=config) as parent:
-        report, figs = diagnose(prepared, cfg, out_dir, client, exp_id, parent.run_id)
+        # the composed config, resolved here: a fit's own process has no Hydra to resolve ${hydra:...}
+        composed = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+        report, figs = diagnose(prepared, composed, out_dir, client, exp_id, parent.run_id, processes)
         report["mlflow_run_id"] = parent.run_id
         write_json(out_dir / "diagnosis.json", report)
         parent.metrics.add(parent_metrics(report), 0)

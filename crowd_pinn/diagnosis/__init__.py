@@ -1,18 +1,18 @@
 """The closed loop, as library x state x selector: the candidate library is the effects registry
 (model/effects.py); the state is the fitted PINN's or the solver's (attribution.State); the
 selector (selection.py, ``diagnosis.selector``) picks effects against the noise floor of a
-null-effect twin (diagnosis/twin.py). pipeline.py runs the loop; plots.py draws it."""
+null-effect twin (diagnosis/twin.py). pipeline.py runs the loop, fits.py its fits; plots.py draws it."""
 from crowd_pinn.diagnosis.attribution import (COMPONENTS, State, chi2, effect_init, energy, evaluate_state,
                                               fit_parameters, rank, region, residual, rms,
                                               state_from_solution, with_effects)
 from crowd_pinn.diagnosis.selection import SELECTORS, ForwardStepwise
 from crowd_pinn.diagnosis.twin import MAX_CELLS, MAX_SNAPSHOTS, scatter_noise, twin_dataset
 from crowd_pinn.diagnosis.plots import ranking, residual_maps, trajectories
-from crowd_pinn.diagnosis.pipeline import (ChildFits, Fitted, Prepared, diagnose, eval_points, fit_key,
-                                           prepare, problem_train)
+from crowd_pinn.diagnosis.fits import ChildFits, fit_key, split_threads
+from crowd_pinn.diagnosis.pipeline import Fitted, Prepared, diagnose, eval_points, prepare, problem_train
 
 __all__ = ["COMPONENTS", "ChildFits", "Fitted", "ForwardStepwise", "MAX_CELLS", "MAX_SNAPSHOTS", "Prepared",
            "SELECTORS", "State", "chi2", "diagnose", "effect_init", "energy", "eval_points", "evaluate_state",
            "fit_key", "fit_parameters", "prepare", "problem_train", "rank", "ranking", "region", "residual",
-           "residual_maps", "rms", "scatter_noise", "state_from_solution", "trajectories", "twin_dataset",
+           "residual_maps", "rms", "scatter_noise", "split_threads", "state_from_solution", "trajectories", "twin_dataset",
            "with_effects"]

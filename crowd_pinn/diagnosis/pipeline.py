@@ -29,31 +29,26 @@ model lacks, add that effect, and report the error before and after.
 from __future__ import annotations
 
 import copy
-import hashlib
-import json
 import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 from scipy.stats import qmc
 
-from crowd_pinn.training.build import RunData, build_problem, build_stages, declared_model, iteration_budget, load_data
-from crowd_pinn.core.config_checks import positive_int
+from crowd_pinn.training.build import RunData, declared_model, load_data
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.diagnosis import attribution as A
 from crowd_pinn.diagnosis import plots as dplots
+from crowd_pinn.diagnosis.fits import ChildFits, Pending, fit_config, seed_fit_names, split_threads
 from crowd_pinn.diagnosis.refit_test import RefitTest, implausible, refit_test
 from crowd_pinn.diagnosis.selection import SELECTORS
 from crowd_pinn.diagnosis.twin import scatter_noise, twin_dataset
 from crowd_pinn.model import EFFECTS, get_effect, inside_boxes
 from crowd_pinn.training.metrics import FIELDS, field_rmse, relative_errors
-from crowd_pinn.training.tracked_fit import FitPlan, tracked_fit
 
-__all__ = ["ChildFits", "Fitted", "Prepared", "diagnose", "eval_points", "fit_key", "prepare", "problem_train",
-           "seed_fit_names"]
+__all__ = ["Fitted", "Prepared", "diagnose", "eval_points", "prepare", "problem_train"]
 
 log = logging.getLogger("crowd_pinn")
 
@@ -70,109 +65,6 @@ def problem_train(problem) -> np.ndarray:
     """The training observations as the problem holds them (t, x, y, rho, vx, vy; noise included)."""
     X = problem.X_obs.double().cpu().numpy()
     return np.c_[X[:, 2], X[:, 0], X[:, 1], problem.u_obs.double().cpu().numpy()]
-
-
-# diagnosis keys that cannot change a fit (the refit's verdict, the report, whether the bias twin
-# runs after the rest): a rerun that changes one of them, e.g. diagnosis.refit_z, reuses the fits
-VERDICT_KEYS = ("reuse", "refit_z", "refit_seeds", "refit_max_unexplained", "floor_excess", "unexplained_warn",
-                "region_share", "map_times", "bias_correction")
-
-
-def fit_key(c: dict, data: RunData, name: str) -> str:
-    """A fingerprint of one fit: its config (all but the keys that cannot change the fit) and the
-    bytes of its data (training, held-out and initial rows). diagnosis.reuse loads a saved fit only
-    when this matches, so a rerun on other data into the same directory fits again."""
-    cfg = {k: v for k, v in c.items() if k not in ("tracking", "hydra")}
-    cfg["trainer"] = {k: v for k, v in cfg["trainer"].items() if k not in ("progress", "threads", "resume")}
-    cfg["diagnosis"] = {k: v for k, v in cfg["diagnosis"].items() if k not in VERDICT_KEYS}
-    if name != "bias_twin" and isinstance(cfg["diagnosis"].get("fit"), dict):  # the last fit: its budget moves no other
-        cfg["diagnosis"]["fit"] = {k: v for k, v in cfg["diagnosis"]["fit"].items() if k != "bias_twin"}
-    h = hashlib.sha256(json.dumps({"name": name, "config": cfg}, sort_keys=True, default=str).encode())
-    for rows in (data.train, data.heldout, data.initial):
-        h.update(np.ascontiguousarray(rows, dtype=np.float64).tobytes() if rows is not None else b"none")
-    return h.hexdigest()
-
-
-def seed_fit_names(seed: int, count: int) -> list[str]:
-    """The names (and run folders) of the refit test's base fits from the ``count`` seeds after ``seed``."""
-    return [f"base_seed{seed + k}" for k in range(1, count + 1)]
-
-
-def fit_config(c: dict, name: str) -> tuple[dict, int, int]:
-    """(config, iterations, log_every) of the fit ``name`` (base, twin, augmented). Where the
-    configured optimizer is the one diagnosis.fit names, diagnosis.fit.settings replace its keys and
-    diagnosis.fit.<name> is the fit's iteration count; another optimizer keeps its own settings and
-    budget (200 natgrad steps are not 200 Adam steps)."""
-    fit = c["diagnosis"].get("fit") or {}
-    if fit.get("optimizer") != c["optimizer"].get("name"):
-        return (c, *iteration_budget(c))
-    c = {**c, "optimizer": {**c["optimizer"], **(fit.get("settings") or {})}}
-    iterations, log_every = iteration_budget(c)
-    if fit.get(name) is not None:
-        iterations = positive_int(fit[name], f"diagnosis.fit.{name}")
-    return c, iterations, log_every
-
-
-def check_finite(name: str, budget: str, problem):
-    """One sentence where a fit ended with a parameter that is not finite: the residual regression
-    and the twin cannot start from it (scipy would stop with a traceback)."""
-    diverged = {k: v for k, v in problem.values().items() if not np.isfinite(v)}
-    if diverged:
-        raise ConfigError(f"the {name} fit diverged ({', '.join(f'{k} = {v}' for k, v in diverged.items())}); "
-                          f"give it more iterations (diagnosis.fit.{budget}) or change diagnosis.fit.settings")
-
-
-class ChildFits:
-    """The fits of one diagnosis, each a tracked run under the parent and a folder of the run
-    directory; a fit of the same data and config is reused (diagnosis.reuse)."""
-
-    def __init__(self, c, composed, out_dir: Path, client, exp_id, parent_id, seed):
-        self.c, self.composed, self.out, self.seed = c, composed, out_dir, seed
-        self.client, self.exp, self.parent = client, exp_id, parent_id
-
-    def __call__(self, name: str, data: RunData, c=None, warm=None, seed: int | None = None, budget: str | None = None):
-        """The fit ``name``, from ``seed`` (default: the run's), with the iterations of the fit
-        ``budget`` (default: ``name``) in diagnosis.fit."""
-        c, iterations, log_every = fit_config(c or self.c, budget or name)
-        problem = build_problem(c, data, self.seed if seed is None else seed)
-        if warm is not None:
-            problem.net.load_state_dict(warm.net.state_dict())
-        folder = self.out / name
-        folder.mkdir(parents=True, exist_ok=True)
-        key = fit_key(c, data, name)
-        reused = self.reuse(name, folder, key, problem) if c["diagnosis"].get("reuse") else None
-        if reused is not None:
-            check_finite(name, budget or name, problem)  # a saved fit that diverged, loaded again
-            return problem, reused
-        stages = build_stages(c, problem, iterations)
-        log.info(f"[{name}] fitting {', '.join(problem.model.parameter_names)} on {data.source}")
-        plan = FitPlan(iterations, log_every, bool(c["trainer"].get("progress", True)),
-                       c["trainer"].get("checkpoint_every", 0), c["trainer"].get("max_wall_s"))
-        result = tracked_fit(c, self.composed, data, problem, stages, plan, folder, self.client, self.exp, name,
-                             {"mlflow.parentRunId": self.parent, "diagnosis.role": name})
-        torch.save({"net": problem.net.state_dict(), "raw": {k: v.detach() for k, v in problem.raw.items()},
-                    "key": key}, folder / "net.pt")
-        check_finite(name, budget or name, problem)
-        return problem, result
-
-    @staticmethod
-    def reuse(name: str, folder: Path, key: str, problem) -> dict | None:
-        """The saved result of this fit, with its network and parameters loaded into ``problem``,
-        or None when there is none or it was made from other data or another config."""
-        if not ((folder / "net.pt").exists() and (folder / "result.json").exists()):
-            return None
-        state = torch.load(folder / "net.pt", weights_only=True)
-        if state.get("key") != key:
-            log.info(f"[{name}] the fit in {folder} was made from other data or another config; fitting again")
-            return None
-        if set(state["raw"]) != set(problem.raw):
-            return None
-        problem.net.load_state_dict(state["net"])
-        with torch.no_grad():
-            for k, v in state["raw"].items():
-                problem.raw[k].copy_(v)
-        log.info(f"[{name}] reusing the fit in {folder} (diagnosis.reuse=true)")
-        return json.loads((folder / "result.json").read_text())
 
 
 @dataclass
@@ -302,6 +194,7 @@ def prepare(c: dict) -> Prepared:
     check_candidates(dg["candidates"])
     for name in ("base", "twin", "augmented", "bias_twin"):  # a bad iteration count is refused before any run opens
         fit_config(c, name)
+    split_threads(1, dg.get("workers", 1))
     seeds = dg.get("refit_seeds", 0)
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 0:
         raise ConfigError(f"diagnosis.refit_seeds must be a whole number of base fits from other seeds (0 or more), "
@@ -320,36 +213,31 @@ def prepare(c: dict) -> Prepared:
     return Prepared(c, data, selector, started)
 
 
-def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, parent_id: str):
-    """The whole loop; returns (the report record, its figures)."""
+def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, parent_id: str, processes: int = 1):
+    """The whole loop, its fits in up to ``processes`` processes (diagnosis.workers, fits.py);
+    returns (the report record, its figures)."""
     c, data, selector = prepared.config, prepared.data, prepared.selector
     dg, seed = c["diagnosis"], c["trainer"]["seed"]
     sc = data.dataset.scenario
-    fits = ChildFits(c, composed, out_dir, client, exp_id, parent_id, seed)
     points = eval_points(sc, int(dg["n_eval"]), seed)
-    base_problem, _ = fits("base", data)
-    base = Fitted.of(base_problem, declared_model(c["identify"], sc), points)
-    base_summary = base.summary(data)
-    twin, twin_info = fit_twin(fits, data, base, base_summary["data_rmse"], dg, seed, points)
-    floor = noise_floor(twin.residual)
-    _, _, null_rows = A.rank(base.model, twin.state, twin.problem.values(), dg["candidates"], floor)
-    null = {r["effect"]: r["explained_fraction"] for r in null_rows}
-    ranking, selected, reg_params = selector.select(base.model, base.state, base.problem.values(), dg["candidates"],
-                                                    floor, null)
-    augmented, test = None, None
-    if selected:
-        tried = refit(fits, c, data, base, selected, reg_params, points)
-        control = train_on(fits, data, base)
-        left = unexplained_share(dg, base, tried, floor)[1]
-        test = held_out_test(dg, data, control, tried, selected, left)
-        if test.kept and int(dg.get("refit_seeds", 0)) > 0:  # the seed spread is needed only by a refit that wins
-            others = [fits(name, data, seed=seed + k, budget="base")[0]
-                      for k, name in enumerate(seed_fit_names(seed, int(dg["refit_seeds"])), start=1)]
-            test = held_out_test(dg, data, control, tried, selected, left, others, base)
-        augmented = tried if test.kept else None
-    bias = None
-    if augmented is not None and dg.get("bias_correction"):
-        bias = fit_bias_twin(fits, data, augmented, twin_info["noise"], dg, seed)
+    with ChildFits(c, composed, out_dir, client, exp_id, parent_id, seed, processes) as fits:
+        # the refit test's seed fits need only the data: a second process runs them beside the base fit
+        others = [fits.start(name, data, seed=seed + k, budget="base")
+                  for k, name in enumerate(seed_fit_names(seed, int(dg.get("refit_seeds", 0))), start=1)]
+        base_problem, _ = fits("base", data)
+        base = Fitted.of(base_problem, declared_model(c["identify"], sc), points)
+        base_summary = base.summary(data)
+        twin, twin_info = fit_twin(fits, data, base, base_summary["data_rmse"], dg, seed, points)
+        floor = noise_floor(twin.residual)
+        _, _, null_rows = A.rank(base.model, twin.state, twin.problem.values(), dg["candidates"], floor)
+        null = {r["effect"]: r["explained_fraction"] for r in null_rows}
+        ranking, selected, reg_params = selector.select(base.model, base.state, base.problem.values(),
+                                                        dg["candidates"], floor, null)
+        tried, test, bias, unused = None, None, None, {}
+        if selected:
+            tried, test, bias, unused = test_refit(fits, data, base, selected, reg_params, points, floor, others,
+                                                   twin_info["noise"])
+    augmented = tried if test is not None and test.kept else None
     report = report_record(data, dg, base, base_summary, augmented, twin, twin_info, floor,
                            ranking, selected, reg_params, selector.rule, points)
     if test is not None:
@@ -364,20 +252,46 @@ def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, p
         report["bias_correction"] = bias
         if sc.truth:
             report["rel_error"]["corrected"] = relative_errors(bias["corrected"], sc.truth)
+    unused.update({p.name: "run beside the base fit (diagnosis.workers); no refit needed the seed spread"
+                   for p in others if p.started and not p.used})
+    if unused:  # fits a second process ran ahead that the verdict did not need: on record, not in the result
+        report["unused_fits"] = unused
     figs = report_figures(out_dir, dg, sc, base, augmented, floor, ranking, selector.rule)
     report["wall_s"] = time.perf_counter() - prepared.started
     report["figures"] = [p.name for p in figs]
     return report, figs
 
 
-def train_on(fits: ChildFits, data: RunData, base: Fitted):
+def test_refit(fits: ChildFits, data: RunData, base: Fitted, selected, reg_params: dict, points, floor,
+               others: list[Pending], noise: dict):
+    """The refit and its test (held_out_test), then the kept refit's bias twin. In a second process
+    the control runs beside the refit, and this one fits the bias twin while it waits for the
+    control (a correction of a refit the test rejects is then dropped). Returns (the refit, the
+    test, the bias correction or None, the fits run ahead and not used, with why)."""
+    dg, seed = fits.c["diagnosis"], fits.seed
+    control = start_control(fits, data, base)
+    tried = refit(fits, fits.c, data, base, selected, reg_params, points)
+    early = control.started and dg.get("bias_correction")
+    bias = fit_bias_twin(fits, data, tried, noise, dg, seed) if early else None
+    left = unexplained_share(dg, base, tried, floor)[1]
+    test = held_out_test(dg, data, control.result(), tried, selected, left)
+    if test.kept and others:  # the seed spread is needed only by a refit that wins
+        test = held_out_test(dg, data, control.result(), tried, selected, left, [p.result() for p in others], base)
+    unused = {}
+    if not test.kept and bias is not None:
+        bias, unused["bias_twin"] = None, "fitted while the control ran (diagnosis.workers); the refit was rejected"
+    elif test.kept and bias is None and dg.get("bias_correction"):
+        bias = fit_bias_twin(fits, data, tried, noise, dg, seed)
+    return tried, test, bias, unused
+
+
+def start_control(fits: ChildFits, data: RunData, base: Fitted) -> Pending:
     """The control of the refit test: the base model trained on from the base fit for as many
-    iterations as the refit (diagnosis.fit.augmented), no effect added. Its problem."""
+    iterations as the refit (diagnosis.fit.augmented), no effect added; started (fits.start)."""
     c = copy.deepcopy(fits.c)
     c["identify"]["init"] = {**c["identify"]["init"], **base.problem.values()}
     warm = base.problem if c["diagnosis"].get("warm_start", True) else None  # as the refit starts
-    problem, _ = fits("control", data, c, warm=warm, budget="augmented")
-    return problem
+    return fits.start("control", data, c, warm=warm, budget="augmented")
 
 
 def held_out_test(dg, data: RunData, control, tried: Fitted, selected, unexplained: float, others=(),
