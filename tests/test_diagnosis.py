@@ -283,10 +283,11 @@ def test_split_threads_never_gives_a_diagnosis_more_threads_than_it_has():
 
 def test_fits_in_a_second_process_come_out_as_one_after_another(tmp_path, store_template):
     """At 2 threads with diagnosis.workers=2, the seed fit runs beside the base fit and the control
-    beside the refit, each in a spawned process at one thread, while the bias twin is fitted
-    here; at one thread the same fits run one after another. Every fit, the refit test and the
-    correction come out the same to the last digit, every child run is FINISHED under its parent,
-    and the log says which fits ran in their own process."""
+    beside the refit, each in a spawned process, every fit at one thread until the control and the
+    seed fit are in, then the bias twin at two; at one thread the same fits run one after another.
+    Every fit run at one thread either way, and the refit test, come out the same to the last
+    digit, every child run is FINISHED under its parent, and the log says which fits ran in their
+    own process."""
     uri = seed_store(store_template, tmp_path)
     runs = {}
     for label, extra in (("parallel", ["trainer.threads=2", "diagnosis.workers=2"]),
@@ -299,9 +300,11 @@ def test_fits_in_a_second_process_come_out_as_one_after_another(tmp_path, store_
     (par, rep_par, err_par), (ser, rep_ser, err_ser) = runs["parallel"], runs["serial"]
     assert rep_par["kept"] and rep_par["bias_correction"]["applied"]
     assert set(fit_values(par)) == {"base", "twin", "augmented", "control", "base_seed1", "bias_twin"}
-    assert fit_values(par) == fit_values(ser)
-    for key in ("refit_test", "bias_correction", "kept", "selected", "unexplained_fraction"):
+    one_thread = lambda out: {k: v for k, v in fit_values(out).items() if k != "bias_twin"}  # noqa: E731
+    assert one_thread(par) == one_thread(ser)
+    for key in ("refit_test", "kept", "selected", "unexplained_fraction"):
         assert rep_par[key] == rep_ser[key], key
+    assert rep_ser["bias_correction"]["applied"]
     assert "unused_fits" not in rep_par and "unused_fits" not in rep_ser
     log_par = (par / "diagnose.log").read_text()  # the fits' processes append to the command's log
     for name in ("base_seed1", "control"):
@@ -314,17 +317,18 @@ def test_fits_in_a_second_process_come_out_as_one_after_another(tmp_path, store_
         kids = db.execute("select r.name, r.status from runs r join tags t on t.run_uuid = r.run_uuid "
                           "where t.key = 'mlflow.parentRunId' and t.value = ?", (parent,)).fetchall()
         assert sorted(kids) == sorted((n, "FINISHED") for n in fit_values(out))
+    parent = rep_par["mlflow_run_id"]
     threads = dict(db.execute("select r.name, t.value from runs r join tags t on t.run_uuid = r.run_uuid "
-                              "where t.key = 'torch.threads' and r.name = 'control'").fetchall())
-    assert threads == {"control": "1"}
+                              "join tags p on p.run_uuid = r.run_uuid where t.key = 'torch.threads' "
+                              "and p.key = 'mlflow.parentRunId' and p.value = ?", (parent,)).fetchall())
+    assert threads == {**{n: "1" for n in one_thread(par)}, "bias_twin": "2"}
 
 
 @pytest.mark.slow  # a system test: CI runs it (pytest -m slow)
 def test_a_fit_run_ahead_and_not_needed_is_on_record_and_not_in_the_result(tmp_path, store_template):
-    """A refit the held-out test rejects: with a second process the seed fit (run beside the base
-    fit) and the bias twin (fitted while the control ran) were run for nothing. Their runs are
-    FINISHED and the report lists them under unused_fits, with why; no correction is reported
-    and the "after" stays the base model, as one after another (where neither runs)."""
+    """A refit the held-out test rejects: with a second process the seed fit, run beside the base
+    fit, was run for nothing. Its run is FINISHED and the report lists it under unused_fits, with
+    why; no bias twin runs, and the "after" stays the base model."""
     uri = seed_store(store_template, tmp_path)
     out = tmp_path / "run"
     r = run_cli(["crowd-pinn-diagnose", *EVERY_FIT, "diagnosis.refit_z=100", "trainer.threads=2",
@@ -332,9 +336,9 @@ def test_a_fit_run_ahead_and_not_needed_is_on_record_and_not_in_the_result(tmp_p
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-3000:]
     rep = json.loads((out / "diagnosis.json").read_text())
     assert rep["selected"] and not rep["kept"] and rep["augmented"] is None and "bias_correction" not in rep
-    assert set(rep["unused_fits"]) == {"base_seed1", "bias_twin"}
-    assert "the refit was rejected" in rep["unused_fits"]["bias_twin"]
-    assert set(fit_values(out)) == {"base", "twin", "augmented", "control", "base_seed1", "bias_twin"}
+    assert set(rep["unused_fits"]) == {"base_seed1"} and "no refit needed" in rep["unused_fits"]["base_seed1"]
+    assert "unused fits   base_seed1" in r.stdout
+    assert set(fit_values(out)) == {"base", "twin", "augmented", "control", "base_seed1"}
     db = sqlite3.connect(f"{tmp_path}/mlflow.db")
     assert set(db.execute("select status from runs").fetchall()) == {("FINISHED",)}
 

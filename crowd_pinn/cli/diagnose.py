@@ -53,6 +53,8 @@ def print_table(r: dict, stream=sys.stdout):
         w(f"refit test    {r['refit_test']['why']}\n")
     if r.get("bias_correction"):
         w(f"bias twin     the correction is {r['bias_correction'].get('why', 'applied')}\n")
+    if r.get("unused_fits"):  # run ahead in a second process, not needed by the verdict
+        w(f"unused fits   {', '.join(sorted(r['unused_fits']))} (diagnosis.json: unused_fits says why)\n")
     w(f"unexplained   {r['unexplained_fraction']:.3f} of the excess residual; region {r['unexplained_region']}\n")
     if "rel_error" in r:
         for k in ("base", "augmented", "corrected"):
@@ -94,8 +96,7 @@ def run(cfg: DictConfig) -> dict:
     claim_run_dir(out_dir, "crowd-pinn-diagnose", DIAGNOSIS_FILES + seed_fit_folders(config), hydra_log())
     # build: the candidates, the selector and the data, checked before any run opens
     prepared = prepare(config)
-    processes, per_process = split_threads(threads, config["diagnosis"].get("workers", 1))
-    configure(per_process, config["trainer"].get("allocator", "tuned"))
+    processes, _ = split_threads(threads, config["diagnosis"].get("workers", 1))
     from mlflow.tracking import MlflowClient
 
     uri = config["tracking"]["uri"]
@@ -108,7 +109,7 @@ def run(cfg: DictConfig) -> dict:
     with tracked_run(client, exp_id, "diagnose", tags, params=config) as parent:
         # the composed config, resolved here: a fit's own process has no Hydra to resolve ${hydra:...}
         composed = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
-        report, figs = diagnose(prepared, composed, out_dir, client, exp_id, parent.run_id, processes)
+        report, figs = diagnose(prepared, composed, out_dir, client, exp_id, parent.run_id, processes, threads)
         report["mlflow_run_id"] = parent.run_id
         write_json(out_dir / "diagnosis.json", report)
         parent.metrics.add(parent_metrics(report), 0)

@@ -2,15 +2,17 @@
 directory, keyed so that a rerun of the same data and config loads it (diagnosis.reuse), and run
 beside each other where the diagnosis has a second process (diagnosis.workers).
 
-Why processes: the network is small, so a second torch thread buys little (a natgrad step of the
-diagnosis: 1.4x faster on 2 threads than on 1), while two one-thread fits on 2 cores each run
+Why processes: the network is small, so a second torch thread buys little (a natgrad fit of the
+diagnosis: 1.4-1.5x faster on 2 threads than on 1), while two one-thread fits on 2 cores each run
 at their solo speed (docs/diagnosis.md). The fits that do not wait on each other are the refit and
 its control, and the refit test's base fits from other seeds, which need only the data. A fit
 started in a second process (``ChildFits.start``) is spawned, not forked (torch's thread pools do
-not survive a fork), runs at one thread, writes net.pt and result.json into its folder and its
-child run as any fit does, and is loaded from its folder when its result is asked for. With one
-process, ``start`` only defers the fit to that moment, so a diagnosis runs the same fits either
-way and at the same thread count gets the same values (tests/test_diagnosis.py).
+not survive a fork), runs at its share of the threads, writes net.pt and result.json into its
+folder and its child run as any fit does, and is loaded from its folder when its result is asked
+for. This process's fits take the same share while a fit started elsewhere has not been waited
+for, and all the threads after (the bias twin). With one process, ``start`` only defers the fit
+to that moment, so a diagnosis runs the same fits either way, and a fit run at the same thread
+count gets the same values (tests/test_diagnosis.py).
 """
 from __future__ import annotations
 
@@ -149,14 +151,19 @@ class Pending:
 class ChildFits:
     """The fits of one diagnosis, each a tracked run under the parent and a folder of the run
     directory; a fit of the same data and config is reused (diagnosis.reuse). ``processes`` > 1
-    lets ``start`` run fits in that many processes in all (this one included). Used as a context
+    lets ``start`` run fits in that many processes in all (this one included), the diagnosis's
+    ``threads`` (default: torch's now) split evenly between them while they run. Used as a context
     manager: on leaving, fits still running in other processes are waited for, or stopped when
     the diagnosis itself stopped with an error."""
 
-    def __init__(self, c, composed, out_dir: Path, client, exp_id, parent_id, seed, processes: int = 1):
+    def __init__(self, c, composed, out_dir: Path, client, exp_id, parent_id, seed, processes: int = 1,
+                 threads: int | None = None):
         self.c, self.composed, self.out, self.seed = c, composed, out_dir, seed
         self.client, self.exp, self.parent = client, exp_id, parent_id
         self.processes, self.background = int(processes), []
+        # all of the diagnosis's torch threads: this process's fits take them while no fit runs elsewhere
+        self.threads = int(threads or torch.get_num_threads())
+        self.per_process = max(1, self.threads // self.processes)
 
     @property
     def parallel(self) -> bool:
@@ -174,6 +181,12 @@ class ChildFits:
         """The fit ``name`` of the problem ``warm``'s network (or a fresh one), from ``seed``
         (default: the run's), with the iterations of the fit ``budget`` (default: ``name``) in
         diagnosis.fit. Returns (its problem, result.json's record)."""
+        if self.parallel:
+            # one thread while a fit may still run in another process, all of them once every fit
+            # started there has been waited for: set by the order of the loop, not by timing, so a
+            # diagnosis's fits run at the same thread counts every time
+            waiting = any(p.outbox is not None for p in self.background)
+            torch.set_num_threads(self.per_process if waiting else self.threads)
         return self.run(name, data, c, warm.net.state_dict() if warm is not None else None, seed, budget)
 
     def run(self, name: str, data: RunData, c=None, warm_net: dict | None = None, seed: int | None = None,
@@ -217,8 +230,9 @@ class ChildFits:
         spec = {"config": self.c, "composed": self.composed, "out": self.out, "exp": self.exp, "parent": self.parent,
                 "seed": self.seed, "name": name, "data": data, "fit_config": c, "fit_seed": seed, "budget": budget,
                 "warm_net": warm.net.state_dict() if warm is not None else None,
-                "threads": torch.get_num_threads(), "log_files": log_files()}
+                "threads": self.per_process, "log_files": log_files()}
         process = context.Process(target=fit_in_process, args=(spec, outbox), name=f"crowd-pinn {name}")
+        torch.set_num_threads(self.per_process)  # this process's share while the other runs
         process.start()
         log.info(f"[{name}] started in a second process (diagnosis.workers={self.processes})")
         pending = Pending(name, process=process, outbox=outbox,

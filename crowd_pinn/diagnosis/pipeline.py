@@ -25,6 +25,9 @@ model lacks, add that effect, and report the error before and after.
 6. report: the record written as diagnosis.json, residual maps, parameter trajectories and the
    candidate ranking; in MLflow one child run per fit (base, twin, augmented, control, base_seedK,
    bias_twin) under the command's.
+
+Where the diagnosis has two processes (diagnosis.workers, fits.py), the seed fits run beside the
+base fit and the control beside the refit.
 """
 from __future__ import annotations
 
@@ -213,14 +216,15 @@ def prepare(c: dict) -> Prepared:
     return Prepared(c, data, selector, started)
 
 
-def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, parent_id: str, processes: int = 1):
-    """The whole loop, its fits in up to ``processes`` processes (diagnosis.workers, fits.py);
-    returns (the report record, its figures)."""
+def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, parent_id: str, processes: int = 1,
+             threads: int | None = None):
+    """The whole loop, its fits in up to ``processes`` processes sharing ``threads`` torch threads
+    (diagnosis.workers, fits.py); returns (the report record, its figures)."""
     c, data, selector = prepared.config, prepared.data, prepared.selector
     dg, seed = c["diagnosis"], c["trainer"]["seed"]
     sc = data.dataset.scenario
     points = eval_points(sc, int(dg["n_eval"]), seed)
-    with ChildFits(c, composed, out_dir, client, exp_id, parent_id, seed, processes) as fits:
+    with ChildFits(c, composed, out_dir, client, exp_id, parent_id, seed, processes, threads) as fits:
         # the refit test's seed fits need only the data: a second process runs them beside the base fit
         others = [fits.start(name, data, seed=seed + k, budget="base")
                   for k, name in enumerate(seed_fit_names(seed, int(dg.get("refit_seeds", 0))), start=1)]
@@ -233,9 +237,9 @@ def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, p
         null = {r["effect"]: r["explained_fraction"] for r in null_rows}
         ranking, selected, reg_params = selector.select(base.model, base.state, base.problem.values(),
                                                         dg["candidates"], floor, null)
-        tried, test, bias, unused = None, None, None, {}
+        tried, test, bias = None, None, None
         if selected:
-            tried, test, bias, unused = test_refit(fits, data, base, selected, reg_params, points, floor, others,
+            tried, test, bias = test_refit(fits, data, base, selected, reg_params, points, floor, others,
                                                    twin_info["noise"])
     augmented = tried if test is not None and test.kept else None
     report = report_record(data, dg, base, base_summary, augmented, twin, twin_info, floor,
@@ -252,8 +256,8 @@ def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, p
         report["bias_correction"] = bias
         if sc.truth:
             report["rel_error"]["corrected"] = relative_errors(bias["corrected"], sc.truth)
-    unused.update({p.name: "run beside the base fit (diagnosis.workers); no refit needed the seed spread"
-                   for p in others if p.started and not p.used})
+    unused = {p.name: "run beside the base fit (diagnosis.workers); no refit needed the seed spread"
+              for p in others if p.started and not p.used}
     if unused:  # fits a second process ran ahead that the verdict did not need: on record, not in the result
         report["unused_fits"] = unused
     figs = report_figures(out_dir, dg, sc, base, augmented, floor, ranking, selector.rule)
@@ -264,25 +268,18 @@ def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, p
 
 def test_refit(fits: ChildFits, data: RunData, base: Fitted, selected, reg_params: dict, points, floor,
                others: list[Pending], noise: dict):
-    """The refit and its test (held_out_test), then the kept refit's bias twin. In a second process
-    the control runs beside the refit, and this one fits the bias twin while it waits for the
-    control (a correction of a refit the test rejects is then dropped). Returns (the refit, the
-    test, the bias correction or None, the fits run ahead and not used, with why)."""
+    """The refit and its test (held_out_test), then the kept refit's bias twin. With a second
+    process the control runs there beside the refit. Returns (the refit, the test, the bias
+    correction or None)."""
     dg, seed = fits.c["diagnosis"], fits.seed
     control = start_control(fits, data, base)
     tried = refit(fits, fits.c, data, base, selected, reg_params, points)
-    early = control.started and dg.get("bias_correction")
-    bias = fit_bias_twin(fits, data, tried, noise, dg, seed) if early else None
     left = unexplained_share(dg, base, tried, floor)[1]
     test = held_out_test(dg, data, control.result(), tried, selected, left)
     if test.kept and others:  # the seed spread is needed only by a refit that wins
         test = held_out_test(dg, data, control.result(), tried, selected, left, [p.result() for p in others], base)
-    unused = {}
-    if not test.kept and bias is not None:
-        bias, unused["bias_twin"] = None, "fitted while the control ran (diagnosis.workers); the refit was rejected"
-    elif test.kept and bias is None and dg.get("bias_correction"):
-        bias = fit_bias_twin(fits, data, tried, noise, dg, seed)
-    return tried, test, bias, unused
+    bias = fit_bias_twin(fits, data, tried, noise, dg, seed) if test.kept and dg.get("bias_correction") else None
+    return tried, test, bias
 
 
 def start_control(fits: ChildFits, data: RunData, base: Fitted) -> Pending:
