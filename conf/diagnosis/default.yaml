@@ -47,7 +47,8 @@ bias_correction: true   # after a kept refit, fit the augmented model's own twin
                         # report each value less the bias the fit shows there (a parametric bootstrap:
                         # pipeline.py fit_bias_twin; docs/diagnosis.md)
 workers: 2              # processes running fits at once, within the diagnosis's torch threads (trainer.threads,
-                        # or up to 2), split evenly: at 2 threads, the control beside the refit and the seed fits
-                        # beside the base fit, one thread each (diagnosis/fits.py); 1: one fit after another
+                        # or up to 2), split evenly while they do: at 2 threads, the control beside the refit and
+                        # the seed fits beside the base fit, one thread each, the bias twin then at two
+                        # (diagnosis/fits.py, docs/diagnosis.md); 1: one fit after another
 floor_excess: 1.0       # a base residual less than this many noise floors above the twin's counts as at the floor
                         # (a fit's residual energy varies by tens of per cent between seeds)
