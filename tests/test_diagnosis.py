@@ -246,11 +246,15 @@ def test_diagnose_command_writes_the_report_and_the_runs(tmp_path, store_templat
     # and the bias twin when the refit was kept (diagnosis.bias_correction)
     corrected = rep.get("bias_correction") is not None
     assert corrected == bool(rep.get("kept")) and corrected == (runs.get("bias_twin") == "FINISHED")
-    assert kids == 2 + 2 * bool(rep["selected"]) + seeded + corrected
+    # and, where the command had two threads (diagnosis.workers), the seed fit run ahead beside the
+    # base fit that no refit needed, listed as unused
+    unused = set(rep.get("unused_fits", {}))
+    assert unused <= {"base_seed1"} and not (unused and seeded)
+    assert kids == 2 + 2 * bool(rep["selected"]) + seeded + corrected + len(unused)
     if rep["selected"]:  # the refit ran; it is the "after" only if it passed its test
         assert (rep["augmented"] is not None) == rep["refit_test"]["kept"] == bool(rep["kept"])
         assert runs["control"] == "FINISHED" and (out / "control" / "result.json").exists()
-        assert seeded == (runs.get("base_seed1") == "FINISHED")
+    assert (seeded or bool(unused)) == (runs.get("base_seed1") == "FINISHED")
     # the manifest lists every folder the diagnosis wrote, the seed fit's and the bias twin's too
     manifest = json.loads((out / ".crowd_pinn-manifest.json").read_text())["files"]
     assert {p.name for p in out.iterdir() if p.is_dir() and p.name != ".hydra"} <= set(manifest)

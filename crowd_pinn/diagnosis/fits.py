@@ -243,10 +243,7 @@ class ChildFits:
     def saved(self, name: str, data: RunData, c=None, budget: str | None = None) -> bool:
         """Whether diagnosis.reuse would load the fit ``name`` from its folder."""
         c, _, _ = fit_config(c or self.c, budget or name)
-        path = self.out / name / "net.pt"
-        if not (c["diagnosis"].get("reuse") and path.exists() and (self.out / name / "result.json").exists()):
-            return False
-        return torch.load(path, weights_only=True).get("key") == fit_key(c, data, name)
+        return bool(c["diagnosis"].get("reuse")) and saved_state(self.out / name, fit_key(c, data, name)) is not None
 
     def load(self, name: str, data: RunData, c=None, seed: int | None = None, budget: str | None = None):
         """The problem of a fit another process has just written into its folder."""
@@ -262,9 +259,9 @@ class ChildFits:
     def reuse(name: str, folder: Path, key: str, problem) -> dict | None:
         """The saved result of this fit, with its network and parameters loaded into ``problem``,
         or None when there is none or it was made from other data or another config."""
-        if not ((folder / "net.pt").exists() and (folder / "result.json").exists()):
+        state = saved_state(folder)
+        if state is None:
             return None
-        state = torch.load(folder / "net.pt", weights_only=True)
         if state.get("key") != key:
             log.info(f"[{name}] the fit in {folder} was made from other data or another config; fitting again")
             return None
@@ -275,6 +272,15 @@ class ChildFits:
             for k, v in state["raw"].items():
                 problem.raw[k].copy_(v)
         return json.loads((folder / "result.json").read_text())
+
+
+def saved_state(folder: Path, key: str | None = None) -> dict | None:
+    """The saved fit in ``folder`` (net.pt's network, parameters and key, beside its result.json),
+    or None when there is none or, given ``key``, it was made from other data or another config."""
+    if not ((folder / "net.pt").exists() and (folder / "result.json").exists()):
+        return None
+    state = torch.load(folder / "net.pt", weights_only=True)
+    return state if key is None or state.get("key") == key else None
 
 
 def settle(pending: Pending):
