@@ -20,12 +20,11 @@ import json
 import statistics
 from pathlib import Path
 
-import torch
 from omegaconf import OmegaConf
 
 import crowd_pinn.cli.entry  # noqa: F401  (registers the configs' resolvers)
 from crowd_pinn.core.runtime import configure
-from crowd_pinn.diagnosis.fits import ChildFits, fit_config
+from crowd_pinn.diagnosis.fits import ChildFits, fit_config, load_state, saved_state
 from crowd_pinn.diagnosis.pipeline import Fitted, eval_points, fit_bias_twin, prepare
 from crowd_pinn.training.build import build_problem, check_trainer, declared_model
 
@@ -37,11 +36,7 @@ def saved_refit(run: Path, prepared, report: dict) -> Fitted:
     ca = copy.deepcopy(c)
     ca["identify"]["effects"] = list(ca["identify"].get("effects") or []) + report["kept"]
     problem = build_problem(fit_config(ca, "augmented")[0], data, seed)
-    state = torch.load(run / "augmented" / "net.pt", weights_only=True)
-    problem.net.load_state_dict(state["net"])
-    with torch.no_grad():
-        for name, value in state["raw"].items():
-            problem.raw[name].copy_(value)
+    load_state(problem, saved_state(run / "augmented"))  # its key holds the regression's start: not checked
     scenario = data.dataset.scenario
     points = eval_points(scenario, int(c["diagnosis"]["n_eval"]), seed)
     return Fitted.of(problem, declared_model(ca["identify"], scenario), points)

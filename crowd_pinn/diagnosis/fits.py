@@ -33,7 +33,7 @@ from crowd_pinn.training.build import RunData, build_problem, build_stages, iter
 from crowd_pinn.training.tracked_fit import FitPlan, tracked_fit
 
 __all__ = ["ChildFits", "Pending", "VERDICT_KEYS", "check_finite", "fit_config", "fit_in_process", "fit_key",
-           "seed_fit_names", "split_threads"]
+           "load_state", "saved_state", "seed_fit_names", "split_threads"]
 
 log = logging.getLogger("crowd_pinn")
 
@@ -185,8 +185,7 @@ class ChildFits:
             # one thread while a fit may still run in another process, all of them once every fit
             # started there has been waited for: set by the order of the loop, not by timing, so a
             # diagnosis's fits run at the same thread counts every time
-            waiting = any(p.outbox is not None for p in self.background)
-            torch.set_num_threads(self.per_process if waiting else self.threads)
+            torch.set_num_threads(self.per_process if self.in_flight() else self.threads)
         return self.run(name, data, c, warm.net.state_dict() if warm is not None else None, seed, budget)
 
     def run(self, name: str, data: RunData, c=None, warm_net: dict | None = None, seed: int | None = None,
@@ -223,8 +222,8 @@ class ChildFits:
         run = lambda: self(name, data, c, warm, seed, budget)  # noqa: E731
         if not self.parallel or self.saved(name, data, c, budget):
             return Pending(name, run=run)
-        while len([p for p in self.background if p.outbox is not None]) >= self.processes - 1:
-            settle(next(p for p in self.background if p.outbox is not None))  # the oldest frees its process
+        while len(self.in_flight()) >= self.processes - 1:
+            settle(self.in_flight()[0])  # the oldest frees its process
         context = multiprocessing.get_context("spawn")
         outbox = context.SimpleQueue()
         spec = {"config": self.c, "composed": self.composed, "out": self.out, "exp": self.exp, "parent": self.parent,
@@ -239,6 +238,10 @@ class ChildFits:
                           load=lambda: self.load(name, data, c, seed, budget))
         self.background.append(pending)
         return pending
+
+    def in_flight(self) -> list[Pending]:
+        """The fits started in other processes that have not been waited for, oldest first."""
+        return [p for p in self.background if p.outbox is not None]
 
     def saved(self, name: str, data: RunData, c=None, budget: str | None = None) -> bool:
         """Whether diagnosis.reuse would load the fit ``name`` from its folder."""
@@ -267,10 +270,7 @@ class ChildFits:
             return None
         if set(state["raw"]) != set(problem.raw):
             return None
-        problem.net.load_state_dict(state["net"])
-        with torch.no_grad():
-            for k, v in state["raw"].items():
-                problem.raw[k].copy_(v)
+        load_state(problem, state)
         return json.loads((folder / "result.json").read_text())
 
 
@@ -281,6 +281,14 @@ def saved_state(folder: Path, key: str | None = None) -> dict | None:
         return None
     state = torch.load(folder / "net.pt", weights_only=True)
     return state if key is None or state.get("key") == key else None
+
+
+def load_state(problem, state: dict):
+    """A saved fit's network and parameters (net.pt's "net" and "raw") into ``problem``."""
+    problem.net.load_state_dict(state["net"])
+    with torch.no_grad():
+        for k, v in state["raw"].items():
+            problem.raw[k].copy_(v)
 
 
 def settle(pending: Pending):
