@@ -2,15 +2,8 @@
 # data-set directory at +out=DIR.
 defaults:
   - data: hermes_corridor
+  - hydra: default
   - _self_
 
 debug: false
 
-hydra:
-  run:
-    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
-  sweep:
-    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
-    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
-  job:
-    chdir: false

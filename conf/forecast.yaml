@@ -8,6 +8,7 @@
 defaults:
   - data: hermes_corridor
   - tracking: sqlite
+  - hydra: default
   - _self_
 
 forecast:
@@ -33,11 +34,3 @@ forecast:
 
 debug: false
 
-hydra:
-  run:
-    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
-  sweep:
-    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
-    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
-  job:
-    chdir: false

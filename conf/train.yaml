@@ -10,6 +10,7 @@ defaults:
   - loss: fixed
   - trainer: default
   - tracking: sqlite
+  - hydra: default
   - _self_
   - experiment: null
   - hparams_search: null
@@ -51,16 +52,11 @@ hydra:
       -m runs a sweep (e.g. -m experiment=collocation); --cfg job prints the composed config.
 
       More: README.md of the crowd_pinn repository; Hydra's own flags: --hydra-help.
-  run:
-    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
-  sweep:
-    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
-    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
   job:
-    chdir: false
     config:
       override_dirname:
-        exclude_keys: [hydra.run.dir, data.path, data.cache_dir, trainer.progress, trainer.threads]
+        exclude_keys: [hydra.run.dir, hydra.sweep.dir, data.path, data.cache_dir, trainer.progress, trainer.threads,
+                       tracking.uri, tracking.experiment]
   callbacks:
     mlflow_setup:
       _target_: crowd_pinn.tracking.store.MlflowSetupCallback

@@ -13,10 +13,10 @@ from omegaconf import DictConfig, OmegaConf
 
 from crowd_pinn.data.dataset import write_dataset
 from crowd_pinn.core.errors import ConfigError, run_cli
-from crowd_pinn.cli.entry import CONFIG_PATH, entry
+from crowd_pinn.cli.entry import CONFIG_PATH
 from crowd_pinn.data.trajectories import to_dataset
 
-__all__ = ["main"]
+__all__ = ["hydra_main", "main"]
 
 log = logging.getLogger("crowd_pinn")
 
@@ -27,7 +27,7 @@ def run(cfg: DictConfig) -> Path:
         raise ConfigError("crowd-pinn-convert needs a trajectory config: use data=hermes_corridor")
     out = Path(cfg.get("out") or "converted")
     ds = to_dataset(d)
-    write_dataset(out, ds)
+    write_dataset(out, ds, command="crowd-pinn-convert")
     for n in ds.notes:
         log.info(n)
     log.info(f"wrote the data set to {out}")
@@ -35,11 +35,16 @@ def run(cfg: DictConfig) -> Path:
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="convert")
-def _main(cfg: DictConfig):
+def hydra_main(cfg: DictConfig):
     run_cli(run, cfg)
 
 
-main = entry(_main, writes_out=True)
+
+def main():
+    """The console script (crowd_pinn.cli.commands), also for ``python -m crowd_pinn.cli.convert``."""
+    from crowd_pinn.cli.commands import launch
+
+    return launch("convert")
 
 if __name__ == "__main__":
     main()

@@ -12,7 +12,7 @@ import sys
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from crowd_pinn.cli.entry import (CONFIG_PATH, check_paths, entry, hydra_context, hydra_log, run_command,
+from crowd_pinn.cli.entry import (CONFIG_PATH, check_paths, hydra_context, hydra_log, run_command,
                                   torch_threads)
 from crowd_pinn.core.owned_dir import claim_run_dir
 from crowd_pinn.core.runtime import configure
@@ -23,7 +23,7 @@ from crowd_pinn.tracking.run import tracked_run
 from crowd_pinn.tracking.store import job_experiment
 from crowd_pinn.training.build import check_trainer
 
-__all__ = ["DIAGNOSIS_FILES", "main", "print_table", "run", "seed_fit_folders"]
+__all__ = ["DIAGNOSIS_FILES", "hydra_main", "main", "print_table", "run", "seed_fit_folders"]
 
 log = logging.getLogger("crowd_pinn")
 
@@ -123,11 +123,16 @@ def run(cfg: DictConfig) -> dict:
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="diagnose")
-def _main(cfg: DictConfig) -> float:
+def hydra_main(cfg: DictConfig) -> float:
     return float(run_command(run, cfg, "the MLflow runs are marked KILLED")["unexplained_fraction"])
 
 
-main = entry(_main)
+
+def main():
+    """The console script (crowd_pinn.cli.commands), also for ``python -m crowd_pinn.cli.diagnose``."""
+    from crowd_pinn.cli.commands import launch
+
+    return launch("diagnose")
 
 if __name__ == "__main__":
     main()

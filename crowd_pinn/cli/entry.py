@@ -18,7 +18,7 @@ from crowd_pinn.core.resolvers import register_resolvers
 from crowd_pinn.core.runtime import busy_cores, default_threads
 from crowd_pinn.tracking.store import uri_problem
 
-__all__ = ["CONFIG_PATH", "check_paths", "config_dir", "entry", "hydra_context", "hydra_log", "out_dir_problem",
+__all__ = ["CONFIG_PATH", "check_paths", "config_dir", "hydra_context", "hydra_log", "out_dir_problem",
            "override_problem", "run_command", "run_dir_problem", "torch_threads"]
 
 log = logging.getLogger("crowd_pinn")
@@ -62,15 +62,20 @@ def override_problem(args: list[str]) -> str | None:
     return None
 
 
-def run_dir_problem(args: list[str]) -> str | None:
-    """A hydra.run.dir that holds a user's files, refused before Hydra writes .hydra/ and its log there."""
-    from crowd_pinn.core.owned_dir import MANIFEST, owned_files
+def run_dir_problem(args: list[str], command: str = "crowd-pinn-train") -> str | None:
+    """A hydra.run.dir that holds a user's files, or another command's, refused before Hydra writes
+    .hydra/ and its log there."""
+    from crowd_pinn.core.owned_dir import LOCK, MANIFEST, manifest_writer, owned_files
 
     for arg in args:
         if arg.startswith("hydra.run.dir="):
             d = Path(arg.split("=", 1)[1].strip("'\""))
+            writer = manifest_writer(d) if d.is_dir() else None
+            if writer is not None and writer != command:
+                return (f"hydra.run.dir={d}: {d.resolve()} is the folder of {writer}, and {command} never writes "
+                        "into another command's folder; choose a new directory for hydra.run.dir (nothing was written)")
             if d.is_dir() and owned_files(d) is None:
-                foreign = sorted(p.name for p in d.iterdir() if p.name not in (".hydra", MANIFEST) and p.suffix != ".log")
+                foreign = sorted(p.name for p in d.iterdir() if p.name not in (".hydra", MANIFEST, LOCK) and p.suffix != ".log")
                 if foreign:
                     return (f"hydra.run.dir={d}: {d.resolve()} already holds files that crowd_pinn did not write "
                             f"({', '.join(foreign[:3])}{', ...' if len(foreign) > 3 else ''}), and a run never replaces "
@@ -78,7 +83,7 @@ def run_dir_problem(args: list[str]) -> str | None:
     return None
 
 
-def out_dir_problem(args: list[str]) -> str | None:
+def out_dir_problem(args: list[str], command: str = "crowd-pinn-simulate") -> str | None:
     """A ``+out`` (crowd-pinn-simulate, -convert) that a command may not write to, refused before Hydra
     makes its run directory and log: a refused command then leaves nothing behind."""
     from crowd_pinn.core.owned_dir import check_writable
@@ -87,7 +92,7 @@ def out_dir_problem(args: list[str]) -> str | None:
         key, _, value = arg.partition("=")
         if key.lstrip("+") == "out" and value:
             try:
-                check_writable(value.strip("'\""))
+                check_writable(value.strip("'\""), "+out", command)
             except ConfigError as e:
                 return str(e)
     return None
@@ -118,8 +123,9 @@ def check_paths(out_dir: Path, uri: str):
     """Resolve and check where this run will write, before anything is written."""
     if out_dir.exists() and not out_dir.is_dir():
         raise ConfigError(f"the run directory {out_dir} is a file; set hydra.run.dir to a directory")
-    if uri_problem(uri):
-        raise ConfigError(uri_problem(uri))
+    problem = uri_problem(uri)
+    if problem:
+        raise ConfigError(problem)
 
 
 def torch_threads(value) -> int:
@@ -145,26 +151,21 @@ def torch_threads(value) -> int:
 
 
 def run_command(run, cfg, what_is_marked: str = "the MLflow run is marked KILLED"):
-    """A command's body under Hydra: a CrowdPinnError is one sentence (exit 2), Ctrl-C or SIGTERM
-    one line (exit 130)."""
+    """A command's body under Hydra: a CrowdPinnError is one sentence (exit 2); Ctrl-C or SIGTERM
+    one line (exit 130). SIGUSR2, a batch system's warning before the time limit, is the same
+    checkpoint and KILLED run, then goes to the handler that was there before the command
+    (submitit's, which requeues the job: the requeued job resumes from the checkpoint)."""
+    import signal
+
+    from crowd_pinn.tracking.run import killed_runs
+
     try:
         return run_cli(run, cfg)
     except KeyboardInterrupt as e:
-        print(f"crowd-pinn: interrupted ({e or 'Ctrl-C'}); {what_is_marked}", file=sys.stderr)
+        marked = what_is_marked if killed_runs() else "no MLflow run had started"
+        print(f"crowd-pinn: interrupted ({str(e) or 'Ctrl-C'}); {marked}", file=sys.stderr)
+        before = signal.getsignal(signal.SIGUSR2)
+        if getattr(e, "signum", None) == signal.SIGUSR2 and callable(before):
+            print("crowd-pinn: the time limit is near; handing the job to the launcher to requeue", file=sys.stderr)
+            before(signal.SIGUSR2, None)
         sys.exit(130)
-
-
-def entry(hydra_main, writes_out: bool = False):
-    """The console-script entry point around a ``@hydra.main`` function: overrides that need
-    quoting, a hydra.run.dir holding a user's files and, for a command that writes to ``+out``
-    (``writes_out``), a ``+out`` it may not write to, get one sentence and exit code 2 before Hydra
-    starts (so no run directory is left behind)."""
-    def main():
-        args = sys.argv[1:]
-        problem = override_problem(args) or run_dir_problem(args) or (out_dir_problem(args) if writes_out else None)
-        if problem:
-            print(f"crowd-pinn: error: {problem}", file=sys.stderr)
-            sys.exit(2)
-        return hydra_main()
-    main.__doc__ = hydra_main.__doc__
-    return main

@@ -16,7 +16,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from crowd_pinn.cli.entry import CONFIG_PATH, check_paths, entry, hydra_context, hydra_log, run_command, torch_threads
+from crowd_pinn.cli.entry import CONFIG_PATH, check_paths, hydra_context, hydra_log, run_command, torch_threads
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.core.owned_dir import claim_run_dir
 from crowd_pinn.core.runtime import configure
@@ -29,7 +29,7 @@ from crowd_pinn.reporting.outputs import write_json
 from crowd_pinn.tracking.run import tracked_run
 from crowd_pinn.tracking.store import job_experiment
 
-__all__ = ["load_fields", "main", "run"]
+__all__ = ["hydra_main", "load_fields", "main", "run"]
 
 log = logging.getLogger("crowd_pinn")
 
@@ -104,12 +104,17 @@ def run(cfg: DictConfig) -> dict:
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="forecast")
-def _main(cfg: DictConfig) -> float:
+def hydra_main(cfg: DictConfig) -> float:
     record = run_command(run, cfg)
     return float(min(r["rmse_rho"] for r in record["rows"]))
 
 
-main = entry(_main)
+
+def main():
+    """The console script (crowd_pinn.cli.commands), also for ``python -m crowd_pinn.cli.forecast``."""
+    from crowd_pinn.cli.commands import launch
+
+    return launch("forecast")
 
 if __name__ == "__main__":
     main()

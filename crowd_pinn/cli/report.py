@@ -184,7 +184,7 @@ def main(argv=None):
 
         if a.uri.startswith("sqlite:///") and not Path(a.uri[len("sqlite:///"):]).exists():
             raise CrowdPinnError(f"no MLflow store at {a.uri}: pass --uri sqlite:///ABSOLUTE/PATH/mlflow.db")
-        check_writable(a.out, "--out")  # before reading the store: nothing is written to a refused folder
+        check_writable(a.out, "--out", "crowd-pinn-report")  # before reading the store: nothing is written to a refused folder
         client = MlflowClient(a.uri)
         exp = client.get_experiment_by_name(a.experiment)
         if exp is None:

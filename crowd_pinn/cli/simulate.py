@@ -25,9 +25,9 @@ from crowd_pinn.core.owned_dir import check_writable
 from crowd_pinn.reporting.plots import density_snapshots
 from crowd_pinn.core.runtime import busy_cores, configure, default_threads
 from crowd_pinn.data.synthetic import generate_with_solution
-from crowd_pinn.cli.entry import CONFIG_PATH, entry
+from crowd_pinn.cli.entry import CONFIG_PATH
 
-__all__ = ["main", "snapshot_writer"]
+__all__ = ["hydra_main", "main", "snapshot_writer"]
 
 log = logging.getLogger("crowd_pinn")
 
@@ -71,11 +71,16 @@ def run(cfg: DictConfig) -> Path:
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="simulate")
-def _main(cfg: DictConfig):
+def hydra_main(cfg: DictConfig):
     run_cli(run, cfg)
 
 
-main = entry(_main, writes_out=True)
+
+def main():
+    """The console script (crowd_pinn.cli.commands), also for ``python -m crowd_pinn.cli.simulate``."""
+    from crowd_pinn.cli.commands import launch
+
+    return launch("simulate")
 
 if __name__ == "__main__":
     main()

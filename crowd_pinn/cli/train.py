@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import logging
+import os
 from pathlib import Path
 
 import hydra
@@ -13,16 +14,16 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from crowd_pinn.training.build import build_problem, build_stages, check_trainer, iteration_budget, load_data
-from crowd_pinn.cli.entry import (CONFIG_PATH, check_paths, entry, hydra_context, hydra_log, run_command,
+from crowd_pinn.cli.entry import (CONFIG_PATH, check_paths, hydra_context, hydra_log, run_command,
                                   torch_threads)
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.core.owned_dir import claim_run_dir
 from crowd_pinn.core.runtime import configure
-from crowd_pinn.tracking.store import job_experiment
+from crowd_pinn.tracking.store import RUN_DIR_TAG, job_experiment
 from crowd_pinn.training import checkpoint as ckpt
 from crowd_pinn.training.tracked_fit import FitPlan, tracked_fit
 
-__all__ = ["OBJECTIVES", "RUN_FILES", "check_objective", "data_label", "main", "objective",
+__all__ = ["OBJECTIVES", "RUN_FILES", "check_objective", "data_label", "hydra_main", "main", "objective",
            "refuse_sweep_without_multirun", "run"]
 
 log = logging.getLogger("crowd_pinn")
@@ -86,9 +87,13 @@ def objective(name: str | None, result: dict) -> float | None:
     return float(result[group][key])
 
 
-def run_tags(config: dict, choices: dict, run_name: str, resumed_from: str | None, parent: str | None):
-    """(run name, tags): the config group choices, the data set's own name, resume and sweep links."""
+def run_tags(config: dict, choices: dict, run_name: str, resumed_from: str | None, parent: str | None,
+             run_dir: Path | None = None):
+    """(run name, tags): the config group choices, the data set's own name, the run directory, resume
+    and sweep links."""
     tags = {k: str(v) for k, v in choices.items() if not k.startswith("hydra")}
+    if run_dir is not None:
+        tags[RUN_DIR_TAG] = str(Path(run_dir).resolve())
     label = data_label(config["data"])
     if label:  # data.path is left out of the override string (it would nest run directories)
         run_name = f"{run_name},{label}" if run_name != "reference" else label
@@ -112,6 +117,10 @@ def run(cfg: DictConfig) -> float | None:
     out_dir, choices, run_name = hydra_context()
     check_paths(out_dir.resolve(), config["tracking"]["uri"])
     claim_run_dir(out_dir, "crowd-pinn-train", RUN_FILES, hydra_log())
+    if not tr.get("resume") and ckpt.requeued_checkpoint(out_dir):
+        tr["resume"] = str(ckpt.requeued_checkpoint(out_dir))
+        log.info(f"this job was requeued (SLURM_RESTART_COUNT={os.environ['SLURM_RESTART_COUNT']}): it continues "
+                 f"from {tr['resume']}")
     # build: data, problem, optimizer stages (and a checkpoint to resume from)
     data = load_data(config, tr["seed"])
     data.log_notes(log)
@@ -125,7 +134,8 @@ def run(cfg: DictConfig) -> float | None:
     from mlflow.tracking import MlflowClient
 
     exp_id, parent = job_experiment(config["tracking"]["uri"], config["tracking"]["experiment"])
-    run_name, tags = run_tags(config, choices, run_name, tr.get("resume") if start is not None else None, parent)
+    run_name, tags = run_tags(config, choices, run_name, tr.get("resume") if start is not None else None, parent,
+                              out_dir)
     plan = FitPlan(iterations, log_every, bool(tr.get("progress", True)), tr["checkpoint_every"], tr.get("max_wall_s"),
                    start)
     result = tracked_fit(config, cfg, data, problem, stages, plan, out_dir, MlflowClient(config["tracking"]["uri"]), exp_id,
@@ -142,11 +152,16 @@ def run(cfg: DictConfig) -> float | None:
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="train")
-def _main(cfg: DictConfig) -> float:
+def hydra_main(cfg: DictConfig) -> float:
     return run_command(run, cfg)
 
 
-main = entry(_main)
+
+def main():
+    """The console script (crowd_pinn.cli.commands), also for ``python -m crowd_pinn.cli.train``."""
+    from crowd_pinn.cli.commands import launch
+
+    return launch("train")
 
 if __name__ == "__main__":
     main()

@@ -1,6 +1,6 @@
 """The project's own error type: one sentence naming the file, the field and the fix."""
 
-__all__ = ["ConfigError", "CrowdPinnError", "DataError", "run_cli"]
+__all__ = ["ConfigError", "CrowdPinnError", "DataError", "Interrupted", "run_cli"]
 
 
 class CrowdPinnError(Exception):
@@ -13,6 +13,16 @@ class DataError(CrowdPinnError):
 
 class ConfigError(CrowdPinnError):
     """A configuration value is invalid."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """A signal that stops a command between steps: SIGINT, SIGTERM (a scheduler's kill) or SIGUSR2
+    (the batch system's warning before the time limit, submitit's ``--signal=USR2@...``).
+    ``signum`` says which; the message says where it stopped."""
+
+    def __init__(self, signum: int, message: str = ""):
+        super().__init__(message or f"signal {signum}")
+        self.signum = signum
 
 
 def run_cli(run, cfg):

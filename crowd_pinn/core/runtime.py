@@ -15,10 +15,12 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import os
-
-import torch
+from typing import TYPE_CHECKING
 
 from crowd_pinn.core.errors import ConfigError
+
+if TYPE_CHECKING:
+    import torch
 
 __all__ = ["busy_cores", "configure", "default_threads", "resolve_device", "tune_allocator"]
 
@@ -26,9 +28,11 @@ M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
 _TUNED = False
 
 
-def resolve_device(name) -> torch.device:
+def resolve_device(name) -> "torch.device":
     """trainer.device: auto (a CUDA GPU where torch sees one, else the CPU), cpu, cuda or cuda:N.
     A GPU that is not there is refused in one sentence, never silently replaced by the CPU."""
+    import torch  # here, not at the top: a command checks its config before torch is loaded
+
     name = "auto" if name is None else str(name).strip().lower()
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -99,6 +103,8 @@ def configure(threads: int, allocator: str = "tuned") -> dict:
     """Apply the settings; returns what took effect."""
     if allocator not in ("tuned", "default"):
         raise ConfigError(f"trainer.allocator must be 'tuned' or 'default', got '{allocator}'")
+    import torch
+
     torch.set_num_threads(int(threads))
     tuned = tune_allocator() if allocator == "tuned" else _TUNED
     return {"torch.threads": str(torch.get_num_threads()), "allocator": "tuned" if tuned else "default"}

@@ -3,8 +3,8 @@
     with tracked_run(client, experiment_id, "base", tags, params=config) as run:
         ...                      # run.metrics.add(row, step), run.log_artifact(path), run.set_tag(...)
 
-creates the run, logs the params in batches of 100 (MLflow's limit per call), turns SIGTERM into
-a KeyboardInterrupt while the block runs (a scheduler's kill leaves a KILLED run, not a RUNNING
+creates the run, logs the params in batches of 100 (MLflow's limit per call), turns SIGTERM and
+SIGUSR2 into a KeyboardInterrupt while the block runs (a scheduler's kill leaves a KILLED run, not a RUNNING
 one), flushes the buffered metrics whatever happens (never masking why the block stopped), and
 ends the run FINISHED, KILLED (interrupt) or FAILED (any other exception), re-raising.
 """
@@ -14,9 +14,10 @@ import contextlib
 import logging
 import signal
 
-from crowd_pinn.tracking.store import MetricBuffer, flatten
+from crowd_pinn.core.errors import Interrupted
+from crowd_pinn.tracking.store import MAX_RUN_NAME, MetricBuffer, clip, flatten, safe_tags
 
-__all__ = ["PARAM_BATCH", "PARAM_MAX_CHARS", "TrackedRun", "tracked_run"]
+__all__ = ["PARAM_BATCH", "PARAM_MAX_CHARS", "TrackedRun", "killed_runs", "tracked_run"]
 
 log = logging.getLogger("crowd_pinn")
 PARAM_BATCH = 100
@@ -56,27 +57,39 @@ class TrackedRun:
             log.warning(f"could not write the last metrics: {e}")
 
 
+_KILLED: list[str] = []  # the runs this process ended KILLED, for the command's last line
+
+
+def killed_runs() -> list[str]:
+    """The ids of the runs this process has ended KILLED (none when it stopped before opening one)."""
+    return list(_KILLED)
+
+
 def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt(f"signal {signum}")
+    raise Interrupted(signum, signal.Signals(signum).name)
 
 
 @contextlib.contextmanager
-def _sigterm_as_interrupt():
+def _signals_as_interrupt():
+    """SIGTERM and SIGUSR2 raise :class:`Interrupted` while a run is open (a training loop inside
+    turns them into a flag it reads between steps, with a checkpoint)."""
+    old = {}
     try:
-        old = signal.signal(signal.SIGTERM, _raise_interrupt)
+        for s in (signal.SIGTERM, signal.SIGUSR2):
+            old[s] = signal.signal(s, _raise_interrupt)
     except ValueError:  # not the main thread: signals stay as they are
-        yield
-        return
+        pass
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, old)
+        for s, handler in old.items():
+            signal.signal(s, handler)
 
 
 @contextlib.contextmanager
 def tracked_run(client, experiment_id: str, run_name: str, tags: dict, params: dict | None = None):
-    run = TrackedRun(client, client.create_run(experiment_id, run_name=run_name, tags=tags).info.run_id)
-    with _sigterm_as_interrupt():
+    run = TrackedRun(client, client.create_run(experiment_id, run_name=clip(run_name, MAX_RUN_NAME), tags=safe_tags(tags)).info.run_id)
+    with _signals_as_interrupt():
         try:
             if params:
                 run.log_params(params)
@@ -85,6 +98,7 @@ def tracked_run(client, experiment_id: str, run_name: str, tags: dict, params: d
         except KeyboardInterrupt:
             run.flush_quietly()
             client.set_terminated(run.run_id, "KILLED")
+            _KILLED.append(run.run_id)
             raise
         except BaseException:
             run.flush_quietly()

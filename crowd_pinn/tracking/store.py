@@ -19,13 +19,72 @@ log = logging.getLogger(__name__)
 MAX_BATCH = 1000
 from crowd_pinn.core.resolvers import register_resolvers
 
-__all__ = ["MAX_BATCH", "STORE_LOCK_TIMEOUT_S", "MetricBuffer", "MlflowSetupCallback", "artifact_root", "ensure_experiment", "flatten", "job_experiment", "store_lock", "uri_problem"]
+__all__ = ["MAX_BATCH", "MAX_RUN_NAME", "RUN_DIR_TAG", "MAX_TAG_VALUE", "SERVER_TIMEOUT_S", "STORE_LOCK_TIMEOUT_S", "MetricBuffer",
+           "MlflowSetupCallback", "artifact_root", "clip", "ensure_experiment", "flatten", "job_experiment", "last_tries", "safe_tags",
+           "store_lock", "uri_problem"]
+
+# the limits of MLflow's SQL stores (PostgreSQL enforces them; SQLite takes longer strings silently)
+MAX_RUN_NAME = 250      # runs.name is a VARCHAR(250)
+MAX_TAG_VALUE = 5000    # tags.value: MLflow validates at most 8000; kept well inside it
+RUN_DIR_TAG = "crowd_pinn.run_dir"  # a job's folder: the tries of one requeued job share it
+SERVER_TIMEOUT_S = 10   # a tracking server that does not answer its health check in this time is refused
 
 register_resolvers()
 
 
+def clip(text: str, limit: int) -> str:
+    """``text`` cut to at most ``limit`` characters, its end marked with '...' where it was cut."""
+    text = str(text)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def safe_tags(tags: dict) -> dict:
+    """Tags whose values fit every MLflow store (see :data:`MAX_TAG_VALUE`)."""
+    return {str(k)[:250]: clip(v, MAX_TAG_VALUE) for k, v in tags.items()}
+
+
+def _server_problem(uri: str) -> str | None:
+    """One sentence when the MLflow tracking server at ``uri`` does not answer its health check
+    within :data:`SERVER_TIMEOUT_S` (MLflow's own client would retry for minutes)."""
+    import urllib.error
+    import urllib.request
+
+    url = uri.rstrip("/") + "/health"
+    try:
+        with urllib.request.urlopen(url, timeout=SERVER_TIMEOUT_S) as answer:
+            if answer.status == 200:
+                return None
+            reason = f"HTTP {answer.status}"
+    except urllib.error.HTTPError as e:
+        reason = f"HTTP {e.code}"
+    except (OSError, ValueError) as e:  # refused, unreachable, timed out, not a URL
+        reason = str(getattr(e, "reason", e))
+    return (f"tracking.uri={uri}: no MLflow tracking server answers there ({reason}); start one "
+            "(mlflow server --backend-store-uri ... --host 127.0.0.1 --port 5000) or use a local store, "
+            "tracking.uri=sqlite:///ABSOLUTE/PATH/mlflow.db")
+
+
+def _driver_problem(uri: str) -> str | None:
+    """One sentence when a database URI's driver is not installed (SQLAlchemy names the package it
+    looked for in a traceback)."""
+    import importlib.util
+
+    scheme = uri.split(":", 1)[0]
+    drivers = {"postgresql": ("psycopg", "psycopg2"), "postgresql+psycopg": ("psycopg",),
+               "postgresql+psycopg2": ("psycopg2",), "mysql": ("MySQLdb", "pymysql")}.get(scheme)
+    if drivers and not any(importlib.util.find_spec(d) for d in drivers):
+        return (f"tracking.uri={uri}: the database driver for {scheme} is not installed; "
+                "pip install 'crowd_pinn[server]' (psycopg for PostgreSQL)")
+    return None
+
+
 def uri_problem(uri: str) -> str | None:
-    """Why a tracking URI cannot be used (one sentence), or None."""
+    """Why a tracking URI cannot be used (one sentence), or None: a relative or directory SQLite
+    path, a database without its driver, or a tracking server that does not answer."""
+    if uri.startswith(("http://", "https://")):
+        return _server_problem(uri)
+    if _driver_problem(uri):
+        return _driver_problem(uri)
     if uri.startswith("sqlite:///"):
         db = Path(uri[len("sqlite:///"):])
         if not db.is_absolute():
@@ -119,15 +178,17 @@ class MlflowSetupCallback(Callback):
 
         from mlflow.tracking import MlflowClient
 
-        if uri_problem(self.uri):
-            raise SystemExit(f"crowd-pinn: error: {uri_problem(self.uri)}")
+        problem = uri_problem(self.uri)
+        if problem:
+            raise SystemExit(f"crowd-pinn: error: {problem}")
         exp_id = ensure_experiment(self.uri, self.experiment)
         os.environ["CROWD_PINN_EXPERIMENT_ID"] = exp_id
         overrides = list(config.hydra.overrides.task)
         client = MlflowClient(self.uri)
-        run = client.create_run(exp_id, run_name="sweep " + " ".join(overrides),
-                                tags={"crowd_pinn.role": "sweep", "sweep.dir": str(config.hydra.sweep.dir),
-                                      "sweep.overrides": " ".join(overrides)})
+        shown = [o for o in overrides if not o.split("=", 1)[0].lstrip("+~").startswith("tracking.")]
+        run = client.create_run(exp_id, run_name=clip("sweep " + " ".join(shown), MAX_RUN_NAME),
+                                tags=safe_tags({"crowd_pinn.role": "sweep", "sweep.dir": str(config.hydra.sweep.dir),
+                                                "sweep.overrides": " ".join(shown)}))
         self.parent = run.info.run_id
         os.environ["CROWD_PINN_PARENT_RUN_ID"] = self.parent
         log.info(f"MLflow sweep parent run {self.parent} in experiment {exp_id} ({self.uri})")
@@ -140,8 +201,7 @@ class MlflowSetupCallback(Callback):
             return
         exp_id = os.environ["CROWD_PINN_EXPERIMENT_ID"]
         kids = MlflowClient(self.uri).search_runs([exp_id], f"tags.mlflow.parentRunId = '{self.parent}'")
-        ok = kids and all(k.info.status == "FINISHED" for k in kids)
-        self.close("FINISHED" if ok else "FAILED")
+        self.close("FINISHED" if kids and all(k.info.status == "FINISHED" for k in last_tries(kids)) else "FAILED")
 
     def close(self, status):
         from mlflow.tracking import MlflowClient
@@ -158,6 +218,16 @@ class MlflowSetupCallback(Callback):
             client.set_terminated(self.parent, status)
         os.environ.pop("CROWD_PINN_PARENT_RUN_ID", None)
         self.parent = None
+
+
+def last_tries(runs) -> list:
+    """The last run of each job: a job that a batch system requeued after its time-limit warning has
+    one run per try in its folder (the earlier ones KILLED); the sweep succeeded when each job's last
+    try FINISHED."""
+    last = {}
+    for r in sorted(runs, key=lambda r: r.info.start_time or 0):
+        last[r.data.tags.get(RUN_DIR_TAG, r.info.run_id)] = r
+    return list(last.values())
 
 
 def flatten(d, prefix=""):

@@ -15,7 +15,7 @@ import torch
 
 from crowd_pinn.core.errors import CrowdPinnError
 
-__all__ = ["FORMAT", "CheckpointError", "capture", "load", "restore", "save"]
+__all__ = ["FORMAT", "CheckpointError", "capture", "load", "requeued_checkpoint", "restore", "save"]
 
 FORMAT = 1
 
@@ -81,3 +81,15 @@ def restore(problem, stages, state: dict):
     problem.weighting.load_state_dict(state.get("weighting", {}))
     torch.set_rng_state(state["rng"])
     return state["iteration"], state["history"]
+
+
+def requeued_checkpoint(run_dir: Path) -> Path | None:
+    """The checkpoint a requeued batch job continues from: its own run directory's
+    ``checkpoint.pt``, where SLURM says this is a restart (SLURM_RESTART_COUNT >= 1: the job was
+    requeued after its time-limit warning or a preemption, and comes back to the same folder)."""
+    try:
+        restarts = int(os.environ.get("SLURM_RESTART_COUNT", "0"))
+    except ValueError:
+        restarts = 0
+    path = Path(run_dir) / "checkpoint.pt"
+    return path if restarts >= 1 and path.is_file() else None

@@ -11,7 +11,7 @@ from pathlib import Path
 from tqdm.auto import tqdm
 
 from crowd_pinn.training import checkpoint as ckpt
-from crowd_pinn.core.errors import CrowdPinnError
+from crowd_pinn.core.errors import CrowdPinnError, Interrupted
 from crowd_pinn.training.metrics import rel_errors
 
 __all__ = ["History", "NonFiniteLoss", "fit"]
@@ -33,14 +33,15 @@ class History:
 
 
 class _Interrupts:
-    """SIGINT and SIGTERM set a flag that the loop reads between steps, so a checkpoint is never
-    taken in the middle of a step (a line search leaves trial weights in place while it runs)."""
+    """SIGINT, SIGTERM and SIGUSR2 (a batch system's warning before the time limit) set a flag that
+    the loop reads between steps, so a checkpoint is never taken in the middle of a step (a line
+    search leaves trial weights in place while it runs)."""
 
     def __init__(self):
         self.signum, self.old = None, {}
 
     def __enter__(self):
-        for s in (signal.SIGINT, signal.SIGTERM):
+        for s in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR2):
             try:
                 self.old[s] = signal.signal(s, self._flag)
             except ValueError:  # not the main thread: leave signals alone
@@ -63,7 +64,7 @@ def fit(problem, stages, iterations: int, log_every: int = 100, truth=None, prog
     Returns (History, final terms dict). Stops with :class:`NonFiniteLoss` naming the iteration and
     the term when a loss term turns NaN or infinite (the last checkpoint, from finite weights, is
     kept). Writes ``checkpoint`` every ``checkpoint_every`` iterations and when SIGINT or SIGTERM
-    arrive (then raises KeyboardInterrupt). ``start`` = (iteration, history rows) continues a run
+    or SIGUSR2 arrive (then raises :class:`Interrupted`, a KeyboardInterrupt). ``start`` = (iteration, history rows) continues a run
     whose state :func:`checkpoint.restore` has put back. ``stop_after`` ends the fit early, with a
     checkpoint, after that many iterations in all; ``max_wall_s`` ends it, with a checkpoint, once
     the fit has run that many wall seconds (a time-boxed run, e.g. for time-to-accuracy).
@@ -108,8 +109,8 @@ def fit(problem, stages, iterations: int, log_every: int = 100, truth=None, prog
                         save()
                     if irq.signum is not None:
                         save()
-                        raise KeyboardInterrupt(f"signal {irq.signum} at iteration {it}"
-                                                + (f"; checkpoint {checkpoint}" if checkpoint else ""))
+                        raise Interrupted(irq.signum, f"{signal.Signals(irq.signum).name} at iteration {it}"
+                                          + (f"; checkpoint {checkpoint}" if checkpoint else ""))
                     if timed_out or (stop_after is not None and it >= stop_after):
                         save()
                         return hist, terms

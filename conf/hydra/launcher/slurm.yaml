@@ -13,3 +13,8 @@ tasks_per_node: 1
 mem_gb: 8
 nodes: 1
 array_parallelism: 64      # at most this many jobs at once
+# the time limit: SLURM warns a job with SIGUSR2 signal_delay_s before it; the job checkpoints, ends its
+# MLflow run KILLED, and submitit requeues it (at most max_num_timeout times); the requeued job finds
+# its checkpoint in its own folder and continues (SLURM_RESTART_COUNT >= 1)
+signal_delay_s: 120
+max_num_timeout: 3
