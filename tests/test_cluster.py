@@ -82,9 +82,12 @@ def test_a_slurm_sweep_logs_to_the_server_under_one_parent_even_with_a_long_over
     assert all(k.info.status == "FINISHED" for k in kids)
     assert sorted(k.data.params["trainer.seed"] for k in kids) == ["0", "1"]
     assert all("tracking.uri" not in k.info.run_name and len(k.info.run_name) <= 250 for k in kids)
+    folders = {Path(k.data.tags["crowd_pinn.run_dir"]) for k in kids}
+    assert len(folders) == 2
     for k in kids:  # each job's results in its own folder, and its metrics on the server
         folder = Path(k.data.tags["crowd_pinn.run_dir"])
-        assert (folder / "result.json").is_file() and folder.parent.parent == tmp_path / "multirun"
+        assert (folder / "result.json").is_file() and folder.parents[2] == tmp_path / "multirun"
+        assert len(folder.name.split("_", 1)[1]) <= 120  # the long override list, cut to a name with a hash
         steps = [m.step for m in _client(services).get_metric_history(k.info.run_id, "alpha")]
         assert steps[-1] == 20
 
@@ -128,7 +131,8 @@ def test_a_job_at_its_time_limit_checkpoints_ends_killed_and_its_requeue_finishe
     client = _client(services)
     first_steps = [m.step for m in client.get_metric_history(first.info.run_id, "alpha")]
     second_steps = [m.step for m in client.get_metric_history(second.info.run_id, "alpha")]
-    assert first_steps and second_steps[0] <= first_steps[-1] < second_steps[-1]  # it continued, not restarted
+    # it continued from the checkpoint taken at the warning, between two logged steps, not from the start
+    assert first_steps and first_steps[-1] < second_steps[0] <= first_steps[-1] + 50
     log = (folder / "train.log").read_text() if (folder / "train.log").exists() else ""
     assert "requeued" in log or "SLURM_RESTART_COUNT" in log, log[-2000:]
 

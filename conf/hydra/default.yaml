@@ -5,6 +5,6 @@ run:
   dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}-${uid:}
 sweep:
   dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}-${uid:}
-  subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  subdir: ${hydra.job.num}_${folder:${hydra.job.override_dirname}}   # at most 120 characters
 job:
   chdir: false
