@@ -100,3 +100,24 @@ def test_default_threads_leave_the_cores_other_processes_hold():
         assert default_threads(busy=0.9) == 1
     busy = busy_cores(0.05)
     assert busy is None or 0.0 <= busy <= cores + 1e-9
+
+
+def test_a_diagnosis_evaluates_its_state_on_the_network_device_and_makes_nothing_elsewhere():
+    """The default device set to 'meta' for the evaluation: a tensor made without the fit's device
+    (the evaluation points, the parameter values of the residual) lands on 'meta', and mixing it with
+    the network's (CPU) tensors fails; passed through everywhere, the state comes back on the CPU."""
+    import numpy as np
+
+    from crowd_pinn.diagnosis import attribution as A
+
+    problem, _ = _build("cpu")
+    points = np.random.default_rng(0).uniform([0.5, 0.5, 0.1], [9.5, 4.5, 0.9], (64, 3))
+    torch.set_default_device("meta")
+    try:
+        state = A.evaluate_state(problem.net, points, chunk=32)
+        f = A.residual(problem.model, state, problem.values())
+    finally:
+        torch.set_default_device(None)
+    assert {state.X.device.type, state.u.device.type, state.du.device.type, state.lap.device.type} == {"cpu"}
+    assert state.u.dtype == torch.float64 and state.u.shape == (64, 3)
+    assert {v.device.type for v in f.values()} == {"cpu"} and all(torch.isfinite(v).all() for v in f.values())

@@ -18,7 +18,7 @@ from crowd_pinn.core.resolvers import register_resolvers
 from crowd_pinn.core.runtime import busy_cores, default_threads
 from crowd_pinn.tracking.store import uri_problem
 
-__all__ = ["CONFIG_PATH", "check_paths", "config_dir", "hydra_context", "hydra_log", "out_dir_problem",
+__all__ = ["CONFIG_PATH", "check_paths", "config_dir", "hydra_context", "hydra_log", "out_dir_problem", "overridden_keys",
            "override_problem", "run_command", "run_dir_problem", "torch_threads"]
 
 log = logging.getLogger("crowd_pinn")
@@ -117,6 +117,18 @@ def hydra_context():
         return Path(hc.runtime.output_dir), dict(hc.runtime.choices), hc.job.override_dirname or "reference"
     except ValueError:  # called outside Hydra (tests, notebooks)
         return Path.cwd(), {}, "reference"
+
+
+def overridden_keys() -> set[str]:
+    """The config keys this Hydra job's command line sets (``trainer.iterations=5`` gives
+    trainer.iterations); empty outside Hydra."""
+    from hydra.core.hydra_config import HydraConfig
+
+    try:
+        task = HydraConfig.get().overrides.task
+    except ValueError:
+        return set()
+    return {str(o).split("=", 1)[0].lstrip("+~") for o in task}
 
 
 def check_paths(out_dir: Path, uri: str):

@@ -14,7 +14,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from crowd_pinn.training.build import build_problem, build_stages, check_trainer, iteration_budget, load_data
-from crowd_pinn.cli.entry import (CONFIG_PATH, check_paths, hydra_context, hydra_log, run_command,
+from crowd_pinn.cli.entry import (CONFIG_PATH, check_paths, hydra_context, hydra_log, overridden_keys, run_command,
                                   torch_threads)
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.core.owned_dir import claim_run_dir
@@ -23,7 +23,7 @@ from crowd_pinn.tracking.store import RUN_DIR_TAG, job_experiment
 from crowd_pinn.training import checkpoint as ckpt
 from crowd_pinn.training.tracked_fit import FitPlan, tracked_fit
 
-__all__ = ["OBJECTIVES", "RUN_FILES", "check_objective", "data_label", "hydra_main", "main", "objective",
+__all__ = ["OBJECTIVES", "RUN_FILES", "check_objective", "data_label", "hydra_main", "main", "objective", "prefer_command_line",
            "refuse_sweep_without_multirun", "run"]
 
 log = logging.getLogger("crowd_pinn")
@@ -105,11 +105,26 @@ def run_tags(config: dict, choices: dict, run_name: str, resumed_from: str | Non
     return run_name, tags
 
 
+def prefer_command_line(config: dict, given: set[str]) -> list[str]:
+    """A trainer.iterations or trainer.log_every typed on the command line wins over the optimizer's
+    own budget (kfac's 3,000 iterations, natgrad's 1,000), unless the optimizer's is typed too.
+    Changes ``config`` in place; returns what it says to the user."""
+    notes = []
+    for key in ("iterations", "log_every"):
+        own = config["optimizer"].get(key)
+        if f"trainer.{key}" in given and f"optimizer.{key}" not in given and own is not None:
+            config["optimizer"][key] = None
+            notes.append(f"trainer.{key}={config['trainer'][key]} from the command line replaces optimizer.{key}={own}")
+    return notes
+
+
 def run(cfg: DictConfig) -> float | None:
     # compose: the config, checked, and where the run writes
     config = OmegaConf.to_container(cfg, resolve=True)
     tr = config["trainer"] = check_trainer(config["trainer"])
     refuse_sweep_without_multirun()
+    for note in prefer_command_line(config, overridden_keys()):
+        log.info(note)
     iterations, log_every = iteration_budget(config)
     if config["optimizer"].get("iterations") is not None:
         log.info(f"optimizer.iterations={iterations} replaces trainer.iterations (set optimizer.iterations=null to use it)")

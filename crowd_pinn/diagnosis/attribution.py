@@ -46,17 +46,20 @@ class State:
 
 
 def evaluate_state(net, X: np.ndarray, chunk: int = 4096) -> State:
-    dtype = next(net.parameters()).dtype
+    """The network's state at ``X``, evaluated where the network lives (its parameters' device and
+    dtype: a CUDA fit is evaluated on the GPU) and brought back to the CPU in float64, where the
+    attribution's least squares (scipy) run."""
+    weight = next(net.parameters())
     parts = []
     for i in range(0, len(X), chunk):
-        Xi = torch.as_tensor(X[i:i + chunk], dtype=dtype)
+        Xi = torch.as_tensor(X[i:i + chunk], dtype=weight.dtype, device=weight.device)
         u, du, lap = pde_jet(net, Xi, True)
-        parts.append((u.detach().double(), du.detach().double(), lap.detach().double()))
-    return State(torch.as_tensor(X, dtype=torch.float64), *(torch.cat(p) for p in zip(*parts)))
+        parts.append(tuple(a.detach().to("cpu", torch.float64) for a in (u, du, lap)))
+    return State(torch.as_tensor(X, dtype=torch.float64, device="cpu"), *(torch.cat(p) for p in zip(*parts)))
 
 
 def residual(model: CrowdModel, s: State, params: dict) -> dict[str, torch.Tensor]:
-    p = {k: torch.as_tensor(float(v), dtype=torch.float64) for k, v in params.items()}
+    p = {k: torch.as_tensor(float(v), dtype=torch.float64, device=s.u.device) for k, v in params.items()}
     return model.residuals(s.u, s.du, s.X[:, 0], s.X[:, 1], p, s.lap)
 
 
@@ -155,5 +158,5 @@ def state_from_solution(sol, X: np.ndarray) -> State:
     u = at(S)
     du = np.stack([at(d_x), at(d_y), at(d_t)], axis=2)  # (N, 3 fields, 3 inputs)
     lp = at(np.concatenate([lap, lap[:, :1]], axis=1))[:, :2]
-    t = lambda a: torch.as_tensor(a, dtype=torch.float64)
+    t = lambda a: torch.as_tensor(a, dtype=torch.float64, device="cpu")
     return State(t(X), t(u), t(du), t(lp))

@@ -12,7 +12,10 @@ import torch  # noqa: E402
 
 from crowd_pinn.model import equilibrium_speed  # noqa: E402
 
-__all__ = ["WEIDMANN", "collocation_snapshots", "convergence", "density_snapshots", "fundamental_diagram", "initial_density", "weidmann"]
+__all__ = ["DENSITY_LABEL", "WEIDMANN", "collocation_snapshots", "convergence", "density_snapshots", "fundamental_diagram", "initial_density", "weidmann"]
+
+# the model's density is a share of the jam density (rho = 1 at rho_jam), hence no unit of its own
+DENSITY_LABEL = "rho (share of the jam density, 1)"
 
 
 def convergence(history, truth, path: Path, names=("alpha", "c")):
@@ -76,9 +79,11 @@ def initial_density(initial: np.ndarray, predicted: np.ndarray, path: Path):
     for ax, z, title, lv in zip(axes, (ref, pred, err), ("reference rho(t0)", "PINN rho(t0)", "|error|"),
                                 (np.linspace(lo, hi, 31), np.linspace(lo, hi, 31), 30)):
         sc = ax.tricontourf(x, y, z, levels=lv, cmap="viridis")
-        fig.colorbar(sc, ax=ax)
+        fig.colorbar(sc, ax=ax, label=DENSITY_LABEL)
         ax.set_title(title)
         ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -95,7 +100,9 @@ def density_snapshots(solution, times, path: Path, title: str = ""):
         rho = np.where(solution.solid, np.nan, solution.states[k, 0])
         im = ax.imshow(rho, origin="lower", extent=(*g.x, *g.y), vmin=0, vmax=vmax, cmap="viridis")
         ax.set_title(f"t = {solution.times[k]:.1f} s")
-    fig.colorbar(im, ax=axes[0].tolist(), label="rho")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+    fig.colorbar(im, ax=axes[0].tolist(), label=DENSITY_LABEL)
     if title:
         fig.suptitle(title, fontsize=9)
     fig.savefig(path, dpi=110, bbox_inches="tight")

@@ -14,7 +14,9 @@ from crowd_pinn.training import checkpoint as ckpt
 from crowd_pinn.core.errors import CrowdPinnError, Interrupted
 from crowd_pinn.training.metrics import rel_errors
 
-__all__ = ["History", "NonFiniteLoss", "fit"]
+__all__ = ["BAR_REFRESH_S", "History", "NonFiniteLoss", "fit"]
+
+BAR_REFRESH_S = 0.5  # the progress bar redraws (and reads loss and parameters) at most this often
 
 
 class NonFiniteLoss(CrowdPinnError):
@@ -75,8 +77,8 @@ def fit(problem, stages, iterations: int, log_every: int = 100, truth=None, prog
     it = 0
     if start is not None:
         it, hist.rows = start[0], list(start[1])
-    bar = tqdm(total=iterations, initial=it, disable=not progress, dynamic_ncols=True, mininterval=0.5)
-    terms, loss, t0 = {}, float("nan"), time.perf_counter()
+    bar = tqdm(total=iterations, initial=it, disable=not progress, dynamic_ncols=True, mininterval=BAR_REFRESH_S)
+    terms, loss, t0, shown = {}, float("nan"), time.perf_counter(), -math.inf
     wall0 = hist.rows[-1].get("wall_s", 0.0) if hist.rows else 0.0
     save = lambda: checkpoint is not None and ckpt.save(checkpoint, ckpt.capture(problem, stages, it, hist.rows))
     try:
@@ -103,7 +105,10 @@ def fit(problem, stages, iterations: int, log_every: int = 100, truth=None, prog
                         hist.add(row)
                         if on_log:
                             on_log(row)
-                        bar.set_postfix(loss=f"{loss:.3e}", **{k: f"{v:.4f}" for k, v in vals.items()}, refresh=False)
+                    if progress and time.monotonic() - shown >= BAR_REFRESH_S:  # the bar's values, never stale
+                        bar.set_postfix(loss=f"{loss:.3e}", **{k: f"{v:.4f}" for k, v in problem.values().items()},
+                                        refresh=False)
+                        shown = time.monotonic()
                     bar.update(1)
                     if checkpoint_every and it % checkpoint_every == 0:
                         save()
