@@ -22,6 +22,7 @@ manifest is written last.
 """
 from __future__ import annotations
 
+import atexit
 import json
 import logging
 import os
@@ -189,6 +190,7 @@ def _lock(directory: Path, command: str):
     handle.write(f"{command} (pid {os.getpid()} on {os.uname().nodename})")
     handle.flush()
     _held_locks[key] = handle
+    atexit.register(handle.close)  # the lock goes with the process; closing it at exit says so
 
 
 def write_manifest(directory: Path, command: str, names: list[str]):
