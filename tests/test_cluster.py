@@ -154,3 +154,4 @@ def test_an_unreachable_server_is_one_sentence_within_30_s(tmp_path):
     assert time.perf_counter() - t0 < 30
     assert r.returncode == 2 and "no MLflow tracking server answers" in r.stderr and "Traceback" not in r.stderr
     assert len([line for line in r.stderr.splitlines() if line.startswith("crowd-pinn: error")]) == 1
+    assert not (tmp_path / "outputs").exists()  # refused before Hydra made a run folder

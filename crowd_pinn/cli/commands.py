@@ -14,8 +14,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["COMMANDS", "Command", "convert", "diagnose", "forecast", "help_text", "launch", "simulate", "train",
-           "unknown_key_problem"]
+__all__ = ["COMMANDS", "Command", "convert", "diagnose", "forecast", "help_text", "launch", "simulate", "tracking_problem",
+           "train", "unknown_key_problem"]
 
 # config nodes whose keys are the user's to choose: parameter values and constants of the declared
 # effects, the true values of a synthetic set's effects, the optimizer settings of a diagnosis's fits
@@ -238,6 +238,18 @@ def _key_problem(command: Command, config: dict, line: str, key: str, adds: bool
             f"{', '.join(valid) or '(none)'}{extras}. Nothing was run")
 
 
+def tracking_problem(args: list[str]) -> str | None:
+    """A ``tracking.uri`` on the command line that cannot be used (a server that does not answer, a
+    database without its driver), refused before Hydra makes a run folder."""
+    from crowd_pinn.tracking.store import uri_problem
+
+    for arg in args:
+        key, _, value = arg.partition("=")
+        if key.lstrip("+") == "tracking.uri" and value and "," not in value and "${" not in value:
+            return uri_problem(value.strip("'\""))
+    return None
+
+
 def launch(module: str, argv: list[str] | None = None):
     """Check the command line of ``crowd-pinn-<module>``, then run the command."""
     from crowd_pinn.cli.entry import out_dir_problem, override_problem, run_dir_problem
@@ -247,7 +259,7 @@ def launch(module: str, argv: list[str] | None = None):
     if "--help" in args or "-h" in args:
         print(help_text(command))
         return
-    problem = (override_problem(args) or run_dir_problem(args, command.name)
+    problem = (override_problem(args) or tracking_problem(args) or run_dir_problem(args, command.name)
                or (out_dir_problem(args, command.name) if "out" in command.top_keys else None)
                or unknown_key_problem(command, args))
     if problem:
