@@ -8,7 +8,7 @@ second and their mean against the truth. ``--draw 0`` reproduces the run's own t
     python benchmarks/bias_twin_draws.py --out study/twin_draws RUN_DIR [RUN_DIR ...] [--draw 1] [--budget 100]
 
 The first twin's value is read at iteration ``--budget`` of its history.csv (a study may have run
-it longer than the default). docs/diagnosis.md (session 20) has the table for the 17 runs of
+it longer than the default). docs/diagnosis.md has the table for the 17 runs of
 study/s19_*.
 """
 from __future__ import annotations

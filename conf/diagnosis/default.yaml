@@ -12,8 +12,8 @@ fit:                    # where the configured optimizer is fit.optimizer: its s
                         # small effects much closer (docs/diagnosis.md); natgrad's max_log_step (0.5) guards it
   base: 150
   twin: 100             # warm-started from the base fit (twin.warm_start)
-  augmented: 450        # warm-started from the base fit (warm_start); 300 until session 15 left density
-                        # relaxation's alpha 0.38 % off with the scaling, still converging (docs/diagnosis.md)
+  augmented: 450        # warm-started from the base fit (warm_start); 300 left density relaxation's alpha
+                        # 0.38 % off with the scaling, still converging (docs/diagnosis.md)
   bias_twin: 100        # warm-started from the refit (bias_correction below); its values move in the first iterations
 candidates: [pressure, gradient_avoidance, viscosity, density_relaxation, anticipation]
 pde_weight: 0.1         # every fit of a diagnosis weights the PDE term by this times loss.weights.pde:
