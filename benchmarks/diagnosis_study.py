@@ -210,7 +210,7 @@ def refit_table(out: Path, names) -> str:
     """One row per diagnosis whose refit ran: the scaled held-out MSE of the control (the base model
     trained on with the refit's budget) and of the refit, the gain in standard errors and over the
     seed spread (the mean move over base fits from other seeds, at the control's error level:
-    crowd_pinn/diagnosis/refit_test.py), the implausible values, the verdict."""
+    crowd_pinn/diagnosis/refit_verdict.py), the implausible values, the verdict."""
     head = ("| data set | effect | held-out MSE control → refit | gain | gain / its SE | seed spread | "
             "gain / spread | implausible | verdict |\n|---|---|---|---|---|---|---|---|---|\n")
     rows = []

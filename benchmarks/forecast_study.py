@@ -1,8 +1,9 @@
 """The measured-data forecast study (docs/real-data.md): for each 1.8 m HERMES corridor run, the
 forecast table of crowd-pinn-forecast (baselines, Weidmann's LWR, the calibrated ladder) on the
 held-out last quarter, for the steady window (the default data.frames) and for the whole run
-(data.frames=null: filling and emptying included); then leave-one-run-out: the chosen model
-calibrated on the six other runs forecasts the seventh from its own start state and boundary data.
+(data.frames=null: filling and emptying included); then leave-one-run-out: the model named by
+--transfer (pressure by default, one model for every run) calibrated on the six other runs forecasts
+the seventh from its own start state and boundary data.
 
     python benchmarks/forecast_study.py [--jobs 2] [--max-evaluations 4] [--out DIR] [--runs uo-050-180-180 ...]
 

@@ -2,6 +2,7 @@
 # data-set directory at +out=DIR.
 defaults:
   - data: hermes_corridor
+  - paths: default
   - hydra: default
   - _self_
 

@@ -8,6 +8,7 @@
 defaults:
   - data: hermes_corridor
   - tracking: sqlite
+  - paths: default
   - hydra: default
   - _self_
 

@@ -2,6 +2,7 @@
 # hidden_* set); writes the data set to +out=DIR (+snapshot_every=S, +plot_times=[...]).
 defaults:
   - data: synthetic
+  - paths: default
   - hydra: default
   - _self_
 

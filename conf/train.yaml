@@ -10,6 +10,7 @@ defaults:
   - loss: fixed
   - trainer: default
   - tracking: sqlite
+  - paths: default
   - hydra: default
   - _self_
   - experiment: null

@@ -109,7 +109,7 @@ def test_solver_fed_its_own_boundary_values_reproduces_its_solution():
 
 def test_a_side_without_its_series_is_refused():
     grid = Grid((0.0, 1.0), (0.0, 1.0), 4, 4)
-    with pytest.raises(ValueError, match="boundary 'x_min' is 'inflow', which needs a measured series"):
+    with pytest.raises(ConfigError, match="boundary 'x_min' is 'inflow', which needs a measured series"):
         FiniteVolumeSolver(CrowdModel(V_MAX), grid, PARAMS, SIDES)
 
 
@@ -120,7 +120,7 @@ def test_a_side_without_its_series_is_refused():
 ])
 def test_bad_series_get_one_sentence(bad, message):
     args = dict(times=np.array([0.0, 1.0]), s=np.array([0.0, 0.5, 1.0]), values=np.zeros((2, 3, 3)))
-    with pytest.raises(ValueError, match=message):
+    with pytest.raises(ConfigError, match=message):
         BoundarySeries(**{**args, **bad})
 
 
@@ -153,7 +153,7 @@ def test_pinn_inflow_residual_is_the_state_minus_the_measured_one():
     assert torch.allclose(blocks[0], expected)  # x_min comes first
     given = prob.given_bc["x_min"][:, 0].numpy()
     assert np.allclose(given, 0.2 + 0.2 * X[:, 1].numpy() / 2 + 0.1 * X[:, 2].numpy())  # bilinear, by hand
-    with pytest.raises(ValueError, match="needs a measured series"):
+    with pytest.raises(ConfigError, match="needs a measured series"):
         PinnProblem(net, CrowdModel(V_MAX), obs, obs[:5], BoxSampler("uniform", 16, n_boundary=8, seed=0), domain,
                     SIDES, {}, {"alpha": 1.0, "c": 1.0}, dtype=torch.float64)
 

@@ -14,6 +14,7 @@ from types import SimpleNamespace
 import pytest
 
 from conftest import SMALL_DATA
+from helpers import small_problem
 from crowd_pinn.cli.commands import COMMANDS, help_text, unknown_key_problem
 from crowd_pinn.cli.entry import run_command
 from crowd_pinn.core.errors import Interrupted
@@ -106,10 +107,9 @@ def test_the_time_limit_signal_goes_to_the_launchers_handler_after_the_run_is_cl
 
 
 def test_the_loop_checkpoints_and_stops_on_the_time_limit_signal(tmp_path):
-    from test_device import _build
     from crowd_pinn.training.loop import fit
 
-    problem, stages = _build("cpu", iterations=50)
+    problem, stages = small_problem("cpu", iterations=50)
     sent = []
 
     def on_log(row):
@@ -190,7 +190,6 @@ def test_trainer_iterations_on_the_command_line_win_over_the_optimizers_own():
 
 
 def test_the_progress_bar_shows_the_latest_values(monkeypatch):
-    from test_device import _build
     from crowd_pinn.training import loop
 
     shown = []
@@ -209,7 +208,7 @@ def test_the_progress_bar_shows_the_latest_values(monkeypatch):
             pass
     monkeypatch.setattr(loop, "tqdm", Bar)
     monkeypatch.setattr(loop, "BAR_REFRESH_S", 0.0)
-    problem, stages = _build("cpu", iterations=6)
+    problem, stages = small_problem("cpu", iterations=6)
     loop.fit(problem, stages, 6, log_every=1000, progress=True)
     assert len(shown) == 6 and len({v["loss"] for v in shown}) == 6  # every refresh, fresh values
     assert shown[-1]["alpha"] == f"{problem.values()['alpha']:.4f}"

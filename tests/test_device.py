@@ -2,28 +2,15 @@
 checkpoints load across devices. The CUDA tests run only where torch sees a GPU."""
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
 import crowd_pinn.tracking.store  # noqa: F401  (registers the ${cwd:} resolver)
-from conftest import SMALL_DATA
+from helpers import small_problem
 from crowd_pinn.training import checkpoint as ckpt
-from crowd_pinn.training.build import build_problem, build_stages, load_data
-from crowd_pinn.cli.entry import config_dir
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.core.runtime import resolve_device
 from crowd_pinn.training.loop import fit
 
 CUDA = pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA GPU")
-
-
-def _build(device, optimizer="adam", iterations=6):
-    with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
-        c = OmegaConf.to_container(compose("train", overrides=[
-            *SMALL_DATA, f"trainer.device={device}", f"optimizer={optimizer}", "sampler.n_collocation=128",
-            "model.width=16"]), resolve=True)
-    problem = build_problem(c, load_data(c, 0), 0)
-    return problem, build_stages(c, problem, iterations)
 
 
 def _devices(problem) -> set:
@@ -48,12 +35,12 @@ def test_a_device_that_is_not_there_is_one_sentence(name, match):
 @pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has a GPU")
 def test_cuda_without_a_gpu_is_refused_not_replaced():
     with pytest.raises(ConfigError, match="trainer.device=cuda: torch sees no CUDA GPU here"):
-        _build("cuda")
+        small_problem("cuda")
 
 
 @pytest.mark.parametrize("optimizer", ["adam", "kfac"])
 def test_a_cpu_run_keeps_everything_on_the_cpu(optimizer):
-    problem, stages = _build("cpu", optimizer)
+    problem, stages = small_problem("cpu", optimizer)
     fit(problem, stages, 3, log_every=1, progress=False)
     assert _devices(problem) == {"cpu"}
 
@@ -61,12 +48,12 @@ def test_a_cpu_run_keeps_everything_on_the_cpu(optimizer):
 @CUDA
 @pytest.mark.parametrize("optimizer", ["adam", "natgrad", "kfac", "ekfac"])
 def test_a_cuda_run_trains_there_and_resumes_on_the_cpu(optimizer, tmp_path):
-    problem, stages = _build("cuda", optimizer)
+    problem, stages = small_problem("cuda", optimizer)
     path = tmp_path / "checkpoint.pt"
     fit(problem, stages, 6, log_every=1, progress=False, checkpoint=path, stop_after=3)
     assert _devices(problem) == {"cuda"}
     for device in ("cpu", "cuda"):
-        other, other_stages = _build(device, optimizer)
+        other, other_stages = small_problem(device, optimizer)
         start = ckpt.restore(other, other_stages, ckpt.load(path))
         fit(other, other_stages, 6, log_every=1, progress=False, start=start)
         assert _devices(other) == {device.split(":")[0]}
@@ -110,7 +97,7 @@ def test_a_diagnosis_evaluates_its_state_on_the_network_device_and_makes_nothing
 
     from crowd_pinn.diagnosis import attribution as A
 
-    problem, _ = _build("cpu")
+    problem, _ = small_problem("cpu")
     points = np.random.default_rng(0).uniform([0.5, 0.5, 0.1], [9.5, 4.5, 0.9], (64, 3))
     torch.set_default_device("meta")
     try:

@@ -279,8 +279,14 @@ def fit_values(out: Path) -> dict:
 def test_split_threads_never_gives_a_diagnosis_more_threads_than_it_has():
     from crowd_pinn.diagnosis.fits import split_threads
 
-    assert split_threads(2, 2) == (2, 1) and split_threads(1, 2) == (1, 1) and split_threads(2, 1) == (1, 2)
-    assert split_threads(8, 3) == (3, 2) and split_threads(3, 8) == (3, 1)
+    assert split_threads(2, 2) == (2, 1, 2) and split_threads(1, 2) == (1, 1, 1) and split_threads(2, 1) == (1, 2, 2)
+    assert split_threads(8, 3) == (3, 2, 8) and split_threads(3, 8) == (3, 1, 3)
+    split = split_threads(2, 2)
+    assert (split.processes, split.per_process, split.threads) == (2, 1, 2)
+    for threads in range(1, 9):  # never more threads at once than given
+        for workers in range(1, 5):
+            s = split_threads(threads, workers)
+            assert s.processes * s.per_process <= threads and s.threads == threads
     with pytest.raises(ConfigError, match="diagnosis.workers must be a whole number"):
         split_threads(2, True)
 
@@ -469,7 +475,7 @@ def held_out_rows(seed: int, n: int = 400):
 
 
 def test_the_refit_is_kept_only_when_it_predicts_the_held_out_better_with_plausible_values():
-    from crowd_pinn.diagnosis.refit_test import heldout_gain, refit_test
+    from crowd_pinn.diagnosis.refit_verdict import heldout_gain, judge_refit
 
     rng, truth, heldout, scale, fit = held_out_rows(3)
     n = len(truth)
@@ -479,17 +485,17 @@ def test_the_refit_is_kept_only_when_it_predicts_the_held_out_better_with_plausi
     gain, se, mse_base, mse_after = heldout_gain(far, close, truth)
     assert gain == pytest.approx((e_far - e_close).mean()) and mse_after == pytest.approx(e_close.mean())
     assert se == pytest.approx((e_far - e_close).std(ddof=1) / np.sqrt(n))
-    assert refit_test(["pressure"], {"kappa": 0.3}, far, close, heldout).kept  # better, plausible
-    worse = refit_test(["pressure"], {"kappa": 0.3}, close, far, heldout)
+    assert judge_refit(["pressure"], {"kappa": 0.3}, far, close, heldout).kept  # better, plausible
+    worse = judge_refit(["pressure"], {"kappa": 0.3}, close, far, heldout)
     assert not worse.kept and "does not predict the held-out observations better" in worse.why
     twin = close + rng.normal(0, 1e-3, (n, 3)) * scale  # as good as the base: inside the noise band
-    assert not refit_test(["pressure"], {"kappa": 0.3}, close, twin, heldout).kept
-    wild = refit_test(["density_relaxation"], {"eta": 13.7}, far, close, heldout)  # better but implausible
+    assert not judge_refit(["pressure"], {"kappa": 0.3}, close, twin, heldout).kept
+    wild = judge_refit(["density_relaxation"], {"eta": 13.7}, far, close, heldout)  # better but implausible
     assert not wild.kept and "eta = 13.7 lies outside its plausible range [0.01, 3]" in wild.why
 
 
 def test_the_refit_must_also_win_beyond_the_seed_spread_of_the_base_fit():
-    from crowd_pinn.diagnosis.refit_test import heldout_gain, refit_test, seed_spread
+    from crowd_pinn.diagnosis.refit_verdict import heldout_gain, judge_refit, seed_spread
 
     _, truth, heldout, scale, fit = held_out_rows(4)
     base = fit(0.3)      # the base fit, at the seed fits' budget
@@ -511,10 +517,10 @@ def test_the_refit_must_also_win_beyond_the_seed_spread_of_the_base_fit():
     assert seed_spread(base, [], truth) == (None, [], None)
     # one seed whose move exceeds the gain at the base fit's budget, but not at the control's
     assert abs(mse(off) - mse(base)) > gain > abs(mse(off) - mse(base)) * mse_control / mse(base)
-    kept = refit_test(["pressure"], {"kappa": 0.3}, control, after, heldout, pred_seeds=[off], pred_reference=base)
+    kept = judge_refit(["pressure"], {"kappa": 0.3}, control, after, heldout, pred_seeds=[off], pred_reference=base)
     assert kept.kept and kept.seed_spread < gain and "seed spread" in kept.why
     assert kept.record()["heldout_mse_reference"] == pytest.approx(mse(base))
-    rejected = refit_test(["pressure"], {"kappa": 0.3}, control, after, heldout, pred_seeds=[steady, wild],
+    rejected = judge_refit(["pressure"], {"kappa": 0.3}, control, after, heldout, pred_seeds=[steady, wild],
                           pred_reference=base)
     assert not rejected.kept and rejected.seed_spread > gain and "within the seed spread" in rejected.why
     assert rejected.record()["heldout_mse_seeds"] == pytest.approx([mse(steady), mse(wild)])
@@ -524,17 +530,17 @@ def test_a_refit_that_predicts_better_but_leaves_the_residual_is_rejected():
     """Better held-out predictions do not suffice: a refit whose own residual keeps more of the
     base residual's excess than diagnosis.refit_max_unexplained absorbed something, it did not
     describe it; at the limit or without a share the test is the held-out one alone."""
-    from crowd_pinn.diagnosis.refit_test import refit_test
+    from crowd_pinn.diagnosis.refit_verdict import judge_refit
 
     _, truth, heldout, scale, fit = held_out_rows(5)
     base, after = fit(0.3), fit(0.05)
-    absorbed = refit_test(["density_relaxation"], {"eta": 1.04}, base, after, heldout, unexplained=1.0,
+    absorbed = judge_refit(["density_relaxation"], {"eta": 1.04}, base, after, heldout, unexplained=1.0,
                           max_unexplained=0.9)
     assert not absorbed.kept and absorbed.gain > 2 * absorbed.gain_se
     assert "leaves 100 % of the base residual's excess over the noise floor (above 90 %" in absorbed.why
     assert absorbed.record()["unexplained"] == 1.0
-    assert refit_test(["density_relaxation"], {"eta": 1.04}, base, after, heldout, unexplained=0.9,
+    assert judge_refit(["density_relaxation"], {"eta": 1.04}, base, after, heldout, unexplained=0.9,
                       max_unexplained=0.9).kept
-    assert refit_test(["density_relaxation"], {"eta": 1.04}, base, after, heldout, unexplained=0.02).kept
-    untested = refit_test(["density_relaxation"], {"eta": 1.04}, None, None, None, unexplained=0.95, max_unexplained=0.9)
+    assert judge_refit(["density_relaxation"], {"eta": 1.04}, base, after, heldout, unexplained=0.02).kept
+    untested = judge_refit(["density_relaxation"], {"eta": 1.04}, None, None, None, unexplained=0.95, max_unexplained=0.9)
     assert not untested.kept and "no held-out observations" in untested.why and "leaves 95 %" in untested.why

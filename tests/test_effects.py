@@ -5,12 +5,14 @@ import math
 
 import numpy as np
 import pytest
+
+from crowd_pinn.core.errors import ConfigError
 import torch
 
 from crowd_pinn.model import EFFECTS, CrowdModel
 from crowd_pinn.pinn.problem import pde_jet
 from crowd_pinn.solver.finite_volume import FiniteVolumeSolver, Grid
-from test_physics import _field  # the manufactured field (rho, vx, vy)(x, y, t)
+from helpers import manufactured_field  # the manufactured field (rho, vx, vy)(x, y, t)
 
 torch.set_default_dtype(torch.float64)
 V_MAX, ALPHA, C = 1.4, 2.0, 1.5
@@ -43,7 +45,7 @@ def _expected_source(name, x, y, t, h=1e-4):
     """The issue's equation of each effect, with central-difference derivatives (numpy)."""
     def u(xx, yy):
         X = torch.tensor(np.stack([xx, yy, t], 1))
-        return _field(X).numpy()
+        return manufactured_field(X).numpy()
     U = u(x, y)
     rho, vx, vy = U[:, 0], U[:, 1], U[:, 2]
     gx = (u(x + h, y) - u(x - h, y)) / (2 * h)
@@ -93,7 +95,7 @@ def test_pinn_residual_of_each_effect_matches_its_equation(name):
     rng = np.random.default_rng(1)
     P = rng.uniform([1, 1, 0], [19, 9, 3], (40, 3))
     X = torch.tensor(P)
-    u, du, lap = pde_jet(_field, X, model.needs("lap_v"))
+    u, du, lap = pde_jet(manufactured_field, X, model.needs("lap_v"))
     f = model.residuals(u, du, X[:, 0], X[:, 1], _params(model), lap)
     f0 = base.residuals(u, du, X[:, 0], X[:, 1], _params(base))
     sx, sy = _expected_source(name, P[:, 0], P[:, 1], P[:, 2])
@@ -113,7 +115,7 @@ def test_solver_sees_the_same_term_on_its_grid_second_order(name):
         g = Grid((0, 20), (0, 10), 2 * n, n)
         s = FiniteVolumeSolver(model, g, params, _sides(name))
         X, Y = g.centres()
-        W = _field(torch.tensor(np.stack([X.ravel(), Y.ravel(), np.full(X.size, 1.0)], 1))).T.reshape(3, *X.shape)
+        W = manufactured_field(torch.tensor(np.stack([X.ravel(), Y.ravel(), np.full(X.size, 1.0)], 1))).T.reshape(3, *X.shape)
         sx, sy = model.source(s.fields(W, s.pad(W)), s.params)
         base = CrowdModel(V_MAX, V0).source(CrowdModel(V_MAX, V0).fields(W[0], W[1], W[2], s.X, s.Y, s.params), s.params)
         if EFFECTS[name].pressure is not None:  # in the flux, not a source: compare the law's source
@@ -224,5 +226,5 @@ def test_wall_distance_on_the_grid_and_from_the_scenario_agree_with_hand_geometr
 def test_an_effect_of_the_geometry_without_walls_given_is_one_sentence():
     model = CrowdModel(V_MAX, V0, ["wall_slowdown"])
     x = torch.zeros(3)
-    with pytest.raises(ValueError, match="needs the model's wall_distance"):
+    with pytest.raises(ConfigError, match="needs the model's wall_distance"):
         model.fields(x + 0.3, x, x, x, x, {"alpha": 1.0, "c": 1.0})

@@ -14,6 +14,7 @@ from crowd_pinn.core.errors import DataError
 from crowd_pinn.data.dataset import Dataset, Scenario
 from crowd_pinn.data.kernel import fwhm_to_sigma, kernel_fields
 from crowd_pinn.forecast import GridFields, ModelSpec, Window, forecast_boundaries, rmse, simulate_windows
+from crowd_pinn.forecast.calibrate import calibrate
 from crowd_pinn.forecast.study import run_table
 from crowd_pinn.model import BoundarySeries, CrowdModel
 from crowd_pinn.solver.finite_volume import FiniteVolumeSolver, Grid
@@ -287,3 +288,24 @@ def test_forecast_command_refuses_a_data_set_without_its_boundary_series(tmp_pat
     assert r.returncode == 2 and "side x_max is open but has no measured series" in r.stderr
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert "RUNNING" not in run_states(tmp_path)
+
+
+def test_the_held_out_part_of_a_run_never_moves_its_calibration():
+    """The calibration reads the slices before the split only: the held-out fields replaced by
+    noise, and the boundary series after the split changed, leave the calibrated values and the
+    cost the same to the last bit."""
+    import copy
+
+    fields, _ = truth_fields(CrowdModel(1.34), {"alpha": 1.5, "c": 0.8})
+    split = fields.split_index(0.25)
+    spec = ModelSpec("bellomo_dogbe", False, (), ("alpha", "c"), {"alpha": 1.0, "c": 0.5, "v_max": 1.34})
+    changed = copy.deepcopy(fields)
+    rng = np.random.default_rng(0)
+    changed.values[split:] = rng.uniform(0.0, 1.0, changed.values[split:].shape)
+    series = changed.series["x_min"]
+    later = series.times > fields.times[split - 1]
+    assert later.any() and split < len(fields.times)
+    series.values[later] = rng.uniform(0.1, 0.9, series.values[later].shape)
+    settings = {"horizon": 8, "every": 4, "max_evaluations": 6}
+    a, b = calibrate([fields], [split], spec, **settings), calibrate([changed], [split], spec, **settings)
+    assert a.theta == b.theta and a.cost == b.cost and a.theta != {"alpha": 1.0, "c": 0.5}

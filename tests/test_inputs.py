@@ -210,3 +210,27 @@ def test_non_numeric_override_on_the_command_line_is_one_sentence(tmp_path):
                 tmp_path, tmp_path / "cache")
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr[-2000:]
     assert "sampler.n_collocation must be an integer, got 'abc'" in r.stderr
+
+
+def test_commands_ask_the_data_source_registry_what_a_source_serves():
+    from crowd_pinn.data.sources import DATA_SOURCES, check_serves, serves
+
+    with pytest.raises(ConfigError, match="crowd-pinn-convert needs raw data to convert, and data.kind=synthetic is "
+                                          "not one; use a data config of kind trajectories"):
+        check_serves({"kind": "synthetic"}, "convert", "crowd-pinn-convert")
+    with pytest.raises(ConfigError, match="needs a scenario to simulate, and data.kind=trajectories is not one; use "
+                                          "a data config of kind synthetic"):
+        check_serves({"kind": "trajectories"}, "simulate", "crowd-pinn-simulate")
+
+    @DATA_SOURCES.register("camera_counts")
+    @serves("convert")
+    def camera_counts(d):
+        return None, "", []
+    try:  # a new source that declares the role is taken without touching the commands
+        check_serves({"kind": "camera_counts"}, "convert", "crowd-pinn-convert")
+        with pytest.raises(ConfigError, match="kind trajectories or camera_counts|kind camera_counts or trajectories"):
+            check_serves({"kind": "dataset"}, "convert", "crowd-pinn-convert")
+    finally:
+        DATA_SOURCES.unregister("camera_counts")
+    with pytest.raises(TypeError, match="unknown data-source role"):
+        serves("stream")

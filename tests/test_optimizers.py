@@ -34,3 +34,19 @@ def test_adam_decreases_the_weighted_loss_and_decays_its_learning_rate():
         last, terms = opt.step(closure)
     assert last < 1e-3 * first and set(terms) == {"data"}
     assert np.isclose(opt.opt.param_groups[0]["lr"], 1e-3, rtol=1e-6)
+
+
+def test_the_optimizer_registry_takes_only_whole_implementations_of_the_base():
+    import pytest
+
+    from crowd_pinn.optim import OPTIMIZERS, BaseOptimizer
+
+    class StepOnly(BaseOptimizer):
+        def step(self, closure):
+            return 0.0, {}
+    with pytest.raises(TypeError, match="'step_only' does not implement load_state_dict, state_dict"):
+        OPTIMIZERS.register("step_only")(StepOnly)
+    with pytest.raises(TypeError, match="must be a subclass of BaseOptimizer"):
+        OPTIMIZERS.register("a_function")(lambda **settings: None)
+    assert "step_only" not in OPTIMIZERS and "a_function" not in OPTIMIZERS
+    assert all(issubclass(OPTIMIZERS[name], BaseOptimizer) for name in OPTIMIZERS)

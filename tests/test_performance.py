@@ -65,9 +65,12 @@ def test_allocator_setting_and_bad_value():
     from crowd_pinn.core.errors import ConfigError
     from crowd_pinn.core.runtime import configure, tune_allocator
 
-    assert tune_allocator() in (True, False)
+    import platform
+
+    glibc = platform.libc_ver()[0] == "glibc"  # mallopt exists there only; elsewhere nothing changes
+    assert tune_allocator() is glibc and tune_allocator() is glibc  # idempotent
     tags = configure(1, "tuned")
-    assert tags["torch.threads"] == "1" and tags["allocator"] in ("tuned", "default")
+    assert tags == {"torch.threads": "1", "allocator": "tuned" if glibc else "default"}
     with pytest.raises(ConfigError, match="trainer.allocator must be 'tuned' or 'default'"):
         configure(1, "jemalloc")
 

@@ -8,6 +8,7 @@ import torch
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.model import CrowdModel, boundary_residual, equilibrium_speed, get_effect
 from crowd_pinn.pinn.problem import jet
+from helpers import manufactured_field
 
 torch.set_default_dtype(torch.float64)
 
@@ -29,20 +30,12 @@ def test_v_e_finite_with_finite_gradients_outside_range():
     assert torch.isfinite(g_rho).all() and torch.isfinite(g_c)
 
 
-def _field(X):
-    x, y, t = X[:, 0], X[:, 1], X[:, 2]
-    rho = 0.4 + 0.2 * torch.sin(0.3 * x + 0.2 * y - 0.5 * t)
-    vx = 1.0 + 0.3 * torch.cos(0.25 * x - 0.4 * t) * torch.sin(0.1 * y)
-    vy = 0.2 * torch.sin(0.2 * x + 0.3 * y + 0.7 * t)
-    return torch.stack([rho, vx, vy], 1)
-
-
 def test_residuals_match_finite_differences_of_a_manufactured_field():
     model = CrowdModel(1.4, (1.0, 0.0))
     p = {"alpha": torch.tensor(2.0), "c": torch.tensor(1.5)}
     rng = np.random.default_rng(0)
     X = torch.tensor(rng.uniform([0, 0, 0], [20, 10, 3], (50, 3)))
-    u, du = jet(_field, X)
+    u, du = jet(manufactured_field, X)
     f = model.residuals(u, du, X[:, 0], X[:, 1], p)
     # independent: central differences of the conservative form and of the velocity fields
     h = 1e-5
@@ -52,14 +45,14 @@ def test_residuals_match_finite_differences_of_a_manufactured_field():
         e[k] = h
         return (fun(X + e) - fun(X - e)) / (2 * h)
 
-    flux_x = lambda Z: _field(Z)[:, 0] * _field(Z)[:, 1]
-    flux_y = lambda Z: _field(Z)[:, 0] * _field(Z)[:, 2]
-    f1 = d(lambda Z: _field(Z)[:, 0], 2) + d(flux_x, 0) + d(flux_y, 1)
-    U = _field(X)
+    flux_x = lambda Z: manufactured_field(Z)[:, 0] * manufactured_field(Z)[:, 1]
+    flux_y = lambda Z: manufactured_field(Z)[:, 0] * manufactured_field(Z)[:, 2]
+    f1 = d(lambda Z: manufactured_field(Z)[:, 0], 2) + d(flux_x, 0) + d(flux_y, 1)
+    U = manufactured_field(X)
     rho, vx, vy = U[:, 0], U[:, 1], U[:, 2]
     ve = 1.4 * (1 - torch.exp(-1.5 * (1 - rho) / rho))
-    f2x = d(lambda Z: _field(Z)[:, 1], 2) + vx * d(lambda Z: _field(Z)[:, 1], 0) + vy * d(lambda Z: _field(Z)[:, 1], 1) - 2.0 * (ve - vx)
-    f2y = d(lambda Z: _field(Z)[:, 2], 2) + vx * d(lambda Z: _field(Z)[:, 2], 0) + vy * d(lambda Z: _field(Z)[:, 2], 1) - 2.0 * (0 - vy)
+    f2x = d(lambda Z: manufactured_field(Z)[:, 1], 2) + vx * d(lambda Z: manufactured_field(Z)[:, 1], 0) + vy * d(lambda Z: manufactured_field(Z)[:, 1], 1) - 2.0 * (ve - vx)
+    f2y = d(lambda Z: manufactured_field(Z)[:, 2], 2) + vx * d(lambda Z: manufactured_field(Z)[:, 2], 0) + vy * d(lambda Z: manufactured_field(Z)[:, 2], 1) - 2.0 * (0 - vy)
     assert torch.allclose(f["f1"], f1, atol=1e-8)
     assert torch.allclose(f["f2x"], f2x, atol=1e-8)
     assert torch.allclose(f["f2y"], f2y, atol=1e-8)
@@ -68,7 +61,7 @@ def test_residuals_match_finite_differences_of_a_manufactured_field():
 
 def test_boundary_operators():
     X = torch.tensor([[0.0, 0.0, 1.0], [3.0, 10.0, 2.0]])
-    u, du = jet(_field, X)
+    u, du = jet(manufactured_field, X)
     wall_y = boundary_residual("wall", 1, u, du)  # zero normal flux: vy = 0
     assert wall_y.shape == (2, 1) and torch.allclose(wall_y[:, 0], u[:, 2])
     wall_x = boundary_residual("wall", 0, u, du)

@@ -177,3 +177,31 @@ def test_lap_fidelity_takes_the_laplacian_to_second_order_and_the_slope_of_a_sca
         assert lap_fidelity.slope(0.97 * lap, lap) == pytest.approx(0.97, rel=1e-12)
         assert errors[-1] <= h ** 2 / 12 * (1 + 16)  # the truncation term: h^2/12 (f_xxxx + f_yyyy)
     assert errors[0] / errors[1] == pytest.approx(4.0, rel=0.05)
+
+
+def test_the_readme_results_are_what_their_result_files_give():
+    """The README's results table is rebuilt from committed result files: a number changed by hand,
+    or a result file rerun without the table, fails here (python benchmarks/readme_results.py)."""
+    script, blocks = load("readme_results"), load("docs_blocks")
+    shown = blocks.block_text(ROOT / "README.md", "RESULTS")
+    assert shown is not None and shown == script.results_block()
+    for name, *_ in [*script.TRAINING, script.FORECAST]:
+        assert (ROOT / "benchmarks" / "results" / name).is_file() and f"(benchmarks/results/{name})" in shown
+
+
+@pytest.mark.parametrize("page,block,result,whole", [
+    ("docs/diagnosis.md", "NATGRAD_STUDY", "benchmarks/results/diagnosis_natgrad/table.md", True),
+    ("docs/real-data.md", "FORECAST", "benchmarks/results/forecast/table.md", False),
+])
+def test_a_docs_block_shows_the_tables_of_its_committed_result_file(page, block, result, whole):
+    """A docs block written by a study (diagnosis_study.py, forecast_study.py --phases report) shows
+    the tables its committed result file holds: the whole file, or each of its tables where the
+    block adds prose around them. A table edited by hand, or a rerun committed without the page,
+    fails here."""
+    shown = load("docs_blocks").block_text(ROOT / page, block)
+    text = (ROOT / result).read_text()
+    assert shown is not None
+    if whole:
+        assert shown == text
+    tables = [t.strip() for t in text.split("\n\n") if t.strip().startswith("|")]
+    assert tables and all(t in shown for t in tables)

@@ -99,7 +99,8 @@ def test_mlflow_server_serves_the_store(sweep):
     finally:
         os.killpg(p.pid, signal.SIGTERM)
         p.wait(timeout=30)
-    assert p.returncode is not None
+    with socket.socket() as s:  # SIGTERM ended the server: its port no longer answers
+        assert s.connect_ex(("127.0.0.1", port)) != 0
 
 
 @pytest.mark.parametrize("name", ["collocation", "architecture", "optimizer", "noise"])

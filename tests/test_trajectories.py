@@ -168,3 +168,29 @@ def test_several_runs_are_the_forecast_s_and_the_pinn_says_so():
 
     with pytest.raises(ConfigError, match="data.runs = .*crowd-pinn-forecast's .*the PINN fits the one run data.run"):
         load_data({"data": {**BASE, "runs": ["uo-180-180-095.txt"]}}, 0)
+
+
+def test_the_open_side_series_is_the_kernel_on_the_side_line_by_hand():
+    """Two pedestrians near the entrance of a 1.8 m corridor, walls at y = 0 and 1.8: the x_min
+    series is, at each position along the side, the hand-written sum of their Gaussians and of their
+    mirror images across both walls (density), and the same sum weighted by vx over it (velocity),
+    to round-off; one of them stands outside the box and still counts."""
+    from crowd_pinn.data.kernel import kernel_fields
+
+    sigma, x0, width = 0.42, 0.0, 1.8
+    people = [(-0.3, 0.5, 1.2, 0.1), (0.4, 1.5, 0.8, -0.2)]  # px, py, vx, vy: one outside the box
+    frame = (0, np.array([p[0] for p in people]), np.array([p[1] for p in people]),
+             np.array([p[2] for p in people]), np.array([p[3] for p in people]))
+    x, y = np.array([0.1, 0.3, 0.5]), np.array([0.3, 0.9, 1.5])
+    kf = kernel_fields([frame], 16.0, 1, x, y, ((x0, 8.0), (0.0, width)), sigma, walls=((1, 0.0), (1, width)),
+                       open_sides=("x_min",), min_density=1e-9)
+    s, density, vx, _ = kf.sides["x_min"]
+
+    def gauss(dx, dy):
+        return np.exp(-(dx ** 2 + dy ** 2) / (2 * sigma ** 2)) / (2 * np.pi * sigma ** 2)
+    for j, yj in enumerate(y):
+        weights = [gauss(x0 - px, yj - py) + gauss(x0 - px, yj + py) + gauss(x0 - px, yj - (2 * width - py))
+                   for px, py, _, _ in people]  # the pedestrian and its images across y = 0 and y = 1.8
+        assert s[j] == yj
+        assert density[0, j] == pytest.approx(sum(weights), rel=1e-12)
+        assert vx[0, j] == pytest.approx(sum(w * p[2] for w, p in zip(weights, people)) / sum(weights), rel=1e-12)

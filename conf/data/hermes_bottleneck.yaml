@@ -4,7 +4,7 @@
 #   crowd-pinn-train data=hermes_bottleneck
 kind: trajectories
 name: hermes_bottleneck
-root: ${oc.env:CROWD_PINN_REAL_DATA_BOTTLENECK,${cwd:}/../shared/data/real/hermes-2009-bottleneck-ao300}
+root: ${oc.env:CROWD_PINN_REAL_DATA_BOTTLENECK,${paths.real_data}/hermes-2009-bottleneck-ao300}
 run: traj_AO_300.txt
 geometry: geo_AO_300.xml
 walkable_area: null

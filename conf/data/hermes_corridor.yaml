@@ -4,7 +4,7 @@
 #   crowd-pinn-train data=hermes_corridor data.run=uo-300-300-200.txt data.box.x=[0,3.0]
 kind: trajectories
 name: hermes_corridor
-root: ${oc.env:CROWD_PINN_REAL_DATA,${cwd:}/../shared/data/real/hermes-2009-unidirectional-corridor}
+root: ${oc.env:CROWD_PINN_REAL_DATA,${paths.real_data}/hermes-2009-unidirectional-corridor}
 run: uo-180-180-070.txt
 runs: null                  # [run files] of data.root: crowd-pinn-forecast calibrates on them together (shared
                             # parameters) and forecasts data.run from its own data (transfer); the PINN fits data.run

@@ -12,7 +12,8 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from crowd_pinn.data.dataset import write_dataset
-from crowd_pinn.core.errors import ConfigError, run_cli
+from crowd_pinn.core.errors import run_cli
+from crowd_pinn.data.sources import check_serves
 from crowd_pinn.cli.entry import CONFIG_PATH
 from crowd_pinn.data.trajectories import to_dataset
 
@@ -23,8 +24,7 @@ log = logging.getLogger("crowd_pinn")
 
 def run(cfg: DictConfig) -> Path:
     d = OmegaConf.to_container(cfg.data, resolve=True)
-    if d.get("kind") != "trajectories":
-        raise ConfigError("crowd-pinn-convert needs a trajectory config: use data=hermes_corridor")
+    check_serves(d, "convert", "crowd-pinn-convert")
     out = Path(cfg.get("out") or "converted")
     ds = to_dataset(d)
     write_dataset(out, ds, command="crowd-pinn-convert")

@@ -96,7 +96,7 @@ def run(cfg: DictConfig) -> dict:
     claim_run_dir(out_dir, "crowd-pinn-diagnose", DIAGNOSIS_FILES + seed_fit_folders(config), hydra_log())
     # build: the candidates, the selector and the data, checked before any run opens
     prepared = prepare(config)
-    processes, _ = split_threads(threads, config["diagnosis"].get("workers", 1))
+    split = split_threads(threads, config["diagnosis"].get("workers", 1))  # resolved once, here
     from mlflow.tracking import MlflowClient
 
     uri = config["tracking"]["uri"]
@@ -109,7 +109,7 @@ def run(cfg: DictConfig) -> dict:
     with tracked_run(client, exp_id, "diagnose", tags, params=config) as parent:
         # the composed config, resolved here: a fit's own process has no Hydra to resolve ${hydra:...}
         composed = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
-        report, figs = diagnose(prepared, composed, out_dir, client, exp_id, parent.run_id, processes, threads)
+        report, figs = diagnose(prepared, composed, out_dir, client, exp_id, parent.run_id, split)
         report["mlflow_run_id"] = parent.run_id
         write_json(out_dir / "diagnosis.json", report)
         parent.metrics.add(parent_metrics(report), 0)

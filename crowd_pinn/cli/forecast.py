@@ -17,10 +17,9 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from crowd_pinn.cli.entry import CONFIG_PATH, check_paths, hydra_context, hydra_log, run_command, torch_threads
-from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.core.owned_dir import claim_run_dir
 from crowd_pinn.core.runtime import configure
-from crowd_pinn.data.sources import open_source
+from crowd_pinn.data.sources import check_serves, open_source
 from crowd_pinn.forecast import GridFields, forecast_boundaries
 from crowd_pinn.forecast.pinn_row import pinn_extrapolation
 from crowd_pinn.forecast.report import FORECAST_FILES, forecast_figures, forecast_record, markdown_table
@@ -51,8 +50,7 @@ def calibration_runs(config: dict, target: GridFields):
     other = config["data"].get("runs")
     if not other:
         return None, None
-    if config["data"].get("kind") != "trajectories":
-        raise ConfigError("data.runs names trajectory files of data.root; use it with data=hermes_corridor")
+    check_serves(config["data"], "several_runs", "data.runs")
     share = float(config["forecast"]["heldout_share"])
     runs = [load_fields(config["data"], name) for name in other]
     return runs, [r.split_index(share) for r in runs]

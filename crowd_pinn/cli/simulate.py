@@ -20,7 +20,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from crowd_pinn.core.config_checks import positive_float
 from crowd_pinn.data.dataset import write_dataset
-from crowd_pinn.core.errors import ConfigError, run_cli
+from crowd_pinn.core.errors import run_cli
+from crowd_pinn.data.sources import check_serves
 from crowd_pinn.core.owned_dir import check_writable
 from crowd_pinn.reporting.plots import density_snapshots
 from crowd_pinn.core.runtime import busy_cores, configure, default_threads
@@ -48,8 +49,7 @@ def snapshot_writer(sol, every: float):
 
 def run(cfg: DictConfig) -> Path:
     d = OmegaConf.to_container(cfg.data, resolve=True)
-    if d.get("kind") != "synthetic":
-        raise ConfigError("crowd-pinn-simulate needs a scenario config: use data=synthetic or data=illustration")
+    check_serves(d, "simulate", "crowd-pinn-simulate")
     out = check_writable(cfg.get("out") or "simulation")  # refused before the (long) solve, not after
     every = positive_float(cfg.get("snapshot_every", 0.1), "+snapshot_every")
     configure(default_threads(busy=busy_cores()), "tuned")

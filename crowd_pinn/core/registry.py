@@ -13,12 +13,20 @@ __all__ = ["Registry"]
 
 
 class Registry:
-    def __init__(self, kind: str):
-        self.kind = kind
+    """Entries by name; ``base``, where given, is the class every entry must derive from (checked
+    when it registers, so a plug-in that misses part of the contract fails on import, not in a run)."""
+
+    def __init__(self, kind: str, base: type | None = None):
+        self.kind, self.base = kind, base
         self._items: dict[str, Callable] = {}
 
     def register(self, name: str):
         def deco(fn):
+            if self.base is not None and not (inspect.isclass(fn) and issubclass(fn, self.base)):
+                raise TypeError(f"the {self.kind} '{name}' must be a subclass of {self.base.__qualname__}")
+            if inspect.isclass(fn) and inspect.isabstract(fn):
+                missing = ", ".join(sorted(fn.__abstractmethods__))
+                raise TypeError(f"the {self.kind} '{name}' does not implement {missing}")
             self._items[name] = fn
             return fn
         return deco

@@ -8,11 +8,11 @@ from crowd_pinn.diagnosis.attribution import (COMPONENTS, State, chi2, effect_in
 from crowd_pinn.diagnosis.selection import SELECTORS, ForwardStepwise
 from crowd_pinn.diagnosis.twin import MAX_CELLS, MAX_SNAPSHOTS, scatter_noise, twin_dataset
 from crowd_pinn.diagnosis.plots import ranking, residual_maps, trajectories
-from crowd_pinn.diagnosis.fits import ChildFits, fit_key, split_threads
+from crowd_pinn.diagnosis.fits import ChildFits, ThreadSplit, fit_key, split_threads
 from crowd_pinn.diagnosis.pipeline import Fitted, Prepared, diagnose, eval_points, prepare, problem_train
 
 __all__ = ["COMPONENTS", "ChildFits", "Fitted", "ForwardStepwise", "MAX_CELLS", "MAX_SNAPSHOTS", "Prepared",
-           "SELECTORS", "State", "chi2", "diagnose", "effect_init", "energy", "eval_points", "evaluate_state",
+           "SELECTORS", "State", "ThreadSplit", "chi2", "diagnose", "effect_init", "energy", "eval_points", "evaluate_state",
            "fit_key", "fit_parameters", "prepare", "problem_train", "rank", "ranking", "region", "residual",
            "residual_maps", "rms", "scatter_noise", "split_threads", "state_from_solution", "trajectories", "twin_dataset",
            "with_effects"]

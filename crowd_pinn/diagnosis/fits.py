@@ -22,6 +22,7 @@ import logging
 import multiprocessing
 import traceback
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -32,8 +33,8 @@ from crowd_pinn.core.runtime import configure
 from crowd_pinn.training.build import RunData, build_problem, build_stages, iteration_budget
 from crowd_pinn.training.tracked_fit import FitPlan, tracked_fit
 
-__all__ = ["ChildFits", "Pending", "VERDICT_KEYS", "check_finite", "fit_config", "fit_in_process", "fit_key",
-           "load_state", "saved_state", "seed_fit_names", "split_threads"]
+__all__ = ["ChildFits", "Pending", "ThreadSplit", "VERDICT_KEYS", "check_finite", "check_workers", "fit_config",
+           "fit_in_process", "fit_key", "load_state", "saved_state", "seed_fit_names", "split_threads"]
 
 log = logging.getLogger("crowd_pinn")
 
@@ -80,15 +81,30 @@ def fit_config(c: dict, name: str) -> tuple[dict, int, int]:
     return c, iterations, log_every
 
 
-def split_threads(threads: int, workers) -> tuple[int, int]:
-    """(processes, torch threads each) for a diagnosis given ``threads`` torch threads and at most
-    diagnosis.workers processes: never more threads in all than the diagnosis was given, so a
-    one-thread diagnosis (a study's job, a busy machine) stays one process."""
+class ThreadSplit(NamedTuple):
+    """How a diagnosis's torch threads are shared, resolved once by the command: ``processes``
+    running fits at once (this one included), ``per_process`` threads each while they do, and the
+    diagnosis's ``threads`` in all (this process's fits take them once no fit runs elsewhere)."""
+
+    processes: int
+    per_process: int
+    threads: int
+
+
+def check_workers(workers) -> int:
+    """diagnosis.workers: a whole number of processes, 1 or more (one sentence otherwise)."""
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ConfigError(f"diagnosis.workers must be a whole number of processes running fits at once (1 or more), "
                           f"got {workers!r}")
-    processes = max(1, min(workers, int(threads)))
-    return processes, max(1, int(threads) // processes)
+    return workers
+
+
+def split_threads(threads: int, workers) -> ThreadSplit:
+    """The :class:`ThreadSplit` of ``threads`` torch threads over at most diagnosis.workers
+    processes: never more threads in all than the diagnosis was given, so a one-thread diagnosis
+    (a study's job, a busy machine) stays one process."""
+    processes = max(1, min(check_workers(workers), int(threads)))
+    return ThreadSplit(processes, max(1, int(threads) // processes), int(threads))
 
 
 def check_finite(name: str, budget: str, problem):
@@ -151,19 +167,18 @@ class Pending:
 class ChildFits:
     """The fits of one diagnosis, each a tracked run under the parent and a folder of the run
     directory; a fit of the same data and config is reused (diagnosis.reuse). ``processes`` > 1
-    lets ``start`` run fits in that many processes in all (this one included), the diagnosis's
-    ``threads`` (default: torch's now) split evenly between them while they run. Used as a context
+    lets ``start`` run fits in that many processes in all (this one included), ``split`` (the
+    command's :class:`ThreadSplit`; default: one process with torch's threads now) sharing the
+    diagnosis's threads between them while they run. Used as a context
     manager: on leaving, fits still running in other processes are waited for, or stopped when
     the diagnosis itself stopped with an error."""
 
-    def __init__(self, c, composed, out_dir: Path, client, exp_id, parent_id, seed, processes: int = 1,
-                 threads: int | None = None):
+    def __init__(self, c, composed, out_dir: Path, client, exp_id, parent_id, seed, split: ThreadSplit | None = None):
         self.c, self.composed, self.out, self.seed = c, composed, out_dir, seed
         self.client, self.exp, self.parent = client, exp_id, parent_id
-        self.processes, self.background = int(processes), []
-        # all of the diagnosis's torch threads: this process's fits take them while no fit runs elsewhere
-        self.threads = int(threads or torch.get_num_threads())
-        self.per_process = max(1, self.threads // self.processes)
+        split = split or ThreadSplit(1, torch.get_num_threads(), torch.get_num_threads())
+        self.processes, self.per_process, self.threads = split
+        self.background = []
 
     @property
     def parallel(self) -> bool:

@@ -18,7 +18,7 @@ model lacks, add that effect, and report the error before and after.
    fit and the regression's parameter estimates; kept only if it predicts the held-out
    observations better than the control (the base model trained on from the base fit with the
    refit's budget), beyond the spread between base fits from other seeds, and its values are
-   plausible (refit_test.py); else reported as tried and rejected, the base model staying the result.
+   plausible (refit_verdict.py); else reported as tried and rejected, the base model staying the result.
 5. bias: a kept refit's values have the pipeline's own bias removed (``diagnosis.bias_correction``,
    fit_bias_twin): the augmented model's twin, fitted as the refit was, shows how far the fit moves
    values it knows exactly; the values less that move are reported beside the refit's.
@@ -44,8 +44,8 @@ from crowd_pinn.training.build import RunData, declared_model, load_data
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.diagnosis import attribution as A
 from crowd_pinn.diagnosis import plots as dplots
-from crowd_pinn.diagnosis.fits import ChildFits, Pending, fit_config, seed_fit_names, split_threads
-from crowd_pinn.diagnosis.refit_test import RefitTest, implausible, refit_test
+from crowd_pinn.diagnosis.fits import ChildFits, Pending, ThreadSplit, check_workers, fit_config, seed_fit_names
+from crowd_pinn.diagnosis.refit_verdict import RefitVerdict, implausible, judge_refit
 from crowd_pinn.diagnosis.selection import SELECTORS
 from crowd_pinn.diagnosis.twin import scatter_noise, twin_dataset
 from crowd_pinn.model import EFFECTS, get_effect, inside_boxes
@@ -197,7 +197,7 @@ def prepare(c: dict) -> Prepared:
     check_candidates(dg["candidates"])
     for name in ("base", "twin", "augmented", "bias_twin"):  # a bad iteration count is refused before any run opens
         fit_config(c, name)
-    split_threads(1, dg.get("workers", 1))
+    check_workers(dg.get("workers", 1))
     seeds = dg.get("refit_seeds", 0)
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 0:
         raise ConfigError(f"diagnosis.refit_seeds must be a whole number of base fits from other seeds (0 or more), "
@@ -216,15 +216,16 @@ def prepare(c: dict) -> Prepared:
     return Prepared(c, data, selector, started)
 
 
-def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, parent_id: str, processes: int = 1,
-             threads: int | None = None):
-    """The whole loop, its fits in up to ``processes`` processes sharing ``threads`` torch threads
-    (diagnosis.workers, fits.py); returns (the report record, its figures)."""
+def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, parent_id: str,
+             split: ThreadSplit | None = None):
+    """The whole loop, its fits in ``split.processes`` processes sharing the diagnosis's torch
+    threads (diagnosis.workers, fits.py; default: one process); returns (the report record, its
+    figures)."""
     c, data, selector = prepared.config, prepared.data, prepared.selector
     dg, seed = c["diagnosis"], c["trainer"]["seed"]
     sc = data.dataset.scenario
     points = eval_points(sc, int(dg["n_eval"]), seed)
-    with ChildFits(c, composed, out_dir, client, exp_id, parent_id, seed, processes, threads) as fits:
+    with ChildFits(c, composed, out_dir, client, exp_id, parent_id, seed, split) as fits:
         # the refit test's seed fits need only the data: a second process runs them beside the base fit
         others = [fits.start(name, data, seed=seed + k, budget="base")
                   for k, name in enumerate(seed_fit_names(seed, int(dg.get("refit_seeds", 0))), start=1)]
@@ -239,7 +240,7 @@ def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, p
                                                         dg["candidates"], floor, null)
         tried, test, bias = None, None, None
         if selected:
-            tried, test, bias = test_refit(fits, data, base, selected, reg_params, points, floor, others,
+            tried, test, bias = try_refit(fits, data, base, selected, reg_params, points, floor, others,
                                                    twin_info["noise"])
     augmented = tried if test is not None and test.kept else None
     report = report_record(data, dg, base, base_summary, augmented, twin, twin_info, floor,
@@ -266,7 +267,7 @@ def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, p
     return report, figs
 
 
-def test_refit(fits: ChildFits, data: RunData, base: Fitted, selected, reg_params: dict, points, floor,
+def try_refit(fits: ChildFits, data: RunData, base: Fitted, selected, reg_params: dict, points, floor,
                others: list[Pending], noise: dict):
     """The refit and its test (held_out_test), then the kept refit's bias twin. With a second
     process the control runs there beside the refit. Returns (the refit, the test, the bias
@@ -292,8 +293,8 @@ def start_control(fits: ChildFits, data: RunData, base: Fitted) -> Pending:
 
 
 def held_out_test(dg, data: RunData, control, tried: Fitted, selected, unexplained: float, others=(),
-                  base: Fitted | None = None) -> RefitTest:
-    """The refit as a test (diagnosis/refit_test.py): the augmented fit against the control (the
+                  base: Fitted | None = None) -> RefitVerdict:
+    """The refit as a test (diagnosis/refit_verdict.py): the augmented fit against the control (the
     base model with the refit's budget, a problem) on the held-out observations, beyond the spread
     of base fits from other seeds (``others``, problems, against ``base``), its parameters against
     their plausible ranges, and the share of the base residual's excess it leaves (``unexplained``)
@@ -301,11 +302,11 @@ def held_out_test(dg, data: RunData, control, tried: Fitted, selected, unexplain
     rows = data.heldout
     limit = {"unexplained": unexplained, "max_unexplained": float(dg.get("refit_max_unexplained", 1.0))}
     if rows is None or not len(rows):
-        return refit_test(selected, tried.problem.values(), None, None, rows, float(dg.get("refit_z", 2.0)), **limit)
+        return judge_refit(selected, tried.problem.values(), None, None, rows, float(dg.get("refit_z", 2.0)), **limit)
     control_pred, tried_pred = control.predict(rows[:, :3]), tried.problem.predict(rows[:, :3])
     seeds = [p.predict(rows[:, :3]) for p in others]
     reference = base.problem.predict(rows[:, :3]) if base is not None else None
-    return refit_test(selected, tried.problem.values(), control_pred, tried_pred, rows, float(dg.get("refit_z", 2.0)),
+    return judge_refit(selected, tried.problem.values(), control_pred, tried_pred, rows, float(dg.get("refit_z", 2.0)),
                       seeds, reference, **limit)
 
 

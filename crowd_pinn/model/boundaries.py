@@ -31,6 +31,7 @@ from typing import Callable
 import numpy as np
 import torch
 
+from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.core.registry import Registry
 
 __all__ = ["BOUNDARY_KINDS", "SIDES", "BoundaryKind", "BoundarySeries", "boundary_residual", "get_boundary", "register_boundary",
@@ -108,14 +109,14 @@ class BoundarySeries:
         self.s = np.asarray(self.s, float)
         self.values = np.asarray(self.values, float)
         if self.values.shape != (len(self.times), 3, len(self.s)):
-            raise ValueError(f"a boundary series needs values of shape (times, 3, positions) = "
+            raise ConfigError(f"a boundary series needs values of shape (times, 3, positions) = "
                              f"({len(self.times)}, 3, {len(self.s)}), got {self.values.shape}")
         if len(self.times) < 1 or len(self.s) < 1:
-            raise ValueError("a boundary series needs at least one time and one position")
+            raise ConfigError("a boundary series needs at least one time and one position")
         if np.any(np.diff(self.times) <= 0) or np.any(np.diff(self.s) <= 0):
-            raise ValueError("a boundary series needs strictly increasing times and positions")
+            raise ConfigError("a boundary series needs strictly increasing times and positions")
         if not np.isfinite(self.values).all():
-            raise ValueError("a boundary series holds NaN or infinite values; fill or drop those samples")
+            raise ConfigError("a boundary series holds NaN or infinite values; fill or drop those samples")
 
     def at(self, t: float, s: np.ndarray | None = None) -> np.ndarray:
         """(3, len(s)) at time t (s defaults to the series' own positions)."""

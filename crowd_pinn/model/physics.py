@@ -20,6 +20,7 @@ from typing import Callable, Mapping
 
 import torch
 
+from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.model.effects import EFFECTS, get_effect
 from crowd_pinn.model.fields import Fields, equilibrium_speed
 
@@ -94,7 +95,7 @@ class CrowdModel:
 
     def distance_to_walls(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         if self.wall_distance is None:
-            raise ValueError("an effect of the geometry (wall_slowdown) needs the model's wall_distance "
+            raise ConfigError("an effect of the geometry (wall_slowdown) needs the model's wall_distance "
                              "(CrowdModel(..., wall_distance=f), f(x, y) -> distance to the nearest wall)")
         return torch.as_tensor(self.wall_distance(x, y), dtype=x.dtype, device=x.device)
 

@@ -8,11 +8,38 @@ vectors r_k themselves. Each step returns (L, {name: mean(r_k^2)}) as floats.
 """
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+
 from crowd_pinn.core.registry import Registry
 
-__all__ = ["OPTIMIZERS", "as_floats", "build_optimizer"]
+__all__ = ["BaseOptimizer", "OPTIMIZERS", "as_floats", "build_optimizer"]
 
-OPTIMIZERS = Registry("optimizer")
+
+class BaseOptimizer(ABC):
+    """What the training loop and the checkpoints need of an optimizer, and all they use.
+
+    The constructor takes ``params`` (the network's weights), ``weights`` (the loss weights w_k),
+    ``iterations`` (the stage's budget), ``physical_params`` (the unknown parameters' raw tensors)
+    and ``problem`` (the PINN problem), plus the optimizer's own settings from its config.
+    ``resample_ok`` says whether fresh collocation points may be drawn between steps (a line search
+    or a curvature estimate needs one fixed loss)."""
+
+    resample_ok: bool = False
+
+    @abstractmethod
+    def step(self, closure) -> tuple[float, dict[str, float]]:
+        """One step on ``closure()`` -> {term: residual vector r_k}; returns (L, {term: mean(r_k^2)})."""
+
+    @abstractmethod
+    def state_dict(self) -> dict:
+        """Everything a resumed run needs to take the same next step (tensors and plain containers)."""
+
+    @abstractmethod
+    def load_state_dict(self, state: dict) -> None:
+        """Put back what :meth:`state_dict` gave."""
+
+
+OPTIMIZERS = Registry("optimizer", base=BaseOptimizer)
 
 
 def as_floats(terms) -> dict[str, float]:

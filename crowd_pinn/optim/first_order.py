@@ -12,14 +12,14 @@ from __future__ import annotations
 import torch
 
 from crowd_pinn.core.errors import ConfigError
-from crowd_pinn.optim.base import OPTIMIZERS, as_floats
+from crowd_pinn.optim.base import OPTIMIZERS, BaseOptimizer, as_floats
 from crowd_pinn.pinn.losses import weighted_loss
 
 __all__ = ["LBFGS", "Adam"]
 
 
 @OPTIMIZERS.register("adam")
-class Adam:
+class Adam(BaseOptimizer):
     resample_ok = True  # stochastic method: fresh collocation points are welcome
     def __init__(self, params, weights, iterations, lr=1e-3, lr_final=None, betas=(0.9, 0.999), eps=1e-8,
                  param_lr=None, physical_params=(), problem=None):
@@ -54,7 +54,7 @@ class Adam:
 
 
 @OPTIMIZERS.register("lbfgs")
-class LBFGS:
+class LBFGS(BaseOptimizer):
     resample_ok = False  # curvature pairs and the line search need one fixed loss
     def __init__(self, params, weights, iterations, lr=1.0, history_size=50, max_iter=1, max_eval=None,
                  tolerance_grad=1e-12, tolerance_change=1e-15, physical_params=(), problem=None):

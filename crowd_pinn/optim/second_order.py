@@ -27,12 +27,12 @@ import torch
 from crowd_pinn.optim.curvature import (KroneckerSumInverse, check_network, ekfac_diagonal, evaluate, jacobian_rows, kfac_factors,
                         param_block, param_columns)
 from crowd_pinn.core.errors import ConfigError
-from crowd_pinn.optim.base import OPTIMIZERS, as_floats
+from crowd_pinn.optim.base import OPTIMIZERS, BaseOptimizer, as_floats
 from crowd_pinn.pinn.networks import supports_jet
 from crowd_pinn.pinn.losses import weighted_loss
 
 
-class _SecondOrder:
+class _SecondOrder(BaseOptimizer):
     resample_ok = False  # the line search and the curvature estimates need one fixed loss
 
     def __init__(self, params, weights, iterations, physical_params=(), problem=None, damping=1e-3,

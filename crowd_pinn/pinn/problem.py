@@ -18,6 +18,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.model import SIDES, CrowdModel, get_boundary, side_axis
 from crowd_pinn.pinn.losses import TERMS, FixedWeights, Residuals, stack_blocks
 from crowd_pinn.pinn.networks import is_taped, supports_jet
@@ -99,7 +100,7 @@ class PinnProblem(nn.Module):
         self.series = dict(series or {})  # {side: BoundarySeries} of the sides fed by measurements
         missing = [s for s in SIDES if get_boundary(self.boundaries[s]).needs_series and s not in self.series]
         if missing:
-            raise ValueError(f"boundary '{missing[0]}' is '{self.boundaries[missing[0]]}', which needs a measured "
+            raise ConfigError(f"boundary '{missing[0]}' is '{self.boundaries[missing[0]]}', which needs a measured "
                              "series for that side (series={side: BoundarySeries})")
         self.weights = {k: float(weights.get(k, 1.0)) for k in TERMS}
         # how the weights change during training (optim/weighting.py; the paper: fixed)

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import torch
 
+from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.solver.finite_volume import Grid
 
 __all__ = ["direction_field", "grid_field", "walking_distance"]
@@ -25,7 +26,7 @@ def walking_distance(grid: Grid, exits, obstacles=None) -> np.ndarray:
     solid = grid.solid_mask(obstacles)
     target = grid.solid_mask(exits) & ~solid
     if not target.any():
-        raise ValueError("no fluid cell lies inside the exit rectangles")
+        raise ConfigError("no fluid cell lies inside the exit rectangles")
     ny, nx = solid.shape
     idx = np.arange(nx * ny).reshape(ny, nx)
     rows, cols, w = [], [], []

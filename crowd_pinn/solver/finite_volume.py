@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.model import BOUNDARY_KINDS, RHO_FLOOR, SIDES, CrowdModel, equilibrium_speed, get_boundary, get_effect, \
     inside_boxes, side_axis
 
@@ -129,7 +130,7 @@ def _limited_slope(d_minus, d_plus, limiter: str):
         return torch.where(prod > 0, 2 * prod / (d_minus + d_plus + 1e-300), torch.zeros_like(d_minus))
     if limiter == "none":  # unlimited central slope: second order for smooth data, oscillates at jumps
         return 0.5 * (d_minus + d_plus)
-    raise ValueError(f"unknown limiter '{limiter}'; valid limiters: minmod, vanleer, none")
+    raise ConfigError(f"unknown limiter '{limiter}'; valid limiters: minmod, vanleer, none")
 
 
 class FiniteVolumeSolver:
@@ -143,7 +144,7 @@ class FiniteVolumeSolver:
                  first_order: bool = False, capacity: dict | None = None, forcing=None):
         for side in SIDES:
             if boundaries.get(side) not in BOUNDARY_KINDS.names():
-                raise ValueError(f"boundary '{side}' must be one of {', '.join(BOUNDARY_KINDS.names())}, "
+                raise ConfigError(f"boundary '{side}' must be one of {', '.join(BOUNDARY_KINDS.names())}, "
                                  f"got {boundaries.get(side)!r}")
         self.model, self.grid, self.boundaries = model, grid, dict(boundaries)
         self.series = self.side_series(series or {})
@@ -155,7 +156,7 @@ class FiniteVolumeSolver:
         self.params = {k: torch.tensor(float(v), dtype=torch.float64) for k, v in params.items()}
         missing = [k for k in model.parameter_names if k not in self.params]
         if missing:
-            raise ValueError(f"the solver needs a value for {', '.join(missing)} (the declared effects' parameters)")
+            raise ConfigError(f"the solver needs a value for {', '.join(missing)} (the declared effects' parameters)")
         self.cfl, self.limiter = float(cfl), limiter
         self.pressure_of = model.pressure_law(self.params)  # rho -> (p, p'), or None
         self.diffusivity = sum(get_effect(e).diffusivity({**model.fixed(), **params}) for e in model.effects
@@ -177,13 +178,13 @@ class FiniteVolumeSolver:
         self.first_order = bool(first_order)
         # simulator-only sources (data/unmodelled.py): forcing(t, W, X, Y, v_e(rho) v0, alpha) -> dU/dt
         if forcing is not None and self.first_order:
-            raise ValueError("a forcing acts on the second-order model; the first-order mode has none")
+            raise ConfigError("a forcing acts on the second-order model; the first-order mode has none")
         self.forcing = forcing
         # exit capacity: {side: the largest outward mass flux through that side, rho m/s per metre}
         self.capacity = {side: float(v) for side, v in (capacity or {}).items()}
         for side, cap in self.capacity.items():
             if side not in SIDES or not cap > 0:
-                raise ValueError(f"capacity needs a side ({', '.join(SIDES)}) and a positive flux, got {side}: {cap}")
+                raise ConfigError(f"capacity needs a side ({', '.join(SIDES)}) and a positive flux, got {side}: {cap}")
         # distance to the nearest wall, for effects of the geometry (model/effects.py: wall_slowdown)
         self.wall_distance = torch.from_numpy(grid.wall_distance(self.boundaries, self.solid_np)) \
             if model.needs("wall_distance") else None
@@ -198,7 +199,7 @@ class FiniteVolumeSolver:
             if not get_boundary(self.boundaries[side]).needs_series:
                 continue
             if side not in series:
-                raise ValueError(f"boundary '{side}' is '{self.boundaries[side]}', which needs a measured series "
+                raise ConfigError(f"boundary '{side}' is '{self.boundaries[side]}', which needs a measured series "
                                  f"for that side (series={{'{side}': BoundarySeries(...)}})")
             out[side] = series[side]
         return out

@@ -40,11 +40,11 @@ import numpy as np
 
 from crowd_pinn.model import get_effect
 
-__all__ = ["RefitTest", "heldout_gain", "implausible", "refit_test", "seed_spread"]
+__all__ = ["RefitVerdict", "heldout_gain", "implausible", "judge_refit", "seed_spread"]
 
 
 @dataclass
-class RefitTest:
+class RefitVerdict:
     kept: bool
     gain: float | None            # mean paired decrease of the scaled squared held-out error
     gain_se: float | None
@@ -95,9 +95,9 @@ def seed_spread(pred_reference, pred_seeds, observed, mse_level: float | None = 
     return spread, mses, mse_reference
 
 
-def refit_test(effects, params_after: dict, pred_base, pred_after, heldout, z: float = 2.0,
-               pred_seeds=(), pred_reference=None, unexplained: float | None = None,
-               max_unexplained: float = 1.0) -> RefitTest:
+def judge_refit(effects, params_after: dict, pred_base, pred_after, heldout, z: float = 2.0,
+                pred_seeds=(), pred_reference=None, unexplained: float | None = None,
+                max_unexplained: float = 1.0) -> RefitVerdict:
     """The verdict on the refit with ``effects`` added (module docstring). ``pred_base``: the
     held-out predictions of the model the refit must beat (the pipeline passes the control: the base
     model trained on with the refit's budget); ``pred_seeds``: those of base-model fits from other
@@ -112,7 +112,7 @@ def refit_test(effects, params_after: dict, pred_base, pred_after, heldout, z: f
                      f"what the residual shows")
     if heldout is None or len(heldout) < 3:
         why = "no held-out observations to test the refit on: the selection stands untested"
-        return RefitTest(not flaws, None, None, None, None, outside, "; ".join([why, *flaws]),
+        return RefitVerdict(not flaws, None, None, None, None, outside, "; ".join([why, *flaws]),
                          unexplained=unexplained)
     observed = heldout[:, 3:6]
     gain, se, mse_base, mse_after = heldout_gain(pred_base, pred_after, observed)
@@ -130,4 +130,4 @@ def refit_test(effects, params_after: dict, pred_base, pred_after, heldout, z: f
     kept = not reasons
     beyond = "its standard error and the seed spread" if spread is not None else "its standard error"
     why = f"kept: held-out error lower beyond {beyond}, values plausible" if kept else "rejected: " + "; ".join(reasons)
-    return RefitTest(kept, gain, se, mse_base, mse_after, outside, why, spread, mse_seeds, mse_reference, unexplained)
+    return RefitVerdict(kept, gain, se, mse_base, mse_after, outside, why, spread, mse_seeds, mse_reference, unexplained)

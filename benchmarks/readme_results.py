@@ -1,0 +1,62 @@
+"""The results table of README.md, written from the result files committed under
+benchmarks/results/ (tests/test_studies.py checks that the README shows what the files give).
+
+    python benchmarks/readme_results.py            # rewrite the README's RESULTS block
+
+Each row names the command that wrote its file:
+- ``reference/adam.json``, ``reference/natgrad.json``: result.json of
+  ``crowd-pinn-train trainer.threads=1 hydra.run.dir=DIR`` (and ``optimizer=natgrad``), the two run
+  side by side on this 2-core machine;
+- ``forecast/uo-180-180-095_steady.json``: ``python benchmarks/forecast_study.py`` (docs/real-data.md).
+"""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from docs_blocks import replace_block  # noqa: E402  (benchmarks/docs_blocks.py)
+
+__all__ = ["RESULTS", "README", "results_block"]
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+README = ROOT / "README.md"
+PAPER = {"alpha": 0.0120, "c": 0.0105}  # the published errors to beat
+TRAINING = [("reference/adam.json", "crowd-pinn-train", "Adam, 15,000 iterations, float32"),
+            ("reference/natgrad.json", "crowd-pinn-train optimizer=natgrad", "natgrad, 1,000 iterations, float64")]
+FORECAST = ("forecast/uo-180-180-095_steady.json", "python benchmarks/forecast_study.py")
+
+
+def _link(name: str) -> str:
+    return f"[{name}](benchmarks/results/{name})"
+
+
+def _training_row(name: str, command: str, what: str) -> str:
+    r = json.loads((RESULTS / name).read_text())
+    p, e = r["params"], r["rel_error"]
+    return (f"| `{command}` ({what}) | alpha {p['alpha']:.5f} ({100 * e['alpha']:.3f} %), "
+            f"c {p['c']:.5f} ({100 * e['c']:.3f} %) | {r['wall_s']:.0f} s | {_link(name)} |")
+
+
+def _forecast_row(name: str, command: str) -> str:
+    r = json.loads((RESULTS / name).read_text())
+    chosen = next(row for row in r["rows"] if row["name"] == r["chosen"])
+    best = min((row for row in r["rows"] if row["kind"] == "baseline"), key=lambda row: row["rmse_rho"])
+    return (f"| `{command}`: {r['run']}, last quarter forecast by the chosen model ({r['chosen']}) | rho RMSE "
+            f"{chosen['rmse_rho']:.4f}, {chosen['ratio_rho']:.2f} of the best baseline ({best['name']}, "
+            f"{best['rmse_rho']:.4f}) | {r['wall_s'] / 60:.0f} min | {_link(name)} |")
+
+
+def results_block() -> str:
+    """The README's RESULTS block, from the result files."""
+    rows = ["| run | result | wall | result file |", "|---|---|---|---|"]
+    rows += [_training_row(*t) for t in TRAINING]
+    rows.append(f"| the paper (Table III) | alpha {100 * PAPER['alpha']:.2f} %, c {100 * PAPER['c']:.2f} % | | |")
+    rows.append(_forecast_row(*FORECAST))
+    return "\n".join(rows) + "\n"
+
+
+if __name__ == "__main__":
+    print("README.md updated" if replace_block(README, "RESULTS", results_block()) else "README.md has no RESULTS block")
