@@ -5,8 +5,8 @@ benchmarks/results/ (tests/test_studies.py checks that the README shows what the
 
 Each row names the command that wrote its file:
 - ``reference/adam.json``, ``reference/natgrad.json``: result.json of
-  ``crowd-pinn-train trainer.threads=1 hydra.run.dir=DIR`` (and ``optimizer=natgrad``), the two run
-  side by side on this 2-core machine;
+  ``crowd-pinn-train trainer.threads=1 hydra.run.dir=DIR`` (and ``optimizer=natgrad``), each at one
+  thread beside another one-thread job on this 2-core machine (their wall times are for that);
 - ``forecast/uo-180-180-095_steady.json``: ``python benchmarks/forecast_study.py`` (docs/real-data.md).
 """
 from __future__ import annotations
@@ -24,8 +24,9 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 README = ROOT / "README.md"
 PAPER = {"alpha": 0.0120, "c": 0.0105}  # the published errors to beat
-TRAINING = [("reference/adam.json", "crowd-pinn-train", "Adam, 15,000 iterations, float32"),
-            ("reference/natgrad.json", "crowd-pinn-train optimizer=natgrad", "natgrad, 1,000 iterations, float64")]
+TRAINING = [("reference/adam.json", "crowd-pinn-train trainer.threads=1", "Adam, 15,000 iterations, float32"),
+            ("reference/natgrad.json", "crowd-pinn-train optimizer=natgrad trainer.threads=1",
+             "natgrad, 1,000 iterations, float64")]
 FORECAST = ("forecast/uo-180-180-095_steady.json", "python benchmarks/forecast_study.py")
 
 
@@ -53,7 +54,7 @@ def results_block() -> str:
     """The README's RESULTS block, from the result files."""
     rows = ["| run | result | wall | result file |", "|---|---|---|---|"]
     rows += [_training_row(*t) for t in TRAINING]
-    rows.append(f"| the paper (Table III) | alpha {100 * PAPER['alpha']:.2f} %, c {100 * PAPER['c']:.2f} % | | |")
+    rows.append(f"| the published PINN identification, to beat | alpha {100 * PAPER['alpha']:.2f} %, c {100 * PAPER['c']:.2f} % | | |")
     rows.append(_forecast_row(*FORECAST))
     return "\n".join(rows) + "\n"
 

@@ -167,6 +167,23 @@ def test_an_unreachable_server_is_one_sentence_at_once():
     assert "no MLflow tracking server answers there" in problem
 
 
+def test_a_server_that_takes_the_connection_and_never_answers_is_one_sentence_within_30_s():
+    """A listening socket that never accepts: the kernel completes the handshake, the request is
+    sent, and no answer comes (a hung server, a dropped route). MLflow's own client would retry
+    for minutes; the check gives up after SERVER_TIMEOUT_S."""
+    import socket
+
+    from crowd_pinn.tracking.store import SERVER_TIMEOUT_S, uri_problem
+
+    with socket.socket() as hung:
+        hung.bind(("127.0.0.1", 0))
+        hung.listen(1)
+        t0 = time.perf_counter()
+        problem = uri_problem(f"http://127.0.0.1:{hung.getsockname()[1]}")
+        seconds = time.perf_counter() - t0
+    assert SERVER_TIMEOUT_S - 1 <= seconds < 30 and "no MLflow tracking server answers there (timed out)" in problem
+
+
 def test_a_database_without_its_driver_is_one_sentence(monkeypatch):
     import importlib.util
 

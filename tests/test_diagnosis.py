@@ -219,13 +219,20 @@ def test_a_diverged_fit_ends_the_diagnosis_with_one_sentence_and_a_failed_run(tm
 def test_diagnose_command_writes_the_report_and_the_runs(tmp_path, store_template):
     out = tmp_path / "run"
     uri = seed_store(store_template, tmp_path)
+    # the pressure set at a larger kappa (0.8) and 2,000 observations: fits of 40 iterations see it
     r = run_cli(["crowd-pinn-diagnose", "data=hidden_pressure", *SMALL_DATA, "data.refinement_check=false",
-                 "diagnosis.fit.base=12", "diagnosis.fit.twin=6", "diagnosis.fit.augmented=6",
+                 "data.n_observations=2000", "data.n_heldout=400", "data.n_initial=400", "data.truth.kappa=0.8",
+                 "diagnosis.fit.base=40", "diagnosis.fit.twin=20", "diagnosis.fit.augmented=40",
                  "diagnosis.fit.settings.rows=256", "trainer.progress=false", "diagnosis.n_eval=512",
                  "diagnosis.twin.cell=0.5", "sampler.n_collocation=256", f"hydra.run.dir={out}", f"tracking.uri={uri}"],
                 tmp_path, tmp_path / "cache")
     assert r.returncode == 0, r.stderr[-3000:]
     rep = json.loads((out / "diagnosis.json").read_text())
+    # the loop finds the undeclared effect: pressure explains the most, far beyond its share on the
+    # twin, and is the one selected (whether the short refit then passes its test is not asked here)
+    top = rep["candidates"][0] if rep["candidates"][0]["effect"] == "pressure" else None
+    assert rep["selected"] == ["pressure"] and top is not None, rep["candidates"]
+    assert top["explained_fraction"] > 5 * top["null_explained_fraction"] and top["significant"]
     for key in ("dataset", "base", "noise_floor", "candidates", "selected", "augmented", "unexplained_fraction",
                 "unexplained_region"):
         assert key in rep
