@@ -306,6 +306,6 @@ def test_the_held_out_part_of_a_run_never_moves_its_calibration():
     later = series.times > fields.times[split - 1]
     assert later.any() and split < len(fields.times)
     series.values[later] = rng.uniform(0.1, 0.9, series.values[later].shape)
-    settings = {"horizon": 8, "every": 4, "max_evaluations": 6}
+    settings = {"horizon": 8, "every": 4, "max_evaluations": 6, "exit": "free"}
     a, b = calibrate([fields], [split], spec, **settings), calibrate([changed], [split], spec, **settings)
     assert a.theta == b.theta and a.cost == b.cost and a.theta != {"alpha": 1.0, "c": 0.5}

@@ -157,8 +157,7 @@ def test_paths_are_checked_before_anything_is_written(workdir, case):
                 "store_is_a_directory": "names a directory"}[case]
     assert r.returncode == 2 and expected in r.stderr and "Traceback" not in r.stderr
     assert sorted(p.name for p in workdir.iterdir() if p != target) == before
-    # Hydra made the run directory for its .hydra/ record and log; nothing of the run was written
-    assert sorted(p.name for p in target.iterdir()) == [".hydra", "train.log"]
+    assert not target.exists()  # a tracking.uri on the command line is refused before Hydra makes the run directory
 
 
 def test_effects_switch_on_in_training_and_in_the_simulator(workdir):

@@ -179,6 +179,9 @@ def unknown_key_problem(command: Command, args: list[str]) -> str | None:
         if key.startswith("hydra") or o.is_delete():
             continue
         if key in group_dirs:
+            unknown = _unknown_option(key, o, dirs)
+            if unknown:
+                return unknown
             value = _first_value(o)
             if value is None:
                 return None
@@ -191,6 +194,26 @@ def unknown_key_problem(command: Command, args: list[str]) -> str | None:
     if config is None:
         return None
     return next(filter(None, (_key_problem(command, config, line, key, adds) for line, key, adds in keys)), None)
+
+
+def _unknown_option(group: str, override, config_dirs: list[str]) -> str | None:
+    """One sentence for a group option that no config folder has (``optimizer=adamw``), naming
+    the group's options; None where every option of the override exists (or it is not a plain one)."""
+    from crowd_pinn.cli.entry import config_dir
+
+    options = sorted({p.stem for root in [config_dir(), *config_dirs] for p in (Path(root) / group).glob("*.yaml")})
+    try:
+        values = list(override.sweep_string_iterator()) if override.is_sweep_override() else \
+            [override.get_value_element_as_str()]
+    except Exception:  # an interval sweep and the like: Hydra reports what is wrong with it
+        return None
+    missing = [v for v in values if v not in options and v != "null"]
+    if not missing:
+        return None
+    near = difflib.get_close_matches(missing[0], options, n=1, cutoff=0.6)
+    return (f"{override.input_line}: {group} has no option {missing[0]}"
+            f"{f' (did you mean {near[0]}?)' if near else ''}; the options of {group} are {', '.join(options)}. "
+            "Nothing was run")
 
 
 def _group_names(config_dirs: list[str]) -> set[str]:
@@ -231,7 +254,8 @@ def _key_problem(command: Command, config: dict, line: str, key: str, adds: bool
             return None  # a value nested under a scalar: Hydra's own message fits that
     where = ".".join(parent) or "the top level"
     valid = sorted(node) if isinstance(node, dict) else []
-    hint = f" (did you mean {_nearest_key(config, key)}?)" if _nearest_key(config, key) else ""
+    near = _nearest_key(config, key)
+    hint = f" (did you mean {near}?)" if near else ""
     extras = f"; {command.name} also takes {', '.join('+' + k for k in command.top_keys)}" \
         if command.top_keys and not parent else ""
     return (f"{line}: {command.name}'s config has no key {key}{hint}; the keys of {where} are "
