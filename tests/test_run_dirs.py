@@ -137,3 +137,12 @@ def test_eight_launches_at_once_get_eight_folders(tmp_path):
         _, err = p.communicate(timeout=900)
         assert p.returncode == 0, err[-3000:]
     _folders_hold_their_own_results(tmp_path, list(range(8)))
+
+
+def test_a_refused_folder_gets_no_lock_file(tmp_path):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("mine")
+    with pytest.raises(ConfigError, match="already holds files that crowd_pinn did not write"):
+        claim_run_dir(mine, "crowd-pinn-train", ["result.json"])
+    assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]

@@ -96,8 +96,9 @@ def check_writable(directory, key: str = "+out", command: str = "crowd-pinn-simu
     d = Path(directory).expanduser()
     if d.exists() and not d.is_dir():
         raise ConfigError(f"{key}={directory}: {d} is a file, not a directory; choose a new directory for {key}")
-    if d.is_dir() and _other_purpose(d, command, key):
-        raise ConfigError(_other_purpose(d, command, key))
+    other = _other_purpose(d, command, key) if d.is_dir() else None
+    if other:
+        raise ConfigError(other)
     if d.is_dir() and owned_files(d) is None and any(d.iterdir()):
         raise ConfigError(f"{key}={directory}: {d.resolve()} already holds files that crowd_pinn did not write, "
                           f"and a command never replaces those; choose a new or empty directory for {key} "
@@ -150,7 +151,6 @@ def claim_run_dir(directory, command: str, files: list[str], hydra_log: str | No
     The manifest then lists ``files`` (a resumed or reused run adds to its own)."""
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
-    _lock(d, command)
     writer = manifest_writer(d)
     if writer is not None and writer != command:
         raise ConfigError(f"hydra.run.dir={directory}: {d.resolve()} is the folder of {writer}, and {command} "
@@ -163,6 +163,7 @@ def claim_run_dir(directory, command: str, files: list[str], hydra_log: str | No
         raise ConfigError(f"hydra.run.dir={directory}: {d.resolve()} already holds files that crowd_pinn did not "
                           f"write ({', '.join(foreign[:3])}{', ...' if len(foreign) > 3 else ''}), and a run never "
                           "replaces those; choose a new directory for hydra.run.dir (nothing was written)")
+    _lock(d, command)  # after the checks: a refused folder gets no lock file
     write_manifest(d, command, (previous or []) + list(files))
     logging.getLogger("crowd_pinn").info(f"run directory: {d.resolve()}")
     return d
