@@ -192,6 +192,8 @@ def test_the_readme_results_are_what_their_result_files_give():
 @pytest.mark.parametrize("page,block,result,whole", [
     ("docs/diagnosis.md", "NATGRAD_STUDY", "benchmarks/results/diagnosis_natgrad/table.md", True),
     ("docs/real-data.md", "FORECAST", "benchmarks/results/forecast/table.md", False),
+    ("docs/diagnosis.md", "TODAY", "benchmarks/results/diagnosis_today/table.md", True),
+    ("docs/diagnosis.md", "TODAY_BIAS", "benchmarks/results/diagnosis_today/bias.md", True),
 ])
 def test_a_docs_block_shows_the_tables_of_its_committed_result_file(page, block, result, whole):
     """A docs block written by a study (diagnosis_study.py, forecast_study.py --phases report) shows
