@@ -65,15 +65,14 @@ def override_problem(args: list[str]) -> str | None:
 def run_dir_problem(args: list[str], command: str = "crowd-pinn-train") -> str | None:
     """A hydra.run.dir that holds a user's files, or another command's, refused before Hydra writes
     .hydra/ and its log there."""
-    from crowd_pinn.core.owned_dir import LOCK, MANIFEST, manifest_writer, owned_files
+    from crowd_pinn.core.owned_dir import LOCK, MANIFEST, other_command, owned_files
 
     for arg in args:
         if arg.startswith("hydra.run.dir="):
             d = Path(arg.split("=", 1)[1].strip("'\""))
-            writer = manifest_writer(d) if d.is_dir() else None
-            if writer is not None and writer != command:
-                return (f"hydra.run.dir={d}: {d.resolve()} is the folder of {writer}, and {command} never writes "
-                        "into another command's folder; choose a new directory for hydra.run.dir (nothing was written)")
+            other = other_command(d, command)
+            if other:
+                return other
             if d.is_dir() and owned_files(d) is None:
                 foreign = sorted(p.name for p in d.iterdir() if p.name not in (".hydra", MANIFEST, LOCK) and p.suffix != ".log")
                 if foreign:

@@ -31,8 +31,8 @@ from typing import Callable
 
 from crowd_pinn.core.errors import ConfigError
 
-__all__ = ["LOCK", "MANIFEST", "OwnedDir", "check_writable", "claim_run_dir", "manifest_writer", "owned_files",
-           "purpose_of", "write_manifest"]
+__all__ = ["LOCK", "MANIFEST", "OwnedDir", "check_writable", "claim_run_dir", "manifest_writer", "other_command",
+           "owned_files", "purpose_of", "write_manifest"]
 
 MANIFEST = ".crowd_pinn-manifest.json"
 LOCK = ".crowd_pinn-lock"
@@ -151,11 +151,9 @@ def claim_run_dir(directory, command: str, files: list[str], hydra_log: str | No
     The manifest then lists ``files`` (a resumed or reused run adds to its own)."""
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
-    writer = manifest_writer(d)
-    if writer is not None and writer != command:
-        raise ConfigError(f"hydra.run.dir={directory}: {d.resolve()} is the folder of {writer}, and {command} "
-                          "never writes into another command's folder; choose a new directory for hydra.run.dir "
-                          "(nothing was written)")
+    other = other_command(d, command)
+    if other:
+        raise ConfigError(other)
     previous = owned_files(d)
     hydra_own = {".hydra", MANIFEST, LOCK} | ({hydra_log} if hydra_log else set())
     foreign = sorted(p.name for p in d.iterdir() if p.name not in hydra_own and p.name not in (previous or []))
@@ -167,6 +165,16 @@ def claim_run_dir(directory, command: str, files: list[str], hydra_log: str | No
     write_manifest(d, command, (previous or []) + list(files))
     logging.getLogger("crowd_pinn").info(f"run directory: {d.resolve()}")
     return d
+
+
+def other_command(directory: Path, command: str) -> str | None:
+    """One sentence when the run directory ``directory`` is another command's (its manifest names
+    it), else None: a run directory is reused only by the command that made it."""
+    writer = manifest_writer(directory) if Path(directory).is_dir() else None
+    if writer is None or writer == command:
+        return None
+    return (f"hydra.run.dir={directory}: {Path(directory).resolve()} is the folder of {writer}, and {command} never "
+            "writes into another command's folder; choose a new directory for hydra.run.dir (nothing was written)")
 
 
 def _lock(directory: Path, command: str):
