@@ -7,6 +7,7 @@ import socket
 import subprocess
 import sys
 import time
+import urllib.error
 import urllib.request
 from pathlib import Path
 
@@ -74,26 +75,39 @@ def _free_port():
         return s.getsockname()[1]
 
 
+def _search_when_up(port, body, server, log, wait_s):
+    """The server's answer to runs/search once it listens. It imports MLflow in each of its workers, which
+    under a loaded CI machine takes minutes; a server that exits, or answers with an HTTP error, fails at
+    once with its log."""
+    deadline = time.time() + wait_s
+    while time.time() < deadline:
+        if server.poll() is not None:
+            pytest.fail(f"mlflow ui exited ({server.returncode}):\n{log.read_text()[-3000:]}")
+        req = urllib.request.Request(f"http://127.0.0.1:{port}/api/2.0/mlflow/runs/search", data=body,
+                                     headers={"Content-Type": "application/json"})
+        try:
+            return json.loads(urllib.request.urlopen(req, timeout=10).read())["runs"]
+        except urllib.error.HTTPError as e:
+            pytest.fail(f"runs/search answered {e.code}: {e.read()[:500]!r}\n{log.read_text()[-3000:]}")
+        except OSError:
+            time.sleep(1)
+    pytest.fail(f"mlflow ui did not answer in {wait_s} s:\n{log.read_text()[-3000:]}")
+
+
 @pytest.mark.slow  # a system test: CI runs it (pytest -m slow)
-def test_mlflow_server_serves_the_store(sweep):
+def test_mlflow_server_serves_the_store(sweep, tmp_path):
     port = _free_port()
-    # the command documented in the README
-    p = subprocess.Popen([str(BIN / "mlflow"), "ui", "--backend-store-uri", f"sqlite:///{sweep / 'mlflow.db'}",
-                          "--host", "127.0.0.1", "--port", str(port)],
-                         cwd=sweep, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    log = tmp_path / "mlflow-ui.log"
+    # the command documented in docs/usage.md
+    with log.open("w") as sink:
+        p = subprocess.Popen([str(BIN / "mlflow"), "ui", "--backend-store-uri", f"sqlite:///{sweep / 'mlflow.db'}",
+                              "--host", "127.0.0.1", "--port", str(port)],
+                             cwd=sweep, stdout=sink, stderr=subprocess.STDOUT, start_new_session=True)
     try:
         body = json.dumps({"experiment_ids": [MlflowClient(f"sqlite:///{sweep / 'mlflow.db'}")
                                               .get_experiment_by_name("study").experiment_id]}).encode()
-        deadline, runs = time.time() + 90, None
-        while time.time() < deadline:
-            try:
-                req = urllib.request.Request(f"http://127.0.0.1:{port}/api/2.0/mlflow/runs/search", data=body,
-                                             headers={"Content-Type": "application/json"})
-                runs = json.loads(urllib.request.urlopen(req, timeout=5).read())["runs"]
-                break
-            except OSError:
-                time.sleep(1)
-        assert runs is not None and len(runs) == 3
+        runs = _search_when_up(port, body, p, log, wait_s=300)
+        assert len(runs) == 3
         kids = [r for r in runs if any(t["key"] == "mlflow.parentRunId" for t in r["data"].get("tags", []))]
         assert len(kids) == 2 and all({"alpha", "c"} <= {m["key"] for m in k["data"]["metrics"]} for k in kids)
     finally:
