@@ -15,11 +15,17 @@ cell-value fit is the bias the observation operator adds (its smoothing of order
 declared effects' parameters too: the floor of an effect's parameter in its own data.
 
     python benchmarks/data_consistency.py [--grid 200 100] [--snapshot-dt 0.05] [--at cells|corners]
-                                          [--data NAME] [--set truth.mu=0.2 ...]
+                                          [--data NAME] [--set truth.mu=0.2 ...] [--out FILE.json]
+
+``--out`` adds the fit as one row of a result file (a row of the same settings is replaced);
+docs/optimizers.md's DATA_FLOOR block shows benchmarks/results/data_floor.json, written by the
+reference (``--out``), ``--at corners --out`` and ``--snapshot-dt 0.05 --out``.
 """
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +36,11 @@ from scipy.optimize import least_squares
 from crowd_pinn.model import CrowdModel
 from crowd_pinn.data.synthetic import simulate
 
-CONF = Path(__file__).resolve().parents[1] / "conf" / "data" / "synthetic.yaml"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from docs_blocks import replace_block  # noqa: E402  (benchmarks/docs_blocks.py)
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = ROOT / "conf" / "data" / "synthetic.yaml"
 
 
 def corner_fields(sol):
@@ -99,6 +109,8 @@ def main():
                     "effect's parameter is fitted too)")
     ap.add_argument("--set", nargs="*", default=[], help="overrides of the data config, OmegaConf dot-list entries with YAML values, e.g. truth.mu=0.2 "
                     "(a mapping needs spaces: 'initial.ridges=[{amplitude: 0.4, y: 3, ...}]')")
+    ap.add_argument("--out", type=Path, default=None, help="add the fit as a row of this JSON result file")
+    ap.add_argument("--docs", type=Path, default=ROOT / "docs" / "optimizers.md")
     a = ap.parse_args()
     cfg = data_config(a.data, a.set)
     if a.snapshot_dt:
@@ -118,6 +130,33 @@ def main():
     found = ", ".join(f"{k} = {v:.5f} ({100 * (v / truth[k] - 1):+.4f} %)" for k, v in fitted.items())
     print(f"{a.data}, grid {nx}x{ny}, snapshots every {sol.times[1] - sol.times[0]:.3g} s, at the {a.at}: "
           f"{found}; RMS f1 = {rms_f1:.2e}, RMS f2 at the truth = {rms_f2:.2e}")
+    if a.out:
+        row = {"data": a.data, "set": a.set, "grid": [nx, ny], "snapshot_dt": round(float(sol.times[1] - sol.times[0]), 6),
+               "at": a.at, "fitted": fitted, "truth": {k: truth[k] for k in fitted},
+               "rms_f1": float(rms_f1), "rms_f2_truth": float(rms_f2)}
+        add_row(a.out, row)
+        if a.out.resolve() == (ROOT / "benchmarks" / "results" / "data_floor.json").resolve():
+            replace_block(a.docs, "DATA_FLOOR", table(json.loads(a.out.read_text())))
+
+
+def add_row(path: Path, row: dict) -> None:
+    """Adds a fit to a result file, replacing an earlier fit of the same settings."""
+    same = ("data", "set", "grid", "snapshot_dt", "at")
+    rows = json.loads(path.read_text())["rows"] if path.is_file() else []
+    rows = [r for r in rows if any(r[k] != row[k] for k in same)] + [row]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"rows": rows}, indent=1) + "\n")
+
+
+def table(result: dict) -> str:
+    """The DATA_FLOOR block: each fit's values and signed errors against the data's truth."""
+    lines = ["| data | grid | snapshots every | fields at | fitted (signed error) | RMS f1 |", "|---|---|---|---|---|---|"]
+    for r in result["rows"]:
+        found = ", ".join(f"{k} = {v:.5f} ({100 * (v / r['truth'][k] - 1):+.4f} %)" for k, v in r["fitted"].items())
+        data = r["data"] + "".join(f" {s}" for s in r["set"])
+        lines.append(f"| {data} | {r['grid'][0]} x {r['grid'][1]} | {r['snapshot_dt']:g} s | {r['at']} | {found} | "
+                     f"{r['rms_f1']:.2e} |")
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":

@@ -19,11 +19,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 from multiprocessing import Pool
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from docs_blocks import replace_block  # noqa: E402  (benchmarks/docs_blocks.py)
 
 
 RUNS = ["uo-180-180-070", "uo-180-180-095", "uo-050-180-180", "uo-060-180-180", "uo-070-180-180", "uo-145-180-180",
@@ -338,6 +342,8 @@ def main():
         text = "".join(report(Path(a.out), w) for w in a.windows)
         (Path(a.out) / "table.md").write_text(text)
         print(text)
+        if Path(a.out).resolve() == (ROOT / "benchmarks" / "results" / "forecast").resolve():
+            replace_block(ROOT / "docs" / "real-data.md", "FORECAST", text)  # the page shows the committed file
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from docs_blocks import replace_block  # noqa: E402  (benchmarks/docs_blocks.py)
 
-__all__ = ["RESULTS", "README", "results_block"]
+__all__ = ["RESULTS", "README", "results_block", "table3"]
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
@@ -59,5 +59,20 @@ def results_block() -> str:
     return "\n".join(rows) + "\n"
 
 
+def table3() -> str:
+    """docs/optimizers.md's Table III: the reference fit by each optimizer with a committed result."""
+    rows = ["| optimizer (command) | iterations | alpha-hat | eps_alpha % | c-hat | eps_c % | wall s | "
+            "held-out RMSE rho / vx / vy | result file |", "|---|---|---|---|---|---|---|---|---|"]
+    for name, command, what in TRAINING:
+        r = json.loads((RESULTS / name).read_text())
+        p, e, h = r["params"], r["rel_error"], r["heldout_rmse"]
+        rows.append(f"| {what.split(',')[0]} (`{command}`) | {r['iterations']:,} | {p['alpha']:.5f} | "
+                    f"{100 * e['alpha']:.3f} | {p['c']:.5f} | {100 * e['c']:.3f} | {r['wall_s']:.0f} | "
+                    f"{h['rho']:.1e} / {h['vx']:.1e} / {h['vy']:.1e} | {_link(name).replace('(benchmarks', '(../benchmarks')} |")
+    return "\n".join(rows) + "\n"
+
+
 if __name__ == "__main__":
     print("README.md updated" if replace_block(README, "RESULTS", results_block()) else "README.md has no RESULTS block")
+    page = ROOT / "docs" / "optimizers.md"
+    print(f"{page} updated" if replace_block(page, "TABLE3", table3()) else f"{page} has no TABLE3 block")

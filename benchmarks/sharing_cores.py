@@ -4,6 +4,8 @@ is its own process (the OpenMP runtime reads its settings when it loads).
 
     python benchmarks/sharing_cores.py [--steps 100] [--repeats 3] [--threads auto] [--policies crowd_pinn,unset,...]
 
+Writes benchmarks/results/sharing_cores.json and docs/performance.md's SHARING block.
+
 Reports seconds per step and the ratio beside / alone. Policies: 'crowd_pinn' is what a command
 does by default (OMP_WAIT_POLICY=PASSIVE from crowd_pinn/__init__.py, and with --threads auto the
 thread count of train._threads: up to 2, less the cores other processes hold at the start);
@@ -21,6 +23,11 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from docs_blocks import replace_block  # noqa: E402  (benchmarks/docs_blocks.py)
+
+__all__ = ["table"]
 
 ROOT = Path(__file__).resolve().parent.parent
 BUSY = "import time\nend = time.time() + 600\nwhile time.time() < end:\n    pass\n"
@@ -82,7 +89,8 @@ def main():
     ap.add_argument("--threads", default="auto", help="a number, or auto: what crowd-pinn-train chooses")
     ap.add_argument("--policies", default="crowd_pinn,unset@2")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--out", type=Path, default=ROOT / "study" / "sharing.json")
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "sharing_cores.json")
+    ap.add_argument("--docs", type=Path, default=ROOT / "docs" / "performance.md")
     a = ap.parse_args()
     if a.worker:
         return worker(a.steps, a.threads)
@@ -104,8 +112,23 @@ def main():
         print(f"{policy:10s} threads {alone['threads']} / {beside['threads']}: alone {1e3 * alone['s_per_step']:.1f} "
               f"ms/step, beside a busy process {1e3 * beside['s_per_step']:.1f} ms/step, ratio {rows[-1]['ratio']:.2f}",
               flush=True)
+    result = {"steps": a.steps, "repeats": a.repeats, "rows": rows}
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps(rows, indent=2))
+    a.out.write_text(json.dumps(result, indent=1) + "\n")
+    replace_block(a.docs, "SHARING", table(result))
+
+
+LABELS = {"crowd_pinn": "crowd_pinn (passive wait, adaptive threads)", "unset@2": "libgomp's default (spinning), 2 threads"}
+
+
+def table(result: dict) -> str:
+    """The SHARING block of docs/performance.md."""
+    lines = ["| setting | threads alone / beside | alone ms/step | beside a busy process ms/step | beside / alone |",
+             "|---|---|---|---|---|"]
+    lines += [f"| {LABELS.get(r['policy'], r['policy'])} | {r['threads_alone']} / {r['threads_beside']} | "
+              f"{1e3 * r['alone_s']:.1f} | {1e3 * r['beside_s']:.1f} | **{r['ratio']:.2f}** |" for r in result["rows"]]
+    return "\n".join(lines) + (f"\n\n{result['steps']} steps after 5 warm-up steps, each setting in its own process, the "
+                               f"fastest of {result['repeats']} interleaved rounds.\n")
 
 
 if __name__ == "__main__":

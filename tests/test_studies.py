@@ -179,31 +179,44 @@ def test_lap_fidelity_takes_the_laplacian_to_second_order_and_the_slope_of_a_sca
     assert errors[0] / errors[1] == pytest.approx(4.0, rel=0.05)
 
 
-def test_the_readme_results_are_what_their_result_files_give():
-    """The README's results table is rebuilt from committed result files: a number changed by hand,
-    or a result file rerun without the table, fails here (python benchmarks/readme_results.py)."""
-    script, blocks = load("readme_results"), load("docs_blocks")
-    shown = blocks.block_text(ROOT / "README.md", "RESULTS")
-    assert shown is not None and shown == script.results_block()
+def _pages():
+    return [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+
+
+def test_every_docs_block_has_a_committed_source():
+    """Each generated block of README.md and docs/ is listed in benchmarks/docs_sources.py with a
+    result file committed under benchmarks/results/: a block added by hand, or a source whose block
+    was dropped from its page, fails here."""
+    sources = load("docs_sources")
+    found = {(str(page.relative_to(ROOT)), block) for page in _pages() for block in sources.blocks_on(page)}
+    assert found == set(sources.SOURCES)
+    for source in sources.SOURCES.values():
+        assert source.result.startswith("benchmarks/results/") and (ROOT / source.result).is_file(), source
+        assert source.command.startswith(("python benchmarks/", "crowd-pinn-")), source
+
+
+@pytest.mark.parametrize("page,block", sorted(load("docs_sources").SOURCES))
+def test_a_docs_block_shows_what_its_committed_result_file_gives(page, block):
+    """A docs block shows its result file: the file itself, each of its tables, or what the study's
+    renderer makes of it. A number changed by hand, or a rerun committed without the page, fails."""
+    sources, blocks = load("docs_sources"), load("docs_blocks")
+    shown = blocks.block_text(ROOT / page, block)
+    assert shown is not None and sources.shows_source(shown, sources.SOURCES[page, block])
+
+
+def test_a_changed_number_in_a_block_is_caught(tmp_path):
+    """The check above can fail: one digit changed in a shown table is no longer its source."""
+    sources = load("docs_sources")
+    source = sources.SOURCES["docs/diagnosis.md", "TODAY"]
+    shown = (ROOT / source.result).read_text()
+    assert sources.shows_source(shown, source)
+    digit = next(i for i, ch in enumerate(shown) if ch.isdigit())
+    changed = shown[:digit] + str((int(shown[digit]) + 1) % 10) + shown[digit + 1:]
+    assert not sources.shows_source(changed, source)
+
+
+def test_the_readme_links_its_result_files():
+    script = load("readme_results")
+    shown = load("docs_blocks").block_text(ROOT / "README.md", "RESULTS")
     for name, *_ in [*script.TRAINING, script.FORECAST]:
         assert (ROOT / "benchmarks" / "results" / name).is_file() and f"(benchmarks/results/{name})" in shown
-
-
-@pytest.mark.parametrize("page,block,result,whole", [
-    ("docs/diagnosis.md", "NATGRAD_STUDY", "benchmarks/results/diagnosis_natgrad/table.md", True),
-    ("docs/real-data.md", "FORECAST", "benchmarks/results/forecast/table.md", False),
-    ("docs/diagnosis.md", "TODAY", "benchmarks/results/diagnosis_today/table.md", True),
-    ("docs/diagnosis.md", "TODAY_BIAS", "benchmarks/results/diagnosis_today/bias.md", True),
-])
-def test_a_docs_block_shows_the_tables_of_its_committed_result_file(page, block, result, whole):
-    """A docs block written by a study (diagnosis_study.py, forecast_study.py --phases report) shows
-    the tables its committed result file holds: the whole file, or each of its tables where the
-    block adds prose around them. A table edited by hand, or a rerun committed without the page,
-    fails here."""
-    shown = load("docs_blocks").block_text(ROOT / page, block)
-    text = (ROOT / result).read_text()
-    assert shown is not None
-    if whole:
-        assert shown == text
-    tables = [t.strip() for t in text.split("\n\n") if t.strip().startswith("|")]
-    assert tables and all(t in shown for t in tables)
