@@ -38,7 +38,8 @@ SOURCES: dict[tuple[str, str], Source] = {
     ("README.md", "RESULTS"): Source("benchmarks/results/reference/natgrad.json", "python benchmarks/readme_results.py",
                                      render="readme_results:results_block"),
     ("docs/real-data.md", "FORECAST"): Source("benchmarks/results/forecast/table.md",
-                                              "python benchmarks/forecast_study.py"),
+                                              "python benchmarks/forecast_study.py --windows steady",
+                                              render="forecast_study:committed_report"),
     ("docs/diagnosis.md", "TODAY"): Source("benchmarks/results/diagnosis_today/table.md", _DIAG),
     ("docs/diagnosis.md", "TODAY_BIAS"): Source("benchmarks/results/diagnosis_today/bias.md", _DIAG),
     ("docs/cluster.md", "COMMAND_TIMES"): Source("benchmarks/results/command_times.json",
@@ -91,8 +92,8 @@ def expected_block(source: Source) -> str | None:
 def shows_source(shown: str, source: Source) -> bool:
     """Whether a block's text is what its source gives."""
     rendered = expected_block(source)
-    if rendered is not None:
-        return shown == rendered
+    if rendered is not None:  # a rendered table kept as a file too must be that table
+        return shown == rendered and (not source.result.endswith(".md") or (ROOT / source.result).read_text() == rendered)
     text = (ROOT / source.result).read_text()
     if source.whole:
         return shown == text

@@ -243,6 +243,7 @@ def fmt_ratio(row, key):
 
 def report(out: Path, window: str) -> str:
     """The markdown tables of docs/real-data.md from the JSON files."""
+    from crowd_pinn.forecast.report import fit_phrase
     recs = [json.loads((out / f"{r}_{window}.json").read_text()) for r in RUNS if (out / f"{r}_{window}.json").exists()]
     if not recs:
         return ""
@@ -272,14 +273,14 @@ def report(out: Path, window: str) -> str:
                      + f" | {base['calibration_cost']:.3f} → {chosen['calibration_cost']:.3f} | "
                        f"{base['rmse_rho']:.4f} → {chosen['rmse_rho']:.4f} |")
     lines += ["", "### Parameters of the chosen model, with 90 % block-bootstrap intervals", "",
-              "| run | model | parameters (interval) | not identified |", "|---|---|---|---|"]
+              "| run | model | parameters (interval) | not identified | fit |", "|---|---|---|---|---|"]
     for rec in recs:
         row = next(r for r in rec["rows"] if r["name"] == rec["chosen"])
         spans = rec.get("intervals", {})
         par = ", ".join(f"{k} {v:.3g}" + (f" [{spans[k]['low']:.3g}, {spans[k]['high']:.3g}]" if k in spans else "")
                         for k, v in row["parameters"].items())
         bad = ", ".join(f"{k} ({v['why']})" for k, v in spans.items() if not v["identified"]) or ("-" if spans else "not run")
-        lines.append(f"| {rec['run']} | {rec['chosen']} | {par} | {bad} |")
+        lines.append(f"| {rec['run']} | {rec['chosen']} | {par} | {bad} | {fit_phrase(row)} |")
     for kind, title in (("", "calibrated on the six other runs"), ("regime_", "calibrated on the other runs of its regime")):
         transfers = [json.loads((out / f"{r}_{window}_{kind}transfer.json").read_text()) for r in RUNS
                      if (out / f"{r}_{window}_{kind}transfer.json").exists()]
@@ -295,6 +296,12 @@ def report(out: Path, window: str) -> str:
             lines.append(f"| {rec['run']} | {on} | {rec['best_baseline']['rho']:.4f} / {rec['best_baseline']['vx']:.3f} | "
                          f"{fmt_ratio(row, 'rho')} / {fmt_ratio(row, 'vx')} | {par} |")
     return "\n".join(lines) + "\n"
+
+
+def committed_report() -> str:
+    """The tables of the committed study (benchmarks/results/forecast/, steady window): what
+    docs/real-data.md's FORECAST block and table.md show (tests/test_studies.py)."""
+    return report(ROOT / "benchmarks" / "results" / "forecast", "steady")
 
 
 def main():

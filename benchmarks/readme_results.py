@@ -7,6 +7,7 @@ Each row names the command that wrote its file:
 - ``reference/adam.json``, ``reference/natgrad.json``: result.json of
   ``crowd-pinn-train trainer.threads=1 hydra.run.dir=DIR`` (and ``optimizer=natgrad``), each at one
   thread beside another one-thread job on this 2-core machine (their wall times are for that);
+- ``diagnosis_today/pressure.json``: diagnosis.json of ``benchmarks/diagnosis_study.py`` (docs/diagnosis.md);
 - ``forecast/uo-180-180-095_steady.json``: ``python benchmarks/forecast_study.py`` (docs/real-data.md).
 """
 from __future__ import annotations
@@ -28,6 +29,7 @@ TRAINING = [("reference/adam.json", "crowd-pinn-train trainer.threads=1", "Adam,
             ("reference/natgrad.json", "crowd-pinn-train optimizer=natgrad trainer.threads=1",
              "natgrad, 1,000 iterations, float64")]
 FORECAST = ("forecast/uo-180-180-095_steady.json", "python benchmarks/forecast_study.py")
+DIAGNOSIS = ("diagnosis_today/pressure.json", "crowd-pinn-diagnose data=hidden_pressure trainer.threads=1")
 
 
 def _link(name: str) -> str:
@@ -50,11 +52,23 @@ def _forecast_row(name: str, command: str) -> str:
             f"{best['rmse_rho']:.4f}) | {r['wall_s'] / 60:.0f} min | {_link(name)} |")
 
 
+def _diagnosis_row(name: str, command: str) -> str:
+    r = json.loads((RESULTS / name).read_text())
+    kept = list(r["kept"] or [])
+    found = ", ".join(kept) or "nothing"
+    values = r["bias_correction"]["corrected"] if r.get("bias_correction") else r["augmented"]["params"]
+    errors = r["rel_error"]["corrected" if r.get("bias_correction") else "final"]
+    shown = ", ".join(f"{k} {values[k]:.5g} ({100 * errors[k]:.2f} %)" for k in errors if k in values)
+    return (f"| `{command}`: an undeclared effect in synthetic data | found {found}; with the fit's bias removed "
+            f"{shown} | {r['wall_s'] / 60:.0f} min | {_link(name)} |")
+
+
 def results_block() -> str:
     """The README's RESULTS block, from the result files."""
     rows = ["| run | result | wall | result file |", "|---|---|---|---|"]
     rows += [_training_row(*t) for t in TRAINING]
     rows.append(f"| the published PINN identification, to beat | alpha {100 * PAPER['alpha']:.2f} %, c {100 * PAPER['c']:.2f} % | | |")
+    rows.append(_diagnosis_row(*DIAGNOSIS))
     rows.append(_forecast_row(*FORECAST))
     return "\n".join(rows) + "\n"
 

@@ -309,3 +309,30 @@ def test_the_held_out_part_of_a_run_never_moves_its_calibration():
     settings = {"horizon": 8, "every": 4, "max_evaluations": 6, "exit": "free"}
     a, b = calibrate([fields], [split], spec, **settings), calibrate([changed], [split], spec, **settings)
     assert a.theta == b.theta and a.cost == b.cost and a.theta != {"alpha": 1.0, "c": 0.5}
+
+
+def test_a_fit_says_whether_it_converged_and_the_table_shows_it():
+    """On exact data the fit with room to finish stops on a tolerance, recovers the truth and has
+    a small projected gradient; the same fit cut at 3 evaluations is reported NOT converged, by the
+    evaluation budget, in the calibration, its record and the command's table."""
+    from crowd_pinn.forecast.report import fit_phrase, markdown_table
+
+    fields, _ = truth_fields(CrowdModel(1.34), {"alpha": 1.5, "c": 0.8})
+    split = fields.split_index(0.25)
+    spec = ModelSpec("bellomo_dogbe", False, (), ("alpha", "c"), {"alpha": 1.0, "c": 0.5, "v_max": 1.34})
+    settings = {"horizon": 8, "every": 4, "exit": "free"}
+    done = calibrate([fields], [split], spec, max_evaluations=60, **settings)
+    cut = calibrate([fields], [split], spec, max_evaluations=3, **settings)
+    assert done.converged and done.stop != "the evaluation budget ran out" and done.evaluations < 60
+    assert done.theta["alpha"] == pytest.approx(1.5, rel=1e-3) and done.theta["c"] == pytest.approx(0.8, rel=1e-3)
+    assert not cut.converged and cut.stop == "the evaluation budget ran out" and cut.optimality > done.optimality
+    assert done.convergence().startswith("converged: ") and cut.convergence().startswith("NOT converged: ")
+    rows, chosen = run_table(fields, split, [spec], "free", {**{k: settings[k] for k in ("horizon", "every")},
+                             "max_evaluations": 3}, 0.05, progress=lambda msg: None)
+    from crowd_pinn.forecast.report import forecast_record
+    record = forecast_record(fields, split, rows, chosen, {"exit": "free"})
+    row = next(r for r in record["rows"] if r["name"] == "bellomo_dogbe")
+    assert row["converged"] is False and fit_phrase(row).startswith("NOT converged: the evaluation budget ran out")
+    assert "| NOT converged: the evaluation budget ran out" in markdown_table(record)
+    old = {k: v for k, v in row.items() if k not in ("converged", "stop", "optimality")}
+    assert fit_phrase(old).endswith("convergence not recorded")

@@ -218,5 +218,5 @@ def test_a_changed_number_in_a_block_is_caught(tmp_path):
 def test_the_readme_links_its_result_files():
     script = load("readme_results")
     shown = load("docs_blocks").block_text(ROOT / "README.md", "RESULTS")
-    for name, *_ in [*script.TRAINING, script.FORECAST]:
+    for name, *_ in [*script.TRAINING, script.DIAGNOSIS, script.FORECAST]:
         assert (ROOT / "benchmarks" / "results" / name).is_file() and f"(benchmarks/results/{name})" in shown

@@ -5,10 +5,12 @@ simulate   the solver from a measured start state, fed with measured boundary da
 calibrate  parameters by multiple shooting on the calibration window (plausible ranges)
 scoring    RMSE on the scored cells, error over forecast time
 """
-from crowd_pinn.forecast.calibrate import PLAUSIBLE, Calibration, Interval, ModelSpec, bootstrap, calibrate, shooting_windows
+from crowd_pinn.forecast.calibrate import (PLAUSIBLE, Calibration, Interval, ModelSpec, bootstrap, calibrate,
+                                          convergence_phrase, shooting_windows)
 from crowd_pinn.forecast.fields import GridFields
 from crowd_pinn.forecast.scoring import FIELD_NAMES, error_over_time, rmse
 from crowd_pinn.forecast.simulate import EXITS, Window, forecast_boundaries, simulate_windows
 
 __all__ = ["EXITS", "FIELD_NAMES", "PLAUSIBLE", "Calibration", "GridFields", "Interval", "ModelSpec", "Window", "bootstrap", "calibrate",
+           "convergence_phrase",
            "error_over_time", "forecast_boundaries", "rmse", "shooting_windows", "simulate_windows"]

@@ -26,7 +26,7 @@ from crowd_pinn.forecast.fields import GridFields
 from crowd_pinn.forecast.simulate import Window, simulate_windows
 from crowd_pinn.model import EFFECTS, CrowdModel, get_effect
 
-__all__ = ["PLAUSIBLE", "Calibration", "Interval", "ModelSpec", "bootstrap", "calibrate", "shooting_windows"]
+__all__ = ["PLAUSIBLE", "STOPS", "Calibration", "convergence_phrase", "Interval", "ModelSpec", "bootstrap", "calibrate", "shooting_windows"]
 
 # plausible range and unit of each calibrated parameter: the search stays inside it. The
 # model's own; each library effect's come from its registry entry (Effect.plausible).
@@ -69,6 +69,11 @@ class ModelSpec:
         return model, params, capacity
 
 
+# scipy.optimize.least_squares's status, in words: 0 is the evaluation budget, the others a tolerance
+STOPS = {-1: "improper input", 0: "the evaluation budget ran out", 1: "gradient tolerance (gtol)",
+         2: "cost change below ftol", 3: "step below xtol", 4: "cost change below ftol and step below xtol"}
+
+
 @dataclass
 class Calibration:
     spec: ModelSpec
@@ -76,6 +81,18 @@ class Calibration:
     cost: float           # mean squared scaled residual at theta
     evaluations: int
     at_bound: list = field(default_factory=list)  # free parameters that ended on their plausible range's edge
+    converged: bool = True  # a tolerance stopped the fit, not the evaluation budget
+    stop: str = ""          # why it stopped (STOPS)
+    optimality: float = 0.0  # first-order optimality at theta: the projected gradient's largest entry
+
+    def convergence(self) -> str:
+        return convergence_phrase(self.converged, self.stop, self.evaluations, self.optimality)
+
+
+def convergence_phrase(converged: bool, stop: str, evaluations: int, optimality: float) -> str:
+    """One phrase for a table: converged or not, why, the simulations it took and the gradient left."""
+    head = "converged" if converged else "NOT converged"
+    return f"{head}: {stop}, {evaluations} simulations, gradient {optimality:.1e}"
 
 
 def shooting_windows(runs: list[GridFields], ends: list[int], horizon: int, every: int) -> list[Window]:
@@ -112,13 +129,17 @@ def residuals(runs, windows, spec: ModelSpec, theta: dict, scales, exit: str) ->
 
 
 def calibrate(runs: list[GridFields], ends: list[int], spec: ModelSpec, horizon: int = 16, every: int = 8,
-              exit: str = "measured", max_evaluations: int = 40, windows: list[Window] | None = None) -> Calibration:
-    """Least-squares calibration of ``spec.free`` on the calibration windows of ``runs``."""
+              exit: str = "measured", max_evaluations: int = 40, windows: list[Window] | None = None,
+              ftol: float = 1e-6, gtol: float = 1e-8) -> Calibration:
+    """Least-squares calibration of ``spec.free`` on the calibration windows of ``runs``. The fit
+    stops when the cost changes by less than ``ftol`` of itself, or the projected gradient falls
+    below ``gtol``, or after ``max_evaluations`` least-squares evaluations; only the first two
+    count as converged."""
     windows = windows or shooting_windows(runs, ends, horizon, every)
     scales = field_scales(runs, ends)
     if not spec.free:
         r = residuals(runs, windows, spec, {}, scales, exit)
-        return Calibration(spec, {}, float(np.mean(r ** 2)), 1)
+        return Calibration(spec, {}, float(np.mean(r ** 2)), 1, stop="nothing to fit")
     lo = np.log([PLAUSIBLE[k][0] for k in spec.free])
     hi = np.log([PLAUSIBLE[k][1] for k in spec.free])
     start = np.clip(np.log([spec.values.get(k, get_effect_init(k)) for k in spec.free]), lo + 1e-6, hi - 1e-6)
@@ -128,10 +149,12 @@ def calibrate(runs: list[GridFields], ends: list[int], spec: ModelSpec, horizon:
         calls[0] += 1
         return residuals(runs, windows, spec, dict(zip(spec.free, np.exp(z))), scales, exit)
 
-    fit = least_squares(fun, start, bounds=(lo, hi), diff_step=0.05, max_nfev=max_evaluations, x_scale=1.0)
+    fit = least_squares(fun, start, bounds=(lo, hi), diff_step=0.05, max_nfev=max_evaluations, x_scale=1.0,
+                        ftol=ftol, gtol=gtol)
     theta = {k: float(v) for k, v in zip(spec.free, np.exp(fit.x))}
     edge = [k for k, z, a, b in zip(spec.free, fit.x, lo, hi) if min(z - a, b - z) < 0.02]
-    return Calibration(spec, theta, float(np.mean(fit.fun ** 2)), calls[0], edge)
+    return Calibration(spec, theta, float(np.mean(fit.fun ** 2)), calls[0], edge, converged=fit.status > 0,
+                       stop=STOPS.get(fit.status, str(fit.status)), optimality=float(fit.optimality))
 
 
 def get_effect_init(name: str) -> float:

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import numpy as np
 
-from crowd_pinn.forecast.calibrate import PLAUSIBLE
+from crowd_pinn.forecast.calibrate import PLAUSIBLE, convergence_phrase
 from crowd_pinn.forecast.fields import GridFields
 from crowd_pinn.forecast.study import Row, best_baseline, over_time, plausible_note
 
-__all__ = ["FORECAST_FILES", "forecast_figures", "forecast_record", "markdown_table"]
+__all__ = ["FORECAST_FILES", "fit_phrase", "forecast_figures", "forecast_record", "markdown_table"]
 
 FORECAST_FILES = ["forecast.json", "forecast.md", "forecast_maps.png", "forecast_error.png", "config.yaml"]
 
@@ -26,13 +26,14 @@ def forecast_record(f: GridFields, split: int, rows: list[Row], chosen: str | No
 def markdown_table(record: dict) -> str:
     lines = [f"# Forecast of {record['dataset']}: t >= {record['split_time']:.2f} s "
              f"({record['heldout_slices']} slices, {record['scored_cells']} scored cells, exit {record['exit']})", "",
-             "| forecast | kind | rho | vx | vy | rho / best baseline | vx / best baseline | parameters |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| forecast | kind | rho | vx | vy | rho / best baseline | vx / best baseline | parameters | fit |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in record["rows"]:
         params = ", ".join(f"{k} {v:.3g}" for k, v in (r.get("parameters") or {}).items())
         mark = " (chosen)" if r["name"] == record["chosen"] else ""
         lines.append(f"| {r['name']}{mark} | {r['kind']} | {r['rmse_rho']:.4f} | {r['rmse_vx']:.4f} | {r['rmse_vy']:.4f} "
-                     f"| {r.get('ratio_rho', float('nan')):.3f} | {r.get('ratio_vx', float('nan')):.3f} | {params} |")
+                     f"| {r.get('ratio_rho', float('nan')):.3f} | {r.get('ratio_vx', float('nan')):.3f} | {params} "
+                     f"| {fit_phrase(r)} |")
     lines += [""] + [f"- {n}" for n in record["notes"]]
     spans = record.get("intervals") or {}
     if spans:
@@ -41,6 +42,15 @@ def markdown_table(record: dict) -> str:
             verdict = "identified" if v["identified"] else f"NOT identified ({v['why']})"
             lines.append(f"- {name}: [{v['low']:.3g}, {v['high']:.3g}] {PLAUSIBLE[name][2]}, {verdict}")
     return "\n".join(lines) + "\n"
+
+
+def fit_phrase(row: dict) -> str:
+    """How a calibrated row's fit ended, from its record: converged or not, and why."""
+    if row.get("kind") != "calibrated":
+        return ""
+    if "converged" not in row:  # a record written before fits reported their convergence
+        return f"{row.get('evaluations', '?')} simulations, convergence not recorded"
+    return convergence_phrase(row["converged"], row["stop"], row["evaluations"], row["optimality"])
 
 
 def forecast_figures(out_dir: Path, f: GridFields, split: int, rows: list[Row], chosen: str | None) -> list[Path]:

@@ -55,7 +55,8 @@ class Row:
         if self.calibration is not None:
             cal = self.calibration
             out.update(parameters=cal.theta, calibration_cost=cal.cost, evaluations=cal.evaluations,
-                       at_bound=cal.at_bound, kept=self.kept,
+                       at_bound=cal.at_bound, kept=self.kept, converged=cal.converged, stop=cal.stop,
+                       optimality=cal.optimality,
                        effects=list(cal.spec.effects), first_order=cal.spec.first_order)
         return out
 
@@ -104,7 +105,7 @@ def calibrate_twice(runs, ends, spec: ModelSpec, warm: dict, exit: str, calibrat
         warmed = ModelSpec(spec.name, spec.first_order, spec.effects, spec.free, {**spec.values, **warm})
         fits.append(calibrate(runs, ends, warmed, exit=exit, **calibration))
     best = min(fits, key=lambda c: c.cost)
-    best.evaluations = sum(c.evaluations for c in fits)
+    best.evaluations = sum(c.evaluations for c in fits)  # the cost of the step; the convergence is the best fit's
     return best
 
 
@@ -122,8 +123,9 @@ def run_table(f: GridFields, split: int, specs: list[ModelSpec], exit: str, cali
         if row.kept:
             chosen, best_cost, warm = spec.name, row.calibration.cost, dict(row.calibration.theta)
         rows.append(row)
-        progress(f"{f.name}: {spec.name} calibrated in {row.calibration.evaluations} simulations, cost "
-                 f"{row.calibration.cost:.4f}, " + ", ".join(f"{k} = {v:.3g}" for k, v in row.calibration.theta.items()))
+        progress(f"{f.name}: {spec.name} calibrated, cost {row.calibration.cost:.4f}, "
+                 + ", ".join(f"{k} = {v:.3g}" for k, v in row.calibration.theta.items())
+                 + f" ({row.calibration.convergence()})")
     for row in rows:
         row.scores = rmse(row.forecast[1:], truth[1:], mask)
     return rows, chosen
