@@ -26,11 +26,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from docs_blocks import replace_blocks  # noqa: E402  (benchmarks/docs_blocks.py)
 
 SETS = {  # name: overrides
     "none": ["data=hidden_none"],
@@ -313,6 +317,9 @@ def main():
     ap.add_argument("--only", default="")
     ap.add_argument("--table-only", action="store_true")
     ap.add_argument("--extra", nargs="*", default=[])
+    ap.add_argument("--results", type=Path, default=None,
+                    help="commit the study: copy its diagnosis.json files and tables here (benchmarks/results/diagnosis_today) "
+                         "and write docs/diagnosis.md's blocks")
     ap.add_argument("--threads", type=int, default=None,
                     help="torch threads per diagnosis (default: 1 with --jobs above 1, else 2); 1 where another "
                          "study shares the cores")
@@ -344,6 +351,21 @@ def main():
     plot = detection_plot(a.out)
     if plot:
         print(f"detection limit: {plot}")
+    if a.results:
+        commit_results(a.out, done, a.results)
+
+
+def commit_results(out: Path, done: list[str], results: Path) -> None:
+    """Copies each set's diagnosis.json (as SET.json) and the tables to ``results`` and writes
+    docs/diagnosis.md's TODAY and TODAY_BIAS blocks from them (tests/test_studies.py checks them)."""
+    results.mkdir(parents=True, exist_ok=True)
+    for name in done:
+        shutil.copyfile(out / name / "diagnosis.json", results / f"{name}.json")
+    for table_file in ("table.md", "refit.md", "bias.md"):
+        shutil.copyfile(out / table_file, results / table_file)
+    page = Path(__file__).resolve().parents[1] / "docs" / "diagnosis.md"
+    written = replace_blocks(page, {"TODAY": (results / "table.md").read_text(), "TODAY_BIAS": (results / "bias.md").read_text()})
+    print(f"{results}: {len(done)} diagnoses and their tables; {page}: {', '.join(written) or 'no block'}")
 
 
 if __name__ == "__main__":
