@@ -154,17 +154,19 @@ def inflow(times, ny, rho_of_t):
     return BoundarySeries(times, s, values)
 
 
-def truth_fields(model, params, nx=20, ny=3, duration=8.0, slices=33, amplitude=0.15, bump_at=3.0):
+def truth_fields(model, params, nx=20, ny=3, duration=8.0, slices=33, amplitude=0.15, bump_at=3.0, lateral=0.0):
     """A simulated 'measurement' on a grid: inflow series at x_min (on the slice times), free
     outflow, and the fields the forecast reads (``amplitude`` of the inflow's oscillation and
-    the start bump's place make other runs of the same corridor)."""
+    the start bump's place make other runs of the same corridor; ``lateral`` tilts the bump
+    across the corridor)."""
     grid = Grid((0.0, LENGTH), (0.0, WIDTH), nx, ny)
     times = np.linspace(0.0, duration, slices)
     series = {"x_min": inflow(times, ny, lambda t: 0.3 + amplitude * np.sin(0.8 * t))}
     kinds = {**CORRIDOR, "x_min": "inflow"}
-    X, _ = grid.centres()
+    X, Y = grid.centres()
     solver = FiniteVolumeSolver(model, grid, params, kinds, series=series)
-    sol = solver.run(0.2 + 0.1 * np.exp(-(X - bump_at) ** 2), np.full_like(X, 0.8), 0 * X, times)
+    bump = 0.1 * np.exp(-(X - bump_at) ** 2) * (1.0 + lateral * np.cos(np.pi * Y / WIDTH))
+    sol = solver.run(0.2 + bump, np.full_like(X, 0.8), 0 * X, times)
     xc, yc = X[0], grid.centres()[1][:, 0]
     sc = Scenario("truth", {"x": [0.0, LENGTH], "y": [0.0, WIDTH], "t": [0.0, duration]}, model.v_max, (1.0, 0.0),
                   dict(CORRIDOR), 1.0)
@@ -231,6 +233,66 @@ def test_parameters_calibrated_on_other_runs_transfer_to_a_run_never_seen():
     theta = by["with_pressure"].calibration.theta
     assert theta["alpha"] == pytest.approx(1.5, rel=0.05) and theta["kappa"] == pytest.approx(0.8, rel=0.05)
     assert by["with_pressure"].scores["rho"] < 0.1 * min(by[n].scores["rho"] for n in ("persistence", "per_cell_mean"))
+
+
+# ---------------------------------------------------------------- exact parameter derivatives
+def derivative_cases():
+    """(name, first_order, effects, free): every model of the forecast ladder (conf/forecast.yaml),
+    Weidmann's LWR with its diagram free, and every library effect with its own parameters."""
+    from omegaconf import OmegaConf
+
+    from crowd_pinn.cli.entry import config_dir
+    from crowd_pinn.model import EFFECTS, get_effect
+
+    ladder = OmegaConf.to_container(OmegaConf.load(Path(config_dir()) / "forecast.yaml").forecast.models)
+    cases = [(name, bool(m.get("first_order")), tuple(m.get("effects") or ()), tuple(m["free"])) for name, m in ladder.items()]
+    cases.append(("lwr", True, (), ("c", "v_max", "rho_jam")))
+    for name in EFFECTS.names():
+        effect = get_effect(name)
+        cases.append((f"effect:{name}", False, (name,), ("alpha", "c", *[k for k in effect.parameters if k not in effect.constants])))
+    return cases
+
+
+# parameter values away from the truth (a nonzero residual) and from round numbers: at alpha = 1.2
+# the relaxation bound 0.1/alpha puts exactly three steps in a 0.25 s slice, and a central
+# difference there straddles the change from three steps to four (a kink of the step count)
+AWAY = {"alpha": 1.37, "c": 0.63, "v_max": 1.31, "rho_jam": 0.93, "kappa": 0.21, "exit_capacity": 0.25,
+        "wall_drop": 0.22, "wall_width": 0.41, "beta": 0.37, "mu": 0.012, "eta": 0.31, "ell": 0.23, "drag": 0.3}
+
+
+@pytest.mark.parametrize("case", derivative_cases(), ids=lambda c: c[0])
+def test_the_exact_jacobian_of_the_calibration_residual_matches_central_differences(case):
+    """dr/d log(theta) from the forward-mode pass through the solver, against central differences
+    of the residual itself (adaptive steps, boundary series, capacity, start state), column by
+    column to 1e-6 of the column's largest entry. The scheme is piecewise smooth (limiter, Rusanov
+    speed, the step count): a difference straddling a kink is off by O(1) there, and a kink lies
+    within a step h with probability O(h), so the column passes at the better of h = 1e-5 and 1e-6
+    (round-off stays near 1e-16 / h). The exit capacity binds (outflow 0.27 > 0.25), and the start
+    bump varies across the corridor, so every parameter moves the residual."""
+    from crowd_pinn.forecast.calibrate import field_scales, residual_jacobian, residuals, shooting_windows
+
+    name, first_order, effects, free = case
+    fields, _ = truth_fields(CrowdModel(1.34, effects=["pressure"]), {"alpha": 1.5, "c": 0.8, "kappa": 0.3},
+                             nx=16, duration=6.0, slices=25, lateral=0.8)
+    fields.values[:, :, 1, 3:5] = np.nan  # unobserved cells: a window starts them at v_max v0
+    split = fields.split_index(0.25)
+    windows = shooting_windows([fields], [split], 6, 9)
+    scales = field_scales([fields], [split])
+    spec = ModelSpec(name, first_order, effects, free, dict(AWAY))
+    theta = {k: AWAY[k] for k in free}
+    r, J = residual_jacobian([fields], windows, spec, theta, scales, "free")
+    assert np.array_equal(r, residuals([fields], windows, spec, theta, scales, "free"))
+    for j, k in enumerate(free):
+        errors = []
+        for h in (1e-5, 1e-6):
+            up = residuals([fields], windows, spec, {**theta, k: theta[k] * np.exp(h)}, scales, "free")
+            down = residuals([fields], windows, spec, {**theta, k: theta[k] * np.exp(-h)}, scales, "free")
+            central = (up - down) / (2 * h)
+            assert np.abs(central).max() > 1e-3, f"{k} does not move the residual of {name}"
+            errors.append(np.abs(J[:, j] - central).max() / np.abs(central).max())
+            if errors[-1] < 1e-6:
+                break
+        assert min(errors) < 1e-6, f"{name}: d r / d log {k} differs from central differences by {errors}"
 
 
 # ---------------------------------------------------------------- bad input

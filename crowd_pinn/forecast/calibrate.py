@@ -9,6 +9,12 @@ cells:
     r = [ (forecast - measured)_field / scale_field ]   over windows, slices, cells, fields
     theta* = argmin ||r||^2   (scipy least_squares, log-parameters inside the plausible range)
 
+The Jacobian dr/d log(theta) is exact by default (``jacobian = "exact"``): one forward-mode pass
+through the solver per free parameter (forecast/simulate.py: window_tangents), the adaptive time
+step included, so it holds at the ranges' edges where a finite-difference step does not fit.
+``jacobian = "2-point"`` takes scipy's forward differences (a step of ``diff_step`` in the
+log-parameters) instead.
+
 Short windows keep the fit away from the long-horizon instabilities of a wrong model and use the
 whole window; the forecast itself then runs the held-out window in one piece. Each field is
 scaled by its spread over the calibration window, so density and speed count alike. The same
@@ -19,14 +25,19 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import torch
+import torch.autograd.forward_ad as fwAD
 from scipy.optimize import least_squares
 
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.forecast.fields import GridFields
-from crowd_pinn.forecast.simulate import Window, simulate_windows
+from crowd_pinn.forecast.simulate import Window, window_tangents
 from crowd_pinn.model import EFFECTS, CrowdModel, get_effect
 
-__all__ = ["PLAUSIBLE", "STOPS", "Calibration", "convergence_phrase", "Interval", "ModelSpec", "bootstrap", "calibrate", "shooting_windows"]
+__all__ = ["JACOBIANS", "PLAUSIBLE", "STOPS", "Calibration", "convergence_phrase", "Interval", "ModelSpec", "bootstrap",
+           "calibrate", "residual_jacobian", "residuals", "shooting_windows"]
+
+JACOBIANS = ("exact", "2-point")
 
 # plausible range and unit of each calibrated parameter: the search stays inside it. The
 # model's own; each library effect's come from its registry entry (Effect.plausible).
@@ -53,10 +64,11 @@ class ModelSpec:
     values: dict = field(default_factory=lambda: {"alpha": 2.0, "c": 0.354, "v_max": 1.34})
 
     def build(self, theta: dict, v0, rho_max: float):
-        """(CrowdModel, solver parameters, capacity) for parameter values ``theta``."""
+        """(CrowdModel, solver parameters, capacity) for parameter values ``theta`` (floats, or
+        tensors that the solver differentiates)."""
         p = {**self.values, **theta}
-        model = CrowdModel(float(p["v_max"]), tuple(v0), list(self.effects), rho_jam=float(p.get("rho_jam", 1.0)))
-        params = {k: float(p[k]) for k in model.parameter_names if k in p}
+        model = CrowdModel(number(p["v_max"]), tuple(v0), list(self.effects), rho_jam=number(p.get("rho_jam", 1.0)))
+        params = {k: number(p[k]) for k in model.parameter_names if k in p}
         missing = [k for k in model.parameter_names if k not in params]
         if missing:
             raise ConfigError(f"model '{self.name}' needs a value for {', '.join(missing)}")
@@ -65,8 +77,13 @@ class ModelSpec:
         if "exit_capacity" in self.free:  # persons/(m s) -> the solver's normalized flux; a start value
             # alone (forecast.start holds one for every model) is no capacity
             side = "x_max" if v0[0] >= 0 else "x_min"
-            capacity = {side: float(p["exit_capacity"]) / rho_max}
+            capacity = {side: number(p["exit_capacity"]) / rho_max}
         return model, params, capacity
+
+
+def number(value):
+    """A parameter value as the solver takes it: a tensor as it is (it may carry a derivative), else a float."""
+    return value if torch.is_tensor(value) else float(value)
 
 
 # scipy.optimize.least_squares's status, in words: 0 is the evaluation budget, the others a tolerance
@@ -112,29 +129,59 @@ def field_scales(runs: list[GridFields], ends: list[int]) -> np.ndarray:
 
 
 def residuals(runs, windows, spec: ModelSpec, theta: dict, scales, exit: str) -> np.ndarray:
+    """r(theta): the scaled forecast errors over the windows' slices, scored cells and fields."""
+    return window_residuals(runs, windows, spec, theta, scales, exit)[0]
+
+
+def window_residuals(runs, windows, spec: ModelSpec, theta: dict, scales, exit: str):
+    """(r, dr): the residual and, when one value of ``theta`` is a dual tensor, its derivative
+    in that value's tangent direction (else None). An entry the measurement lacks is 0 in both;
+    a simulation that blows up gives the constant residual 10 (derivative 0)."""
     f0 = runs[0]
     model, params, capacity = spec.build(theta, f0.scenario.v0, f0.scenario.rho_max or 1.0)
     masks = {r: runs[r].interior() for r in {w.run for w in windows}}  # once per evaluation, not per window
     try:
-        sims = simulate_windows(runs, windows, model, params, exit, spec.first_order, capacity)
+        sims, tangents = window_tangents(runs, windows, model, params, exit, spec.first_order, capacity)
     except FloatingPointError:
-        return np.full(sum(w.length * masks[w.run].sum() * 3 for w in windows), 10.0)
-    out = []
-    for w, sim in zip(windows, sims):
+        r = np.full(sum(w.length * masks[w.run].sum() * 3 for w in windows), 10.0)
+        return r, np.zeros_like(r)
+    out, slopes = [], []
+    for w, sim, tangent in zip(windows, sims, tangents):
         mask = masks[w.run]
         truth = runs[w.run].values[w.start + 1:w.start + w.length + 1][:, :, mask]
         err = (sim[1:][:, :, mask] - truth) / scales[None, :, None]
-        out.append(np.where(np.isfinite(err), err, 0.0).ravel())
-    return np.concatenate(out)
+        seen = np.isfinite(err)
+        out.append(np.where(seen, err, 0.0).ravel())
+        if tangent is not None:
+            slopes.append(np.where(seen, tangent[1:][:, :, mask] / scales[None, :, None], 0.0).ravel())
+    return np.concatenate(out), (np.concatenate(slopes) if slopes else None)
+
+
+def residual_jacobian(runs, windows, spec: ModelSpec, theta: dict, scales, exit: str) -> tuple[np.ndarray, np.ndarray]:
+    """(r, J) at ``theta`` (every free parameter's value) with J[:, j] = dr / d log(theta_j),
+    exact: one forward-mode pass through the solver per free parameter, the tangent of
+    log(theta_j) being theta_j."""
+    columns, r = [], None
+    for name in spec.free:
+        with fwAD.dual_level():
+            value = torch.tensor(float(theta[name]), dtype=torch.float64)
+            dual = {**theta, name: fwAD.make_dual(value, value.clone())}
+            r, column = window_residuals(runs, windows, spec, dual, scales, exit)
+        columns.append(column)
+    if r is None:
+        r = residuals(runs, windows, spec, theta, scales, exit)
+    return r, np.stack(columns, axis=1) if columns else np.zeros((len(r), 0))
 
 
 def calibrate(runs: list[GridFields], ends: list[int], spec: ModelSpec, horizon: int = 16, every: int = 8,
               exit: str = "measured", max_evaluations: int = 40, windows: list[Window] | None = None,
-              ftol: float = 1e-6, gtol: float = 1e-8) -> Calibration:
+              ftol: float = 1e-6, gtol: float = 1e-8, jacobian: str = "exact") -> Calibration:
     """Least-squares calibration of ``spec.free`` on the calibration windows of ``runs``. The fit
     stops when the cost changes by less than ``ftol`` of itself, or the projected gradient falls
     below ``gtol``, or after ``max_evaluations`` least-squares evaluations; only the first two
-    count as converged."""
+    count as converged. ``evaluations`` counts simulations: residuals and Jacobian passes."""
+    if jacobian not in JACOBIANS:
+        raise ConfigError(f"forecast.calibration.jacobian = '{jacobian}' is not one of {', '.join(JACOBIANS)}")
     windows = windows or shooting_windows(runs, ends, horizon, every)
     scales = field_scales(runs, ends)
     if not spec.free:
@@ -149,8 +196,12 @@ def calibrate(runs: list[GridFields], ends: list[int], spec: ModelSpec, horizon:
         calls[0] += 1
         return residuals(runs, windows, spec, dict(zip(spec.free, np.exp(z))), scales, exit)
 
-    fit = least_squares(fun, start, bounds=(lo, hi), diff_step=0.05, max_nfev=max_evaluations, x_scale=1.0,
-                        ftol=ftol, gtol=gtol)
+    def jac(z):
+        calls[0] += len(spec.free)
+        return residual_jacobian(runs, windows, spec, dict(zip(spec.free, np.exp(z))), scales, exit)[1]
+
+    fit = least_squares(fun, start, jac=jac if jacobian == "exact" else "2-point", bounds=(lo, hi), diff_step=0.05,
+                        max_nfev=max_evaluations, x_scale=1.0, ftol=ftol, gtol=gtol)
     theta = {k: float(v) for k, v in zip(spec.free, np.exp(fit.x))}
     edge = [k for k, z, a, b in zip(spec.free, fit.x, lo, hi) if min(z - a, b - z) < 0.02]
     return Calibration(spec, theta, float(np.mean(fit.fun ** 2)), calls[0], edge, converged=fit.status > 0,

@@ -13,6 +13,11 @@ are stacked along y as strips, each strip separated from the next by a row of wa
 series of strip k holds the measurement at t_k + tau (tau the time since its window started). A
 strip then sees exactly the walls and boundary data of its own window, and the solver's cost,
 dominated by per-step overhead on grids this small, hardly grows with the number of windows.
+
+Derivatives (``window_tangents``): with one parameter a forward-mode dual tensor, the same
+simulation returns each window's forecast and its exact derivative in that parameter
+(solver/finite_volume.py differentiates every step). The start state depends on v_max (an
+unobserved cell starts at v_max v0), linearly, so it carries that derivative too.
 """
 from __future__ import annotations
 
@@ -20,13 +25,14 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 from crowd_pinn.core.errors import DataError
 from crowd_pinn.forecast.fields import GridFields
 from crowd_pinn.model import BoundarySeries, CrowdModel
 from crowd_pinn.solver.finite_volume import FiniteVolumeSolver, Grid
 
-__all__ = ["EXITS", "Window", "forecast_boundaries", "simulate_windows"]
+__all__ = ["EXITS", "Window", "forecast_boundaries", "simulate_windows", "window_tangents"]
 
 EXITS = ("measured", "free")
 
@@ -78,17 +84,38 @@ def stack_series(parts: list[BoundarySeries], offsets: list[float]) -> BoundaryS
 def simulate_windows(runs: list[GridFields], windows: list[Window], model: CrowdModel, params: dict,
                      exit: str = "measured", first_order: bool = False, capacity: dict | None = None) -> list[np.ndarray]:
     """Each window's forecast, (length + 1, 3, ny, nx) from its measured start state, in order."""
+    return window_tangents(runs, windows, model, params, exit, first_order, capacity)[0]
+
+
+def window_tangents(runs: list[GridFields], windows: list[Window], model: CrowdModel, params: dict,
+                    exit: str = "measured", first_order: bool = False, capacity: dict | None = None):
+    """(forecasts, tangents): each window's forecast as :func:`simulate_windows` gives it and, when
+    a parameter is a dual tensor, its derivative in that parameter (else None per window)."""
     lengths = {w.length for w in windows}
     base = runs[windows[0].run]
     stackable = len(lengths) == 1 and all(base.scenario.boundaries.get(s) == "wall" for s in ("y_min", "y_max")) \
         and not base.scenario.obstacles
     if not stackable or len(windows) == 1:
-        return [run_strips(runs, [w], model, params, exit, first_order, capacity)[0] for w in windows]
+        parts = [run_strips(runs, [w], model, params, exit, first_order, capacity) for w in windows]
+        return [p[0][0] for p in parts], [p[1][0] for p in parts]
     return run_strips(runs, windows, model, params, exit, first_order, capacity)
 
 
-def run_strips(runs, windows, model, params, exit, first_order, capacity=None) -> list[np.ndarray]:
-    """Windows of equal length stacked along y with one wall row between strips (one window: no stacking)."""
+def start_states(runs, windows, model, ny: int, nx: int) -> torch.Tensor:
+    """(3, K (ny + 1) - 1, nx): the windows' measured start states on the stacked grid. An
+    unobserved cell starts at v_max v0: written as the state at v_max = 0 plus v_max times the
+    unit velocity there, so a dual v_max differentiates it."""
+    rest, unit = np.zeros((3, len(windows) * (ny + 1) - 1, nx)), np.zeros((3, len(windows) * (ny + 1) - 1, nx))
+    for k, w in enumerate(windows):
+        rows = slice(k * (ny + 1), k * (ny + 1) + ny)
+        rest[:, rows] = runs[w.run].state(w.start, 0.0)
+        unit[:, rows] = runs[w.run].state(w.start, 1.0) - rest[:, rows]
+    return torch.from_numpy(rest) + model.v_max * torch.from_numpy(unit)
+
+
+def run_strips(runs, windows, model, params, exit, first_order, capacity=None):
+    """Windows of equal length stacked along y with one wall row between strips (one window: no
+    stacking): (forecasts, tangents), a list each (tangents None without a dual parameter)."""
     f0 = runs[windows[0].run]
     ny, nx = f0.shape
     dy = float(f0.y[1] - f0.y[0]) if ny > 1 else 1.0
@@ -104,13 +131,13 @@ def run_strips(runs, windows, model, params, exit, first_order, capacity=None) -
         if kind == "inflow":
             parts = [window_series(runs[w.run], side, w.start, length) for w in windows]
             series[side] = stack_series(parts, [k * pitch for k in range(K)]) if side.startswith("x") else parts[0]
-    start = np.zeros((3, grid.ny, nx))
-    for k, w in enumerate(windows):
-        start[:, k * (ny + 1):k * (ny + 1) + ny] = runs[w.run].state(w.start, model.v_max)
+    start = start_states(runs, windows, model, ny, nx)
     tau = f0.times[windows[0].start:windows[0].start + length + 1] - f0.times[windows[0].start]
     solver = FiniteVolumeSolver(model, grid, params, kinds, obstacles=obstacles, series=series, first_order=first_order,
                                 capacity=capacity)
     with warnings.catch_warnings():  # a forecast leaving [0, 1] is scored as it is, not warned about per window
         warnings.simplefilter("ignore")
         sol = solver.run(start[0], start[1], start[2], tau)
-    return [sol.states[:, :, k * (ny + 1):k * (ny + 1) + ny] for k in range(K)]
+    strips = [slice(k * (ny + 1), k * (ny + 1) + ny) for k in range(K)]
+    tangents = [None] * K if sol.tangents is None else [sol.tangents[:, :, rows] for rows in strips]
+    return [sol.states[:, :, rows] for rows in strips], tangents

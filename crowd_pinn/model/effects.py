@@ -117,7 +117,7 @@ register_effect(Effect("pressure", ("kappa", "gamma"), _pressure, ("grad_rho",),
 register_effect(Effect("gradient_avoidance", ("beta",), _gradient_avoidance, ("grad_rho",), units={"beta": "m"}, init={"beta": 0.1},
                        plausible={"beta": (0.01, 3.0)},
                        doc="relaxation target v_e d, d = unit(v0 - beta grad rho / sqrt(1 + |grad rho|^2))"))
-register_effect(Effect("viscosity", ("mu",), _viscosity, ("lap_v",), diffusivity=lambda p: float(p["mu"]),
+register_effect(Effect("viscosity", ("mu",), _viscosity, ("lap_v",), diffusivity=lambda p: p["mu"],
                        units={"mu": "m^2/s"}, init={"mu": 0.01}, plausible={"mu": (1e-4, 1.0)}, doc="S = mu lap v"))
 register_effect(Effect("density_relaxation", ("eta",), _density_relaxation, units={"eta": "1"}, init={"eta": 0.1},
                        plausible={"eta": (0.01, 3.0)},

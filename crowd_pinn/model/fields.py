@@ -21,7 +21,9 @@ def equilibrium_speed(rho: torch.Tensor, c, v_max: float, rho_jam: float = 1.0) 
     (rho < 0) or turns negative (rho > 1). rho is clamped into [RHO_FLOOR, 1] first, so v_e stays in
     [0, v_max] with finite gradients everywhere (zero outside the physical range).
     """
-    r = rho.clamp(RHO_FLOOR, rho_jam)
+    # a calibrated jam density is a tensor: torch.minimum carries its derivative (clamp with a
+    # tensor bound drops it silently under forward-mode differentiation)
+    r = torch.minimum(rho.clamp_min(RHO_FLOOR), rho_jam) if torch.is_tensor(rho_jam) else rho.clamp(RHO_FLOOR, rho_jam)
     return v_max * (1.0 - torch.exp(-c * (1.0 / r - 1.0 / rho_jam)))
 
 

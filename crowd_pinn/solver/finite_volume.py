@@ -16,8 +16,13 @@ Capacity (``capacity={side: J}``): the outward mass flux through each face of th
 capped at J (the solver's units, rho m/s; J persons/(m s) over rho_max): a constricted exit.
 Boundaries: each side's kind (model/boundaries.py) fills its ghost cells: ``wall`` (mirror:
 zero normal flux, reflecting), ``open`` (zero gradient: transmissive), ``inflow`` (the measured
-state of a BoundarySeries at the stage's time). Obstacles are cells masked as walls; next to them the effects see a
+state of a BoundarySeries at the stage's time, linear in time). Obstacles are cells masked as walls; next to them the effects see a
 zero gradient. A diffusive effect (viscosity mu lap v) bounds the explicit step by dx^2 / mu.
+Derivatives: every parameter (``params``, the model's v_max and rho_jam, a capacity) may be a
+forward-mode dual tensor (torch.autograd.forward_ad). Everything a step does is then
+differentiated with it, the adaptive step size and the stage times included (the step is a
+piecewise smooth function of the state, and the last step of each snapshot interval ends on the
+snapshot's time exactly), and :attr:`Solution.tangents` holds the derivative of the snapshots.
 """
 from __future__ import annotations
 
@@ -26,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+import torch.autograd.forward_ad as fwAD
 
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.model import BOUNDARY_KINDS, RHO_FLOOR, SIDES, CrowdModel, equilibrium_speed, get_boundary, get_effect, \
@@ -97,6 +103,7 @@ class Solution:
     steps: int
     outflow: np.ndarray  # cumulative mass that left through the domain sides, at each snapshot
     warnings: list[str] = field(default_factory=list)
+    tangents: np.ndarray | None = None  # d states / d (the dual parameter's tangent direction), or None
 
     def mass(self) -> np.ndarray:
         return (self.states[:, 0] * ~self.solid).sum(axis=(1, 2)) * self.grid.dx * self.grid.dy
@@ -149,17 +156,22 @@ class FiniteVolumeSolver:
         self.model, self.grid, self.boundaries = model, grid, dict(boundaries)
         self.series = self.side_series(series or {})
         self.series_at = {side: self.ghost_positions(side) for side in self.series}
+        # each series sampled once at its side's ghost positions: (times, (T, 3, L)); a stage then
+        # only interpolates in time, differentiably in the stage's time
+        self.series_table = {side: (s.times, torch.from_numpy(np.stack([np.stack([np.interp(self.series_at[side], s.s, v[c])
+                                                                               for c in range(3)]) for v in s.values])))
+                             for side, s in self.series.items()}
         # the fastest given state enters the CFL bound (it sits in the ghost cells)
         self.series_speed = max([float(np.abs(s.values[:, 1]).max() / grid.dx + np.abs(s.values[:, 2]).max() / grid.dy)
                                  for s in self.series.values()], default=0.0)
         self.time = 0.0  # of the stage being evaluated (a measured boundary state depends on it)
-        self.params = {k: torch.tensor(float(v), dtype=torch.float64) for k, v in params.items()}
+        self.params = {k: v if torch.is_tensor(v) else torch.tensor(float(v), dtype=torch.float64) for k, v in params.items()}
         missing = [k for k in model.parameter_names if k not in self.params]
         if missing:
             raise ConfigError(f"the solver needs a value for {', '.join(missing)} (the declared effects' parameters)")
         self.cfl, self.limiter = float(cfl), limiter
         self.pressure_of = model.pressure_law(self.params)  # rho -> (p, p'), or None
-        self.diffusivity = sum(get_effect(e).diffusivity({**model.fixed(), **params}) for e in model.effects
+        self.diffusivity = sum(get_effect(e).diffusivity({**model.fixed(), **self.params}) for e in model.effects
                                if get_effect(e).diffusivity is not None)
         self.solid_np = grid.solid_mask(obstacles)
         self.solid = torch.from_numpy(self.solid_np)
@@ -181,7 +193,7 @@ class FiniteVolumeSolver:
             raise ConfigError("a forcing acts on the second-order model; the first-order mode has none")
         self.forcing = forcing
         # exit capacity: {side: the largest outward mass flux through that side, rho m/s per metre}
-        self.capacity = {side: float(v) for side, v in (capacity or {}).items()}
+        self.capacity = {side: v if torch.is_tensor(v) else float(v) for side, v in (capacity or {}).items()}
         for side, cap in self.capacity.items():
             if side not in SIDES or not cap > 0:
                 raise ConfigError(f"capacity needs a side ({', '.join(SIDES)}) and a positive flux, got {side}: {cap}")
@@ -213,10 +225,17 @@ class FiniteVolumeSolver:
         return g.x[0] + (np.arange(-2, g.nx + 2) + 0.5) * g.dx
 
     def given_state(self, side: str, dtype) -> torch.Tensor | None:
-        """The measured state along ``side`` at the current stage time, at its ghost positions."""
+        """The measured state along ``side`` at the current stage time, at its ghost positions:
+        linear between samples, held beyond them (BoundarySeries.at)."""
         if side not in self.series:
             return None
-        return torch.as_tensor(self.series[side].at(self.time, self.series_at[side]), dtype=dtype)
+        times, table = self.series_table[side]
+        k = int(np.clip(np.searchsorted(times, float(self.time), side="right") - 1, 0, len(times) - 1))
+        if k + 1 == len(times):
+            return table[k].to(dtype)
+        w = ((self.time - times[k]) / (times[k + 1] - times[k]))
+        w = w.clamp(0.0, 1.0) if torch.is_tensor(w) else float(np.clip(w, 0.0, 1.0))
+        return ((1 - w) * table[k] + w * table[k + 1]).to(dtype)
 
     def pad(self, W: torch.Tensor) -> torch.Tensor:
         """Primitive W (3, ny, nx) -> (3, ny+4, nx+4) with two ghost layers per side, each from its
@@ -379,7 +398,7 @@ class FiniteVolumeSolver:
         out = dU + src
         if self.forcing is not None:
             target = self.equilibrium(W, self.direction_padded[:, 2:-2, 2:-2])[1:]
-            out = out + self.forcing(self.time, W, self.X, self.Y, target, float(self.params["alpha"]))
+            out = out + self.forcing(float(self.time), W, self.X, self.Y, target, float(self.params["alpha"]))
         return torch.where(self.solid[None], torch.zeros_like(out), out)
 
     def fields(self, W, Wp):
@@ -406,23 +425,27 @@ class FiniteVolumeSolver:
             kw["wall_distance"] = self.wall_distance
         return m.fields(W[0], W[1], W[2], self.X, self.Y, self.params, **kw)
 
-    def stable_dt(self, U) -> float:
+    def stable_dt(self, U) -> torch.Tensor:
+        """The largest stable step, a 0-d tensor: a function of the state and the parameters, so
+        that a dual parameter differentiates it too. Each bound is chosen by its value."""
         W = self.state(U)
         vx, vy = W[1].abs(), W[2].abs()
         law = self.pressure_of(W[0]) if self.pressure_of is not None else None
         if self.first_order:
             vx, vy = self.lwr_speed(W, 1), self.lwr_speed(W, 2)
-            speed = max((vx / self.grid.dx + vy / self.grid.dy).max().item(), self.series_speed)
-            return self.cfl / max(speed, 1e-8)
-        if law is not None:
+        elif law is not None:
             a = law[1].clamp_min(0).sqrt()
             vx, vy = vx + a, vy + a
-        speed = max((vx / self.grid.dx + vy / self.grid.dy).max().item(), self.series_speed)
-        dt = self.cfl / max(speed, 1e-8)
-        rate = float(self.params["alpha"]) + 1e-12
-        dt = min(dt, 0.25 * self.cfl / rate)  # resolves the relaxation exp(-alpha t) (0.1/alpha at cfl 0.4)
+        speed = (vx / self.grid.dx + vy / self.grid.dy).max()
+        if float(speed) < self.series_speed:  # the fastest given boundary state bounds the step
+            speed = torch.tensor(self.series_speed, dtype=U.dtype)
+        dt = self.cfl / speed.clamp_min(1e-8)
+        if self.first_order:
+            return dt
+        # resolves the relaxation exp(-alpha t) (0.1/alpha at cfl 0.4)
+        dt = smaller(dt, 0.25 * self.cfl / (self.params["alpha"] + 1e-12))
         if self.diffusivity > 0:
-            dt = min(dt, self.cfl * 0.25 / (self.diffusivity * (1 / self.grid.dx ** 2 + 1 / self.grid.dy ** 2)))
+            dt = smaller(dt, self.cfl * 0.25 / (self.diffusivity * (1 / self.grid.dx ** 2 + 1 / self.grid.dy ** 2)))
         return dt
 
     def step(self, U, dt):
@@ -437,35 +460,46 @@ class FiniteVolumeSolver:
         self.time = t0 + 0.5 * dt
         out = U / 3.0 + 2.0 / 3.0 * (U2 + dt * self.rhs(U2))
         self.time = t0 + dt
-        self.mass_out += dt * (b0 + b1 + 4.0 * self._outflow) / 6.0
+        self.mass_out += float(dt) * (b0 + b1 + 4.0 * self._outflow) / 6.0
         return out
 
-    def run(self, rho0: np.ndarray, v0x: np.ndarray, v0y: np.ndarray, times) -> Solution:
-        """Integrate from t = times[0] and return snapshots at every entry of ``times``."""
+    def snapshot(self, U: torch.Tensor, snaps: list, tangents: list):
+        """Append the primitive state of U (and its tangent, when U carries one)."""
+        primal, tangent = fwAD.unpack_dual(self.state(U))
+        snaps.append(primal.detach().numpy().copy())
+        tangents.append(None if tangent is None else tangent.detach().numpy().copy())
+
+    def run(self, rho0, v0x, v0y, times) -> Solution:
+        """Integrate from t = times[0] and return snapshots at every entry of ``times``.
+        The initial fields are arrays or (dual) tensors."""
         times = np.asarray(times, float)
-        W = torch.from_numpy(np.stack([rho0, v0x, v0y]).astype(np.float64))
+        W = torch.stack([torch.as_tensor(a, dtype=torch.float64) for a in (rho0, v0x, v0y)])
         W = torch.where(self.solid[None], torch.zeros_like(W), W)
         U = self.conservative(W)
-        t, steps = float(times[0]), 0
+        t, steps = torch.tensor(float(times[0]), dtype=torch.float64), 0
         self.time = t
         self.mass_out = 0.0
-        snaps = [self.state(U).numpy().copy()]
+        snaps, tangents = [], []
+        self.snapshot(U, snaps, tangents)
         outflow = [0.0]
         rmin, rmax = float(U[0][~self.solid].min()), float(U[0][~self.solid].max())
         for target in times[1:]:
-            while t < target - 1e-12:
-                dt = min(self.stable_dt(U), target - t)
+            while float(t) < target - 1e-12:
+                dt = smaller(self.stable_dt(U), target - t)  # the last step ends on the snapshot's time
                 U = self.step(U, dt)
-                t += dt
+                t = t + dt
                 self.time = t
                 steps += 1
                 r = U[0][~self.solid]
                 rmin, rmax = min(rmin, float(r.min())), max(rmax, float(r.max()))
                 if not torch.isfinite(U).all():
-                    raise FloatingPointError(f"solver state became non-finite at t = {t:.3f} s")
-            snaps.append(self.state(U).numpy().copy())
+                    raise FloatingPointError(f"solver state became non-finite at t = {float(t):.3f} s")
+            self.snapshot(U, snaps, tangents)
             outflow.append(self.mass_out)
-        sol = Solution(self.grid, times, np.stack(snaps), self.solid_np, rmin, rmax, steps, np.array(outflow))
+        carried = any(t is not None for t in tangents)  # a state before the first step may carry none yet
+        tangents = np.stack([np.zeros_like(s) if t is None else t for s, t in zip(snaps, tangents)]) if carried else None
+        sol = Solution(self.grid, times, np.stack(snaps), self.solid_np, rmin, rmax, steps, np.array(outflow),
+                       tangents=tangents)
         if rmin < 0.0 or rmax > 1.0:
             msg = (f"density left [0, 1] during the simulation (min {rmin:.3f}, max {rmax:.3f}): the model as "
                    f"written concentrates compressive data; shorten the horizon, smooth the initial data or "
@@ -473,6 +507,11 @@ class FiniteVolumeSolver:
             sol.warnings.append(msg)
             warnings.warn(msg, stacklevel=2)
         return sol
+
+
+def smaller(a, b):
+    """The smaller of two step sizes by value, as it is (a tensor keeps its derivative)."""
+    return a if float(a) <= float(b) else b
 
 
 # ---------------------------------------------------------------- refinement check
