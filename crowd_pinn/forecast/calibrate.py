@@ -10,8 +10,9 @@ cells:
     theta* = argmin ||r||^2   (scipy least_squares, log-parameters inside the plausible range)
 
 The Jacobian dr/d log(theta) is exact by default (``jacobian = "exact"``): one forward-mode pass
-through the solver per free parameter (forecast/simulate.py: window_tangents), the adaptive time
-step included, so it holds at the ranges' edges where a finite-difference step does not fit.
+through the solver carries every free parameter's tangent at once (solver/tangents.py,
+forecast/simulate.py: window_tangents), the adaptive time step included, so it holds at the
+ranges' edges where a finite-difference step does not fit.
 ``jacobian = "2-point"`` takes scipy's forward differences (a step of ``diff_step`` in the
 log-parameters) instead.
 
@@ -25,14 +26,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import numbers
+
 import torch
-import torch.autograd.forward_ad as fwAD
 from scipy.optimize import least_squares
 
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.forecast.fields import GridFields
 from crowd_pinn.forecast.simulate import Window, window_tangents
 from crowd_pinn.model import EFFECTS, CrowdModel, get_effect
+from crowd_pinn.solver.tangents import seeded
 
 __all__ = ["JACOBIANS", "PLAUSIBLE", "STOPS", "Calibration", "convergence_phrase", "Interval", "ModelSpec", "bootstrap",
            "calibrate", "residual_jacobian", "residuals", "shooting_windows"]
@@ -82,8 +85,9 @@ class ModelSpec:
 
 
 def number(value):
-    """A parameter value as the solver takes it: a tensor as it is (it may carry a derivative), else a float."""
-    return value if torch.is_tensor(value) else float(value)
+    """A parameter value as the solver takes it: a number as a float, anything else (a tensor, a
+    Dual carrying derivatives) as it is."""
+    return float(value) if isinstance(value, numbers.Real) else value
 
 
 # scipy.optimize.least_squares's status, in words: 0 is the evaluation budget, the others a tolerance
@@ -134,9 +138,9 @@ def residuals(runs, windows, spec: ModelSpec, theta: dict, scales, exit: str) ->
 
 
 def window_residuals(runs, windows, spec: ModelSpec, theta: dict, scales, exit: str):
-    """(r, dr): the residual and, when one value of ``theta`` is a dual tensor, its derivative
-    in that value's tangent direction (else None). An entry the measurement lacks is 0 in both;
-    a simulation that blows up gives the constant residual 10 (derivative 0)."""
+    """(r, dr): the residual and, when values of ``theta`` are Duals (solver/tangents.py), its
+    derivatives in their P directions, (len(r), P) (else None). An entry the measurement lacks
+    is 0 in both; a simulation that blows up gives the constant residual 10 (derivative 0)."""
     f0 = runs[0]
     model, params, capacity = spec.build(theta, f0.scenario.v0, f0.scenario.rho_max or 1.0)
     masks = {r: runs[r].interior() for r in {w.run for w in windows}}  # once per evaluation, not per window
@@ -144,7 +148,8 @@ def window_residuals(runs, windows, spec: ModelSpec, theta: dict, scales, exit: 
         sims, tangents = window_tangents(runs, windows, model, params, exit, spec.first_order, capacity)
     except FloatingPointError:
         r = np.full(sum(w.length * masks[w.run].sum() * 3 for w in windows), 10.0)
-        return r, np.zeros_like(r)
+        duals = [v for v in theta.values() if not isinstance(v, numbers.Real)]
+        return r, (np.zeros((len(r), len(duals[0].tangent))) if duals else None)
     out, slopes = [], []
     for w, sim, tangent in zip(windows, sims, tangents):
         mask = masks[w.run]
@@ -152,25 +157,21 @@ def window_residuals(runs, windows, spec: ModelSpec, theta: dict, scales, exit: 
         err = (sim[1:][:, :, mask] - truth) / scales[None, :, None]
         seen = np.isfinite(err)
         out.append(np.where(seen, err, 0.0).ravel())
-        if tangent is not None:
-            slopes.append(np.where(seen, tangent[1:][:, :, mask] / scales[None, :, None], 0.0).ravel())
-    return np.concatenate(out), (np.concatenate(slopes) if slopes else None)
+        if tangent is not None:  # (P, length + 1, 3, ny, nx)
+            part = np.where(seen[None], tangent[:, 1:][:, :, :, mask] / scales[None, None, :, None], 0.0)
+            slopes.append(part.reshape(len(part), -1))
+    return np.concatenate(out), (np.concatenate(slopes, axis=1).T if slopes else None)
 
 
 def residual_jacobian(runs, windows, spec: ModelSpec, theta: dict, scales, exit: str) -> tuple[np.ndarray, np.ndarray]:
     """(r, J) at ``theta`` (every free parameter's value) with J[:, j] = dr / d log(theta_j),
-    exact: one forward-mode pass through the solver per free parameter, the tangent of
-    log(theta_j) being theta_j."""
-    columns, r = [], None
-    for name in spec.free:
-        with fwAD.dual_level():
-            value = torch.tensor(float(theta[name]), dtype=torch.float64)
-            dual = {**theta, name: fwAD.make_dual(value, value.clone())}
-            r, column = window_residuals(runs, windows, spec, dual, scales, exit)
-        columns.append(column)
-    if r is None:
+    exact: one forward-mode pass through the solver with every free parameter's tangent
+    (dr/d log theta_j = theta_j dr/d theta_j)."""
+    if not spec.free:
         r = residuals(runs, windows, spec, theta, scales, exit)
-    return r, np.stack(columns, axis=1) if columns else np.zeros((len(r), 0))
+        return r, np.zeros((len(r), 0))
+    r, J = window_residuals(runs, windows, spec, seeded(theta, spec.free), scales, exit)
+    return r, J * np.array([float(theta[k]) for k in spec.free])[None, :]
 
 
 def calibrate(runs: list[GridFields], ends: list[int], spec: ModelSpec, horizon: int = 16, every: int = 8,
@@ -197,7 +198,7 @@ def calibrate(runs: list[GridFields], ends: list[int], spec: ModelSpec, horizon:
         return residuals(runs, windows, spec, dict(zip(spec.free, np.exp(z))), scales, exit)
 
     def jac(z):
-        calls[0] += len(spec.free)
+        calls[0] += 1
         return residual_jacobian(runs, windows, spec, dict(zip(spec.free, np.exp(z))), scales, exit)[1]
 
     fit = least_squares(fun, start, jac=jac if jacobian == "exact" else "2-point", bounds=(lo, hi), diff_step=0.05,

@@ -14,8 +14,8 @@ series of strip k holds the measurement at t_k + tau (tau the time since its win
 strip then sees exactly the walls and boundary data of its own window, and the solver's cost,
 dominated by per-step overhead on grids this small, hardly grows with the number of windows.
 
-Derivatives (``window_tangents``): with one parameter a forward-mode dual tensor, the same
-simulation returns each window's forecast and its exact derivative in that parameter
+Derivatives (``window_tangents``): with parameters given as Duals (solver/tangents.py), the same
+simulation returns each window's forecast and its exact derivatives in their directions
 (solver/finite_volume.py differentiates every step). The start state depends on v_max (an
 unobserved cell starts at v_max v0), linearly, so it carries that derivative too.
 """
@@ -90,7 +90,8 @@ def simulate_windows(runs: list[GridFields], windows: list[Window], model: Crowd
 def window_tangents(runs: list[GridFields], windows: list[Window], model: CrowdModel, params: dict,
                     exit: str = "measured", first_order: bool = False, capacity: dict | None = None):
     """(forecasts, tangents): each window's forecast as :func:`simulate_windows` gives it and, when
-    a parameter is a dual tensor, its derivative in that parameter (else None per window)."""
+    parameters are Duals, its derivatives in their P directions, (P, length + 1, 3, ny, nx)
+    (else None per window)."""
     lengths = {w.length for w in windows}
     base = runs[windows[0].run]
     stackable = len(lengths) == 1 and all(base.scenario.boundaries.get(s) == "wall" for s in ("y_min", "y_max")) \
@@ -104,7 +105,7 @@ def window_tangents(runs: list[GridFields], windows: list[Window], model: CrowdM
 def start_states(runs, windows, model, ny: int, nx: int) -> torch.Tensor:
     """(3, K (ny + 1) - 1, nx): the windows' measured start states on the stacked grid. An
     unobserved cell starts at v_max v0: written as the state at v_max = 0 plus v_max times the
-    unit velocity there, so a dual v_max differentiates it."""
+    unit velocity there, so a v_max carrying derivatives differentiates it."""
     rest, unit = np.zeros((3, len(windows) * (ny + 1) - 1, nx)), np.zeros((3, len(windows) * (ny + 1) - 1, nx))
     for k, w in enumerate(windows):
         rows = slice(k * (ny + 1), k * (ny + 1) + ny)
@@ -139,5 +140,5 @@ def run_strips(runs, windows, model, params, exit, first_order, capacity=None):
         warnings.simplefilter("ignore")
         sol = solver.run(start[0], start[1], start[2], tau)
     strips = [slice(k * (ny + 1), k * (ny + 1) + ny) for k in range(K)]
-    tangents = [None] * K if sol.tangents is None else [sol.tangents[:, :, rows] for rows in strips]
+    tangents = [None] * K if sol.tangents is None else [sol.tangents[:, :, :, rows] for rows in strips]
     return [sol.states[:, :, rows] for rows in strips], tangents

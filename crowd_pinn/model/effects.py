@@ -4,6 +4,7 @@ them (physics.CrowdModel), the solver puts pressure laws in its flux, and the di
 as a candidate."""
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass, field
 from typing import Callable, Mapping
 
@@ -105,7 +106,8 @@ def _linear_drag(f: Fields, p, ve_fn):
 def _wall_slowdown(f: Fields, p, ve_fn):
     # target speed v_e (1 - drop exp(-d / width)) at distance d from the nearest wall:
     # S = -alpha drop exp(-d / width) v_e v0 (drop clamped to 1: the target never reverses)
-    drop = torch.as_tensor(p["wall_drop"]).clamp(max=1.0)
+    drop = p["wall_drop"]
+    drop = (torch.tensor(float(drop)) if isinstance(drop, numbers.Real) else drop).clamp(max=1.0)
     k = -p["alpha"] * drop * torch.exp(-f.wall_distance / p["wall_width"]) * f.ve
     return k * f.dx, k * f.dy
 

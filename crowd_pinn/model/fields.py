@@ -3,6 +3,7 @@ set of points (state, desired direction, v_e, grad rho, lap v), filled by the PI
 by the solver from differences on its grid."""
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 import torch
@@ -21,9 +22,8 @@ def equilibrium_speed(rho: torch.Tensor, c, v_max: float, rho_jam: float = 1.0) 
     (rho < 0) or turns negative (rho > 1). rho is clamped into [RHO_FLOOR, 1] first, so v_e stays in
     [0, v_max] with finite gradients everywhere (zero outside the physical range).
     """
-    # a calibrated jam density is a tensor: torch.minimum carries its derivative (clamp with a
-    # tensor bound drops it silently under forward-mode differentiation)
-    r = torch.minimum(rho.clamp_min(RHO_FLOOR), rho_jam) if torch.is_tensor(rho_jam) else rho.clamp(RHO_FLOOR, rho_jam)
+    # a calibrated jam density may carry derivatives (solver/tangents.py): torch.minimum takes them
+    r = rho.clamp(RHO_FLOOR, rho_jam) if isinstance(rho_jam, numbers.Real) else torch.minimum(rho.clamp_min(RHO_FLOOR), rho_jam)
     return v_max * (1.0 - torch.exp(-c * (1.0 / r - 1.0 / rho_jam)))
 
 

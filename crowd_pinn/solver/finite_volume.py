@@ -19,21 +19,23 @@ zero normal flux, reflecting), ``open`` (zero gradient: transmissive), ``inflow`
 state of a BoundarySeries at the stage's time, linear in time). Obstacles are cells masked as walls; next to them the effects see a
 zero gradient. A diffusive effect (viscosity mu lap v) bounds the explicit step by dx^2 / mu.
 Derivatives: every parameter (``params``, the model's v_max and rho_jam, a capacity) may be a
-forward-mode dual tensor (torch.autograd.forward_ad). Everything a step does is then
-differentiated with it, the adaptive step size and the stage times included (the step is a
-piecewise smooth function of the state, and the last step of each snapshot interval ends on the
-snapshot's time exactly), and :attr:`Solution.tangents` holds the derivative of the snapshots.
+:class:`~crowd_pinn.solver.tangents.Dual` carrying P tangent directions. Everything a step does is
+then differentiated in all P at once, the adaptive step size and the stage times included (the
+step is a piecewise smooth function of the state, and the last step of each snapshot interval
+ends on the snapshot's time exactly), and :attr:`Solution.tangents` holds the derivatives of the
+snapshots, (P, n_times, 3, ny, nx).
 """
 from __future__ import annotations
 
+import numbers
 import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
-import torch.autograd.forward_ad as fwAD
 
 from crowd_pinn.core.errors import ConfigError
+from crowd_pinn.solver.tangents import Dual, primal_of, tangent_of
 from crowd_pinn.model import BOUNDARY_KINDS, RHO_FLOOR, SIDES, CrowdModel, equilibrium_speed, get_boundary, get_effect, \
     inside_boxes, side_axis
 
@@ -103,7 +105,7 @@ class Solution:
     steps: int
     outflow: np.ndarray  # cumulative mass that left through the domain sides, at each snapshot
     warnings: list[str] = field(default_factory=list)
-    tangents: np.ndarray | None = None  # d states / d (the dual parameter's tangent direction), or None
+    tangents: np.ndarray | None = None  # (P, n_times, 3, ny, nx): d states / d (each Dual direction), or None
 
     def mass(self) -> np.ndarray:
         return (self.states[:, 0] * ~self.solid).sum(axis=(1, 2)) * self.grid.dx * self.grid.dy
@@ -165,7 +167,8 @@ class FiniteVolumeSolver:
         self.series_speed = max([float(np.abs(s.values[:, 1]).max() / grid.dx + np.abs(s.values[:, 2]).max() / grid.dy)
                                  for s in self.series.values()], default=0.0)
         self.time = 0.0  # of the stage being evaluated (a measured boundary state depends on it)
-        self.params = {k: v if torch.is_tensor(v) else torch.tensor(float(v), dtype=torch.float64) for k, v in params.items()}
+        self.params = {k: torch.tensor(float(v), dtype=torch.float64) if isinstance(v, numbers.Real) else v
+                       for k, v in params.items()}
         missing = [k for k in model.parameter_names if k not in self.params]
         if missing:
             raise ConfigError(f"the solver needs a value for {', '.join(missing)} (the declared effects' parameters)")
@@ -193,7 +196,7 @@ class FiniteVolumeSolver:
             raise ConfigError("a forcing acts on the second-order model; the first-order mode has none")
         self.forcing = forcing
         # exit capacity: {side: the largest outward mass flux through that side, rho m/s per metre}
-        self.capacity = {side: v if torch.is_tensor(v) else float(v) for side, v in (capacity or {}).items()}
+        self.capacity = {side: float(v) if isinstance(v, numbers.Real) else v for side, v in (capacity or {}).items()}
         for side, cap in self.capacity.items():
             if side not in SIDES or not cap > 0:
                 raise ConfigError(f"capacity needs a side ({', '.join(SIDES)}) and a positive flux, got {side}: {cap}")
@@ -233,8 +236,8 @@ class FiniteVolumeSolver:
         k = int(np.clip(np.searchsorted(times, float(self.time), side="right") - 1, 0, len(times) - 1))
         if k + 1 == len(times):
             return table[k].to(dtype)
-        w = ((self.time - times[k]) / (times[k + 1] - times[k]))
-        w = w.clamp(0.0, 1.0) if torch.is_tensor(w) else float(np.clip(w, 0.0, 1.0))
+        w = (self.time - times[k]) / (times[k + 1] - times[k])
+        w = float(np.clip(w, 0.0, 1.0)) if isinstance(w, numbers.Real) else w.clamp(0.0, 1.0)
         return ((1 - w) * table[k] + w * table[k + 1]).to(dtype)
 
     def pad(self, W: torch.Tensor) -> torch.Tensor:
@@ -280,9 +283,8 @@ class FiniteVolumeSolver:
         else:
             pl, al = law
             pr, ar = self.pressure_of(WR[0])
-            FL = FL.clone(); FR = FR.clone()
-            FL[n] = FL[n] + pl
-            FR[n] = FR[n] + pr
+            FL = torch.cat([FL[:n], (FL[n] + pl)[None], FL[n + 1:]])  # p in the normal momentum flux
+            FR = torch.cat([FR[:n], (FR[n] + pr)[None], FR[n + 1:]])
             s = torch.maximum(WL[n].abs() + al.clamp_min(0).sqrt(), WR[n].abs() + ar.clamp_min(0).sqrt())
         return 0.5 * (FL + FR) - 0.5 * s * (UR - UL)
 
@@ -465,15 +467,16 @@ class FiniteVolumeSolver:
 
     def snapshot(self, U: torch.Tensor, snaps: list, tangents: list):
         """Append the primitive state of U (and its tangent, when U carries one)."""
-        primal, tangent = fwAD.unpack_dual(self.state(U))
-        snaps.append(primal.detach().numpy().copy())
+        W = self.state(U)
+        snaps.append(primal_of(W).detach().numpy().copy())
+        tangent = tangent_of(W)
         tangents.append(None if tangent is None else tangent.detach().numpy().copy())
 
     def run(self, rho0, v0x, v0y, times) -> Solution:
         """Integrate from t = times[0] and return snapshots at every entry of ``times``.
         The initial fields are arrays or (dual) tensors."""
         times = np.asarray(times, float)
-        W = torch.stack([torch.as_tensor(a, dtype=torch.float64) for a in (rho0, v0x, v0y)])
+        W = torch.stack([a if isinstance(a, Dual) else torch.as_tensor(a, dtype=torch.float64) for a in (rho0, v0x, v0y)])
         W = torch.where(self.solid[None], torch.zeros_like(W), W)
         U = self.conservative(W)
         t, steps = torch.tensor(float(times[0]), dtype=torch.float64), 0
@@ -496,8 +499,9 @@ class FiniteVolumeSolver:
                     raise FloatingPointError(f"solver state became non-finite at t = {float(t):.3f} s")
             self.snapshot(U, snaps, tangents)
             outflow.append(self.mass_out)
-        carried = any(t is not None for t in tangents)  # a state before the first step may carry none yet
-        tangents = np.stack([np.zeros_like(s) if t is None else t for s, t in zip(snaps, tangents)]) if carried else None
+        carried = [t for t in tangents if t is not None]  # a state before the first step may carry none yet
+        tangents = np.stack([np.zeros((len(carried[0]), *s.shape)) if t is None else t for s, t in zip(snaps, tangents)],
+                            axis=1) if carried else None
         sol = Solution(self.grid, times, np.stack(snaps), self.solid_np, rmin, rmax, steps, np.array(outflow),
                        tangents=tangents)
         if rmin < 0.0 or rmax > 1.0:
