@@ -19,7 +19,9 @@ forecast:
   calibration:
     horizon: 16                # slices per shooting window (4 s at 0.25 s slices)
     every: 16                  # a window starts every 16 slices
-    max_evaluations: 8         # least-squares iterations at most (each one simulation plus its Jacobian)
+    max_evaluations: 40        # residual evaluations at most (each accepted step adds one Jacobian pass)
+    jacobian: exact            # exact: one forward-mode pass through the solver for all free parameters
+                               # (solver/tangents.py) | 2-point: forward differences, a step of 5 % in log
     ftol: 1.0e-6               # converged: the cost changed by less than this share of itself
     gtol: 1.0e-8               #   or the projected gradient fell below this
   start: {alpha: 2.0, c: 0.354, v_max: 1.34, rho_jam: 0.771, kappa: 0.05, exit_capacity: 1.5, wall_drop: 0.1,

@@ -64,7 +64,8 @@ COMMANDS = {c.module: c for c in (
     Command("forecast", "calibrate crowd models by simulation on the start of a measured run and forecast the "
             "held-out rest beside the baselines (persistence, per-cell mean, Weidmann's LWR)",
             ("forecast.heldout_share=0.25  forecast.exit=measured|free  forecast.min_gain=0.05",
-             "forecast.calibration.max_evaluations=8  forecast.pinn_run=RUN_DIR  data.runs=[A.txt,B.txt]",
+             "forecast.calibration.jacobian=exact|2-point  forecast.calibration.max_evaluations=40",
+             "forecast.pinn_run=RUN_DIR  data.runs=[A.txt,B.txt]",
              "data.run=FILE (with data=hermes_corridor)  data.path=DIR (with data=dataset)"),
             "crowd-pinn-forecast data=hermes_corridor data.run=uo-180-180-095.txt"),
 )}

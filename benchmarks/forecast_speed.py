@@ -1,0 +1,85 @@
+"""One run's default forecast table, timed: ``crowd-pinn-forecast`` run back to back on the same
+machine under each calibration setting (the exact Jacobian with converged fits, today's default;
+forward differences with the fit cut at 8 evaluations, the earlier default), each in its own run
+folder and MLflow store. Records per setting the wall seconds, and per calibrated row its
+convergence, simulations, parameters at a bound and held-out ratios, and the chosen model's values
+against their own 90 % block-bootstrap intervals.
+
+    python benchmarks/forecast_speed.py [--run uo-050-180-180] [--out benchmarks/results/forecast_speed.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+__all__ = ["SETTINGS", "measure"]
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+# the shared measured runs beside the checkout, unless the user's environment names them
+ENV = {**os.environ, "CROWD_PINN_REAL_DATA_DIR": os.environ.get("CROWD_PINN_REAL_DATA_DIR",
+                                                              str(ROOT.parent / "shared" / "data" / "real"))}
+SETTINGS = {
+    "exact, converged (default)": [],
+    "2-point, 8 evaluations (earlier default)": ["forecast.calibration.jacobian=2-point",
+                                                 "forecast.calibration.max_evaluations=8"],
+}
+
+
+def table_rows(record: dict) -> list[dict]:
+    keep = ("name", "converged", "stop", "evaluations", "optimality", "at_bound", "calibration_cost", "ratio_rho",
+            "ratio_vx", "kept")
+    return [{k: r.get(k) for k in keep} for r in record["rows"] if r.get("kind") == "calibrated"]
+
+
+def chosen_inside(record: dict) -> dict:
+    """{parameter: {value, low, high, inside}}: the chosen model's values against their own 90 %
+    block-bootstrap intervals."""
+    row = next((r for r in record["rows"] if r["name"] == record.get("chosen")), None)
+    spans = record.get("intervals") or {}
+    if row is None:
+        return {}
+    return {k: {"value": v, "low": spans[k]["low"], "high": spans[k]["high"],
+                "inside": spans[k]["low"] <= v <= spans[k]["high"]} for k, v in row["parameters"].items() if k in spans}
+
+
+def measure(run: str) -> dict:
+    out = {"run": run, "threads": 1, "settings": {}}
+    for label, overrides in SETTINGS.items():
+        with tempfile.TemporaryDirectory() as tmp:
+            folder = Path(tmp) / "run"
+            args = [str(BIN / "crowd-pinn-forecast"), "data=hermes_corridor", f"data.run={run}.txt",
+                    f"hydra.run.dir={folder}", f"tracking.uri=sqlite:///{Path(tmp) / 'mlflow.db'}", *overrides]
+            t0 = time.perf_counter()
+            done = subprocess.run(args, cwd=tmp, capture_output=True, text=True, env=ENV)
+            wall = time.perf_counter() - t0
+            if done.returncode != 0:
+                raise SystemExit(f"{label}: crowd-pinn-forecast failed:\n{done.stderr[-3000:]}")
+            record = json.loads((folder / "forecast.json").read_text())
+        out["settings"][label] = {"overrides": overrides, "wall_s": round(wall, 1), "chosen": record.get("chosen"),
+                                  "rows": table_rows(record), "intervals": chosen_inside(record)}
+        print(f"{label}: {wall:.0f} s, chosen {record.get('chosen')}", flush=True)
+    return out
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--run", default="uo-050-180-180")
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "forecast_speed.json")
+    a = ap.parse_args(argv)
+    result = measure(a.run)
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = a.out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(result, indent=2) + "\n")
+    tmp.replace(a.out)
+    print(f"wrote {a.out}")
+
+
+if __name__ == "__main__":
+    main()
