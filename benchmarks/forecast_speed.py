@@ -6,6 +6,8 @@ convergence, simulations, parameters at a bound and held-out ratios, and the cho
 against their own 90 % block-bootstrap intervals.
 
     python benchmarks/forecast_speed.py [--run uo-050-180-180] [--out benchmarks/results/forecast_speed.json]
+
+Writes docs/real-data.md's FORECAST_SPEED block.
 """
 from __future__ import annotations
 
@@ -18,7 +20,10 @@ import tempfile
 import time
 from pathlib import Path
 
-__all__ = ["SETTINGS", "measure"]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from docs_blocks import replace_block  # noqa: E402  (benchmarks/docs_blocks.py)
+
+__all__ = ["SETTINGS", "measure", "table"]
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -68,10 +73,33 @@ def measure(run: str) -> dict:
     return out
 
 
+def table(result: dict) -> str:
+    """The block: per setting its wall time, the rows converged, the chosen model's held-out ratios
+    and how many of its values lie inside their own intervals; then each calibrated row."""
+    lines = [f"One default table of `{result['run']}` per setting, back to back on one machine, at "
+             f"{result['threads']} thread:", "",
+             "| setting | wall s | rows converged | chosen | rho / vx ratio (chosen) | chosen values inside their 90 % interval |",
+             "|---|---|---|---|---|---|"]
+    for label, s in result["settings"].items():
+        chosen = next((r for r in s["rows"] if r["name"] == s["chosen"]), None)
+        ratios = f"{chosen['ratio_rho']:.3f} / {chosen['ratio_vx']:.3f}" if chosen else "-"
+        inside = s.get("intervals") or {}
+        lines.append(f"| {label} | {s['wall_s']:.0f} | {sum(bool(r['converged']) for r in s['rows'])} of {len(s['rows'])} "
+                     f"| {s['chosen']} | {ratios} | {sum(v['inside'] for v in inside.values())} of {len(inside)} |")
+    lines += ["", "| setting | row | fit | simulations | gradient | at a bound | cost |", "|---|---|---|---|---|---|---|"]
+    for label, s in result["settings"].items():
+        for r in s["rows"]:
+            lines.append(f"| {label} | {r['name']} | {'converged' if r['converged'] else 'NOT converged'}: {r['stop']} "
+                         f"| {r['evaluations']} | {r['optimality']:.2g} | {', '.join(r['at_bound']) or '-'} "
+                         f"| {r['calibration_cost']:.5f} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--run", default="uo-050-180-180")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "forecast_speed.json")
+    ap.add_argument("--docs", type=Path, default=ROOT / "docs" / "real-data.md")
     a = ap.parse_args(argv)
     result = measure(a.run)
     a.out.parent.mkdir(parents=True, exist_ok=True)
@@ -79,6 +107,7 @@ def main(argv=None) -> None:
     tmp.write_text(json.dumps(result, indent=2) + "\n")
     tmp.replace(a.out)
     print(f"wrote {a.out}")
+    replace_block(a.docs, "FORECAST_SPEED", table(result))
 
 
 if __name__ == "__main__":
