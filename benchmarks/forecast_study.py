@@ -310,7 +310,7 @@ def main():
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "forecast"))
     ap.add_argument("--runs", nargs="*", default=RUNS)
     ap.add_argument("--windows", nargs="*", default=["steady", "full"])
-    ap.add_argument("--max-evaluations", type=int, default=None, help="least-squares iterations (conf: 8)")
+    ap.add_argument("--max-evaluations", type=int, default=None, help="residual evaluations per fit (conf: forecast.calibration.max_evaluations)")
     ap.add_argument("--phases", nargs="*", default=["tables", "transfer", "intervals", "report"])
     ap.add_argument("--models", default=None, help="comma-separated ladder steps to run (conf: all of forecast.models)")
     ap.add_argument("--replicates", type=int, default=8, help="bootstrap replicates (intervals)")
