@@ -352,6 +352,15 @@ def test_forecast_command_refuses_a_data_set_without_its_boundary_series(tmp_pat
     assert "RUNNING" not in run_states(tmp_path)
 
 
+def test_an_unknown_jacobian_is_refused_in_one_sentence():
+    from crowd_pinn.core.errors import ConfigError
+    from crowd_pinn.forecast.calibrate import check_jacobian
+
+    check_jacobian("exact"), check_jacobian("2-point")
+    with pytest.raises(ConfigError, match=r"^forecast.calibration.jacobian = 'exactt' is not one of exact, 2-point$"):
+        check_jacobian("exactt")
+
+
 def test_the_held_out_part_of_a_run_never_moves_its_calibration():
     """The calibration reads the slices before the split only: the held-out fields replaced by
     noise, and the boundary series after the split changed, leave the calibrated values and the

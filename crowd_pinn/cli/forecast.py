@@ -21,6 +21,7 @@ from crowd_pinn.core.owned_dir import claim_run_dir
 from crowd_pinn.core.runtime import configure
 from crowd_pinn.data.sources import check_serves, open_source
 from crowd_pinn.forecast import GridFields, forecast_boundaries
+from crowd_pinn.forecast.calibrate import check_jacobian
 from crowd_pinn.forecast.pinn_row import pinn_extrapolation
 from crowd_pinn.forecast.report import FORECAST_FILES, forecast_figures, forecast_record, markdown_table
 from crowd_pinn.forecast.study import chosen_intervals, ladder_specs, run_table
@@ -68,6 +69,7 @@ def run(cfg: DictConfig) -> dict:
     fields = load_fields(config["data"])
     split = fields.split_index(float(settings["heldout_share"]))
     forecast_boundaries(fields, settings["exit"])  # an open side without its series: refused before any run
+    check_jacobian(settings["calibration"].get("jacobian", "exact"))
     specs = ladder_specs(settings["models"], settings["start"])
     runs, ends = calibration_runs(config, fields)
     extra = {}

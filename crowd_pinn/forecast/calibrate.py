@@ -38,7 +38,7 @@ from crowd_pinn.model import EFFECTS, CrowdModel, get_effect
 from crowd_pinn.solver.tangents import seeded
 
 __all__ = ["JACOBIANS", "PLAUSIBLE", "STOPS", "Calibration", "convergence_phrase", "Interval", "ModelSpec", "bootstrap",
-           "calibrate", "residual_jacobian", "residuals", "shooting_windows"]
+           "calibrate", "check_jacobian", "residual_jacobian", "residuals", "shooting_windows"]
 
 JACOBIANS = ("exact", "2-point")
 
@@ -181,8 +181,7 @@ def calibrate(runs: list[GridFields], ends: list[int], spec: ModelSpec, horizon:
     stops when the cost changes by less than ``ftol`` of itself, or the projected gradient falls
     below ``gtol``, or after ``max_evaluations`` least-squares evaluations; only the first two
     count as converged. ``evaluations`` counts simulations: residuals and Jacobian passes."""
-    if jacobian not in JACOBIANS:
-        raise ConfigError(f"forecast.calibration.jacobian = '{jacobian}' is not one of {', '.join(JACOBIANS)}")
+    check_jacobian(jacobian)
     windows = windows or shooting_windows(runs, ends, horizon, every)
     scales = field_scales(runs, ends)
     if not spec.free:
@@ -207,6 +206,12 @@ def calibrate(runs: list[GridFields], ends: list[int], spec: ModelSpec, horizon:
     edge = [k for k, z, a, b in zip(spec.free, fit.x, lo, hi) if min(z - a, b - z) < 0.02]
     return Calibration(spec, theta, float(np.mean(fit.fun ** 2)), calls[0], edge, converged=fit.status > 0,
                        stop=STOPS.get(fit.status, str(fit.status)), optimality=float(fit.optimality))
+
+
+def check_jacobian(jacobian: str) -> None:
+    """Refuse an unknown ``forecast.calibration.jacobian`` in one sentence (ConfigError)."""
+    if jacobian not in JACOBIANS:
+        raise ConfigError(f"forecast.calibration.jacobian = '{jacobian}' is not one of {', '.join(JACOBIANS)}")
 
 
 def get_effect_init(name: str) -> float:
