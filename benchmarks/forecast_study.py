@@ -164,7 +164,7 @@ def intervals(job):
     s, f, split, t0 = start(run, window, data_root)
     spec = ModelSpec(row["name"], row["first_order"], tuple(row["effects"]), tuple(row["parameters"]), dict(s["start"]))
     cal = Calibration(spec, row["parameters"], row["calibration_cost"], row["evaluations"])
-    spans = bootstrap([f], [split], cal, replicates, s["calibration"]["horizon"], s["calibration"]["every"], s["exit"])
+    spans = bootstrap([f], [split], cal, replicates, s["calibration"], s["exit"])
     rec["intervals"] = {k: vars(v) for k, v in spans.items()}
     wall = rec["wall_s"]
     rec = save(out, f"{run}_{window}.json", rec, t0, "intervals")

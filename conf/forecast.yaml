@@ -35,7 +35,9 @@ forecast:
   bootstrap: 8                 # block-bootstrap replicates for the chosen model's 90 % intervals (0: none)
   pinn_run: null               # a crowd-pinn-train run dir on the same data that held out the forecast
                                # window (data.heldout_window): adds the PINN's extrapolation row
-  threads: 1
+  threads: 1                   # torch threads per process
+  workers: 2                   # processes for the fits that do not wait on each other (a ladder step's two
+                               # starts, the bootstrap replicates): forecast/workers.py; 1 runs them in turn
 
 debug: false
 

@@ -407,3 +407,24 @@ def test_a_fit_says_whether_it_converged_and_the_table_shows_it():
     assert "| NOT converged: the evaluation budget ran out" in markdown_table(record)
     old = {k: v for k, v in row.items() if k not in ("converged", "stop", "optimality")}
     assert fit_phrase(old).endswith("convergence not recorded")
+
+
+def test_two_worker_processes_give_the_serial_table():
+    """The ladder step's two starts and the bootstrap replicates on two spawned worker processes
+    (forecast.workers = 2) end where the serial run ends, value for value."""
+    from crowd_pinn.forecast.study import calibrate_twice, chosen_intervals
+    from crowd_pinn.forecast.workers import SERIAL, Workers
+
+    fields, _ = truth_fields(CrowdModel(1.34), {"alpha": 1.5, "c": 0.8})
+    split = fields.split_index(0.25)
+    spec = ModelSpec("bellomo_dogbe", False, (), ("alpha", "c"), {"alpha": 1.0, "c": 0.5, "v_max": 1.34})
+    settings = {"horizon": 8, "every": 4, "max_evaluations": 12}
+    warm = {"alpha": 2.0, "c": 1.0}
+    serial = calibrate_twice([fields], [split], spec, warm, "free", settings, SERIAL)
+    with Workers(2) as workers:
+        parallel = calibrate_twice([fields], [split], spec, warm, "free", settings, workers)
+        rows, chosen = run_table(fields, split, [spec], "free", settings, 0.05, progress=lambda msg: None)
+        spans = chosen_intervals(rows, chosen, [fields], [split], 3, settings, "free", workers)
+        assert workers.pool is not None  # the fits did run in worker processes
+    assert parallel.theta == serial.theta and parallel.cost == serial.cost
+    assert spans == chosen_intervals(rows, chosen, [fields], [split], 3, settings, "free", SERIAL)

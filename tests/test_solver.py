@@ -132,3 +132,19 @@ def test_walking_distance_is_euclidean_in_free_space_and_goes_around_obstacles()
     assert np.allclose(np.hypot(ux, uy)[~g.solid_mask(obst) & (X < 19)], 1.0, atol=1e-9)
     assert ux[20, 5] > 0.5  # far upstream, towards the exit
     assert abs(uy[20, 34]) > 0.3  # just in front of the obstacle: turns aside
+
+
+def test_whole_lines_of_faces_are_found_and_a_partial_line_is_not():
+    """full_lines: the lines a mask fills from end to end (a strip separator's faces), or None
+    when some True entry lies outside such lines (then the solver takes the general path)."""
+    import torch
+
+    from crowd_pinn.solver.finite_volume import full_lines
+
+    mask = torch.zeros(5, 4, dtype=torch.bool)
+    mask[1], mask[3] = True, True
+    assert full_lines(mask, 0).tolist() == [1, 3]
+    assert full_lines(mask.T.contiguous(), 1).tolist() == [1, 3]
+    assert full_lines(torch.zeros(5, 4, dtype=torch.bool), 0).tolist() == []
+    mask[4, 2] = True
+    assert full_lines(mask, 0) is None

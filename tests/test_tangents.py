@@ -37,6 +37,9 @@ OPERATIONS = {
     "mask": lambda x, y, z: x[x > 1.0] * z,
     "broadcast": lambda x, y, z: (x[0] * z) / (y[:, :1, :] + 2),
     "reductions": lambda x, y, z: (x * y).max() + (x * z).min() + (x - y).sum(),
+    "index_select": lambda x, y, z: x.index_select(1, torch.tensor([0, 2])) * y.index_select(1, torch.tensor([3, 1])),
+    "index_copy": lambda x, y, z: (x * z).index_copy(2, torch.tensor([4, 0]), y.narrow(2, 1, 2))
+    + torch.zeros_like(x).index_copy(1, torch.tensor([1]), y.narrow(1, 0, 1) * z),
 }
 
 

@@ -25,6 +25,7 @@ from crowd_pinn.forecast.calibrate import check_jacobian
 from crowd_pinn.forecast.pinn_row import pinn_extrapolation
 from crowd_pinn.forecast.report import FORECAST_FILES, forecast_figures, forecast_record, markdown_table
 from crowd_pinn.forecast.study import chosen_intervals, ladder_specs, run_table
+from crowd_pinn.forecast.workers import Workers
 from crowd_pinn.reporting.outputs import write_json
 from crowd_pinn.tracking.run import tracked_run
 from crowd_pinn.tracking.store import job_experiment
@@ -85,10 +86,12 @@ def run(cfg: DictConfig) -> dict:
     # run
     with tracked_run(client, exp_id, "forecast", tags, params=config) as tracked:
         start = time.time()
-        rows, chosen = run_table(fields, split, specs, settings["exit"], settings["calibration"],
-                                 float(settings["min_gain"]), log.info, runs, ends, extra)
-        intervals = chosen_intervals(rows, chosen, runs or [fields], ends or [split], int(settings.get("bootstrap", 0)),
-                                     settings["calibration"], settings["exit"])
+        with Workers(int(settings.get("workers", 1)), int(settings.get("threads", 1))) as workers:
+            rows, chosen = run_table(fields, split, specs, settings["exit"], settings["calibration"],
+                                     float(settings["min_gain"]), log.info, runs, ends, extra, workers)
+            intervals = chosen_intervals(rows, chosen, runs or [fields], ends or [split],
+                                         int(settings.get("bootstrap", 0)), settings["calibration"], settings["exit"],
+                                         workers)
         record = {**forecast_record(fields, split, rows, chosen, settings), "intervals": intervals,
                   "wall_s": time.time() - start, "mlflow_run_id": tracked.run_id}
         outputs = [write_json(out_dir / "forecast.json", record), out_dir / "forecast.md"]

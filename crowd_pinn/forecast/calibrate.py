@@ -33,6 +33,7 @@ from scipy.optimize import least_squares
 
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.forecast.fields import GridFields
+from crowd_pinn.forecast.least_squares import solve_bounded
 from crowd_pinn.forecast.simulate import Window, window_tangents
 from crowd_pinn.model import EFFECTS, CrowdModel, get_effect
 from crowd_pinn.solver.tangents import seeded
@@ -196,16 +197,19 @@ def calibrate(runs: list[GridFields], ends: list[int], spec: ModelSpec, horizon:
         calls[0] += 1
         return residuals(runs, windows, spec, dict(zip(spec.free, np.exp(z))), scales, exit)
 
-    def jac(z):
-        calls[0] += 1
-        return residual_jacobian(runs, windows, spec, dict(zip(spec.free, np.exp(z))), scales, exit)[1]
-
-    fit = least_squares(fun, start, jac=jac if jacobian == "exact" else "2-point", bounds=(lo, hi), diff_step=0.05,
-                        max_nfev=max_evaluations, x_scale=1.0, ftol=ftol, gtol=gtol)
+    if jacobian == "exact":
+        fit = solve_bounded(lambda z: residual_jacobian(runs, windows, spec, dict(zip(spec.free, np.exp(z))), scales, exit),
+                            start, lo, hi, ftol=ftol, gtol=gtol, max_passes=max_evaluations, residual=fun)
+        calls[0] = fit.passes
+        stop = fit.message
+    else:
+        fit = least_squares(fun, start, jac="2-point", bounds=(lo, hi), diff_step=0.05, max_nfev=max_evaluations,
+                            x_scale=1.0, ftol=ftol, gtol=gtol)
+        stop = STOPS.get(fit.status, str(fit.status))
     theta = {k: float(v) for k, v in zip(spec.free, np.exp(fit.x))}
     edge = [k for k, z, a, b in zip(spec.free, fit.x, lo, hi) if min(z - a, b - z) < 0.02]
     return Calibration(spec, theta, float(np.mean(fit.fun ** 2)), calls[0], edge, converged=fit.status > 0,
-                       stop=STOPS.get(fit.status, str(fit.status)), optimality=float(fit.optimality))
+                       stop=stop, optimality=float(fit.optimality))
 
 
 def check_jacobian(jacobian: str) -> None:
@@ -235,20 +239,22 @@ class Interval:
     why: str = ""
 
 
-def bootstrap(runs: list[GridFields], ends: list[int], cal: Calibration, replicates: int, horizon: int = 16,
-              every: int = 8, exit: str = "measured", max_evaluations: int = 3, seed: int = 0,
-              level: float = 0.9) -> dict[str, Interval]:
+def bootstrap(runs: list[GridFields], ends: list[int], cal: Calibration, replicates: int, calibration: dict | None = None,
+              exit: str = "measured", seed: int = 0, level: float = 0.9, workers=None) -> dict[str, Interval]:
     """``level`` intervals of the free parameters from a block bootstrap over time: the shooting
     windows (time blocks of ``horizon`` slices) are drawn with replacement and the model refitted
-    from ``cal.theta``. A parameter is *not identified* when its interval spans more than a
-    factor 2 or reaches the edge of its plausible range."""
-    windows = shooting_windows(runs, ends, horizon, every)
+    from ``cal.theta`` with the table's own fit settings (``calibration``: horizon, every,
+    tolerances), to convergence, side by side on ``workers`` (forecast/workers.py). A parameter is
+    *not identified* when its interval spans more than a factor 2 or reaches the edge of its
+    plausible range."""
+    settings = dict(calibration or {})
+    windows = shooting_windows(runs, ends, settings.get("horizon", 16), settings.get("every", 8))
     rng = np.random.default_rng(seed)
     spec = ModelSpec(cal.spec.name, cal.spec.first_order, cal.spec.effects, cal.spec.free, {**cal.spec.values, **cal.theta})
-    draws = []
-    for _ in range(int(replicates)):
-        pick = [windows[i] for i in rng.integers(0, len(windows), len(windows))]
-        draws.append(calibrate(runs, ends, spec, exit=exit, max_evaluations=max_evaluations, windows=pick).theta)
+    picks = [[windows[i] for i in rng.integers(0, len(windows), len(windows))] for _ in range(int(replicates))]
+    calls = [(calibrate, (runs, ends, spec), {"exit": exit, **settings, "windows": pick}) for pick in picks]
+    fits = workers.run(calls) if workers is not None else [fn(*a, **k) for fn, a, k in calls]
+    draws = [fit.theta for fit in fits]
     out = {}
     tail = 50 * (1 - level)
     for name in cal.spec.free:

@@ -30,6 +30,7 @@ from crowd_pinn.forecast.calibrate import PLAUSIBLE, Calibration, ModelSpec, boo
 from crowd_pinn.forecast.fields import GridFields
 from crowd_pinn.forecast.scoring import FIELD_NAMES, error_over_time, rmse
 from crowd_pinn.forecast.simulate import Window, simulate_windows
+from crowd_pinn.forecast.workers import SERIAL, Workers
 
 __all__ = ["BASELINES", "WEIDMANN", "Row", "baseline_rows", "best_baseline", "chosen_intervals", "ladder_specs", "ladder_step", "model_forecast",
            "over_time", "plausible_note", "run_table"]
@@ -96,14 +97,15 @@ def ladder_specs(models: dict, start: dict) -> list[ModelSpec]:
                       dict(start)) for name, m in models.items()]
 
 
-def calibrate_twice(runs, ends, spec: ModelSpec, warm: dict, exit: str, calibration: dict) -> Calibration:
+def calibrate_twice(runs, ends, spec: ModelSpec, warm: dict, exit: str, calibration: dict,
+                    workers: Workers = SERIAL) -> Calibration:
     """The better (lower calibration cost) of two fits: from the configured start and from the
     last kept step's values (so a nested step cannot end worse than the step it extends, and a
-    poor local minimum of the last step is not inherited)."""
-    fits = [calibrate(runs, ends, spec, exit=exit, **calibration)]
+    poor local minimum of the last step is not inherited). The two run side by side on ``workers``."""
+    starts = [spec]
     if warm and any(abs(value - spec.values.get(name, 0.0)) > 1e-12 for name, value in warm.items()):
-        warmed = ModelSpec(spec.name, spec.first_order, spec.effects, spec.free, {**spec.values, **warm})
-        fits.append(calibrate(runs, ends, warmed, exit=exit, **calibration))
+        starts.append(ModelSpec(spec.name, spec.first_order, spec.effects, spec.free, {**spec.values, **warm}))
+    fits = workers.run([(calibrate, (runs, ends, s), {"exit": exit, **calibration}) for s in starts])
     best = min(fits, key=lambda c: c.cost)
     best.evaluations = sum(c.evaluations for c in fits)  # the cost of the step; the convergence is the best fit's
     return best
@@ -111,7 +113,7 @@ def calibrate_twice(runs, ends, spec: ModelSpec, warm: dict, exit: str, calibrat
 
 def run_table(f: GridFields, split: int, specs: list[ModelSpec], exit: str, calibration: dict, min_gain: float,
               progress=print, runs: list[GridFields] | None = None, ends: list[int] | None = None,
-              extra: dict | None = None) -> tuple[list[Row], str]:
+              extra: dict | None = None, workers: Workers = SERIAL) -> tuple[list[Row], str]:
     """All rows scored on the held-out window; returns (rows, the name of the chosen model).
     ``runs``/``ends`` calibrate on other runs instead (leave-one-run-out); ``extra`` adds
     forecasts made elsewhere ({name: array}, e.g. the PINN's extrapolation)."""
@@ -119,7 +121,7 @@ def run_table(f: GridFields, split: int, specs: list[ModelSpec], exit: str, cali
     rows = baseline_rows(f, split, exit) + [Row(name, "extrapolation", a) for name, a in (extra or {}).items()]
     chosen, best_cost, warm = None, np.inf, {}
     for spec in specs:
-        row = ladder_step(f, split, spec, exit, calibration, min_gain, best_cost, warm, runs, ends)
+        row = ladder_step(f, split, spec, exit, calibration, min_gain, best_cost, warm, runs, ends, workers)
         if row.kept:
             chosen, best_cost, warm = spec.name, row.calibration.cost, dict(row.calibration.theta)
         rows.append(row)
@@ -132,11 +134,11 @@ def run_table(f: GridFields, split: int, specs: list[ModelSpec], exit: str, cali
 
 
 def ladder_step(f: GridFields, split: int, spec: ModelSpec, exit: str, calibration: dict, min_gain: float,
-                best_cost: float, warm: dict, runs=None, ends=None) -> Row:
+                best_cost: float, warm: dict, runs=None, ends=None, workers: Workers = SERIAL) -> Row:
     """One step of the ladder: ``spec`` calibrated (from its start and from ``warm``, the last kept
     step's values), its held-out forecast, and whether it is kept: its calibration cost is at
     least ``min_gain`` below ``best_cost``, the last kept step's. Not scored here."""
-    cal = calibrate_twice(runs or [f], ends or [split], spec, warm, exit, calibration)
+    cal = calibrate_twice(runs or [f], ends or [split], spec, warm, exit, calibration, workers)
     row = Row(spec.name, "calibrated", model_forecast(f, split, spec, cal.theta, exit), calibration=cal)
     row.kept = cal.cost <= (1.0 - min_gain) * best_cost
     return row
@@ -160,10 +162,10 @@ def plausible_note(cal: Calibration) -> str:
 
 
 def chosen_intervals(rows: list[Row], chosen: str | None, runs: list[GridFields], ends: list[int], replicates: int,
-                     calibration: dict, exit: str) -> dict:
+                     calibration: dict, exit: str, workers: Workers = SERIAL) -> dict:
     """{parameter: {low, high, identified, why}}: the block-bootstrap intervals of the chosen model."""
     row = next((r for r in rows if r.name == chosen), None)
     if row is None or not replicates:
         return {}
-    spans = bootstrap(runs, ends, row.calibration, replicates, calibration["horizon"], calibration["every"], exit)
+    spans = bootstrap(runs, ends, row.calibration, replicates, calibration, exit, workers=workers)
     return {k: {"low": v.low, "high": v.high, "identified": v.identified, "why": v.why} for k, v in spans.items()}

@@ -351,8 +351,10 @@ class FiniteVolumeSolver:
         slope_pad = (2, 2, 0, 0) if axis == 0 else (0, 0, 2, 2)
         near = torch.nn.functional.pad(self.near_solid[axis][None].double(), slope_pad)[0] > 0
         interior_mixed = (sL ^ sR).narrow(dim - 1, 1, m - 3)  # a fluid cell beside a solid one
-        return {"left": (sL & ~sR)[None], "right": (sR & ~sL)[None], "both": (sL & sR)[None],
-                "any": (sL | sR)[None], "mixed": bool(interior_mixed.any()), "first_order": near}
+        masks = {"left": (sL & ~sR)[None], "right": (sR & ~sL)[None], "both": (sL & sR)[None],
+                 "any": (sL | sR)[None], "mixed": bool(interior_mixed.any()), "first_order": near}
+        masks["lines"] = {k: full_lines(masks[k][0], dim - 1) for k in ("left", "right", "both")}
+        return masks
 
     def _solid_faces(self, F, centre, axis, dim):
         """Replace fluxes on faces touching solid cells with reflecting-wall (mirror) fluxes.
@@ -370,6 +372,14 @@ class FiniteVolumeSolver:
         flip = torch.ones(3, dtype=F.dtype)
         flip[n] = -1.0
         flip = flip.view(3, *([1] * (F.dim() - 1)))
+        lines = masks["lines"]
+        if all(v is not None for v in lines.values()):  # whole lines of faces (a strip's separator row):
+            # the mirror fluxes on those lines only, not on every face
+            left, right = lines["left"], lines["right"]
+            F = F.index_copy(dim, left, self._face_flux(WRc.index_select(dim, left) * flip, WRc.index_select(dim, left), axis))
+            F = F.index_copy(dim, right, self._face_flux(WLc.index_select(dim, right), WLc.index_select(dim, right) * flip, axis))
+            both = lines["both"]
+            return F.index_copy(dim, both, torch.zeros_like(F.index_select(dim, both))) if len(both) else F
         F_leftsolid = self._face_flux(WRc * flip, WRc, axis)
         F_rightsolid = self._face_flux(WLc, WLc * flip, axis)
         Fw = torch.where(masks["left"], F_leftsolid, F)
@@ -511,6 +521,16 @@ class FiniteVolumeSolver:
             sol.warnings.append(msg)
             warnings.warn(msg, stacklevel=2)
         return sol
+
+
+def full_lines(mask: torch.Tensor, dim: int) -> torch.Tensor | None:
+    """The indices along ``dim`` of the lines of ``mask`` (2-d) that are True from end to end,
+    when the True entries are exactly those lines; else None."""
+    whole = mask.all(dim=1 - dim)
+    lines = torch.nonzero(whole).flatten()
+    rebuilt = torch.zeros_like(mask)
+    rebuilt.index_fill_(dim, lines, True)
+    return lines if bool((rebuilt == mask).all()) else None
 
 
 def smaller(a, b):

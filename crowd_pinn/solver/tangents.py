@@ -164,6 +164,18 @@ def join(parts, dim: int, stacked: bool):
     return Dual(out, torch.stack(tangents, d) if stacked else torch.cat(tangents, d))
 
 
+def index_copy(a, dim, index, source):
+    """a with the slices ``index`` along ``dim`` replaced by ``source`` (out of place)."""
+    out = primal_of(a).index_copy(dim, index, primal_of(source))
+    ta, ts = tangent_of(a), tangent_of(source)
+    if ta is None and ts is None:
+        return out
+    P = (ta if ta is not None else ts).shape[0]
+    ta = _full(ta, out.shape) if ta is not None else torch.zeros(P, *out.shape, dtype=out.dtype)
+    ts = _full(ts, primal_of(source).shape) if ts is not None else torch.zeros(P, *primal_of(source).shape, dtype=out.dtype)
+    return Dual(out, ta.index_copy(dim if dim < 0 else dim + 1, index, ts))
+
+
 def _index(idx):
     return (slice(None), *(idx if isinstance(idx, tuple) else (idx,)))
 
@@ -271,6 +283,12 @@ class Dual:
         idx = idx.primal if isinstance(idx, Dual) else idx
         return Dual(self.primal[idx], self.tangent[_index(idx)])
 
+    def index_select(self, dim, index):
+        return Dual(self.primal.index_select(dim, index), self.tangent.index_select(dim if dim < 0 else dim + 1, index))
+
+    def index_copy(self, dim, index, source):
+        return index_copy(self, dim, index, source)
+
     def narrow(self, dim, start, length):
         d = dim if dim < 0 else dim + 1
         return Dual(self.primal.narrow(dim, start, length), self.tangent.narrow(d, start, length))
@@ -328,6 +346,8 @@ TORCH_RULES = {
     torch.isfinite: lambda a: torch.isfinite(primal_of(a)),
     torch.zeros_like: lambda a, **kw: torch.zeros_like(primal_of(a), **kw),
     torch.ones_like: lambda a, **kw: torch.ones_like(primal_of(a), **kw),
+    torch.Tensor.index_copy: index_copy,
+    torch.Tensor.index_select: lambda a, dim, index: a.index_select(dim, index),
     torch.Tensor.__add__: add,
     torch.Tensor.__radd__: lambda a, b: add(b, a),
     torch.Tensor.__sub__: sub,
