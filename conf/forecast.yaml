@@ -15,6 +15,8 @@ defaults:
 forecast:
   heldout_share: 0.25          # the last quarter of the window is forecast
   exit: measured               # measured (the exit sensor's state) | free (zero gradient)
+  far_from_ends_m: 2.0         # tables also score the cells at least this far (or the boundary data's reach)
+                               # from every open side: the forecast there is not fed by the sensors
   min_gain: 0.05               # a ladder step is kept when it lowers the calibration cost by 5 %
   calibration:
     horizon: 16                # slices per shooting window (4 s at 0.25 s slices)

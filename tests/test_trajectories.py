@@ -15,7 +15,8 @@ BASE = {"name": "t", "run": SLICE.name, "unit": "cm", "fps": 16, "walking_direct
         "boundaries": {"x_min": "open", "x_max": "open", "y_min": "wall", "y_max": "wall"},
         "frames": [800, 831], "slice_frames": 8, "grid_size": 0.9, "density_method": "classic",
         "gaussian_width": 1.0, "frame_step": 2, "rho_max": 5.4, "v_max": 1.34, "flux_method": "profiles"}
-KERNEL = {**BASE, "flux_method": "kernel", "grid_size": 0.2, "slice_frames": 4, "min_pedestrians": 3}
+KERNEL = {**BASE, "flux_method": "kernel", "grid_size": 0.2, "slice_frames": 4, "min_pedestrians": 3,
+          "boundary_data": "kernel"}
 
 
 def test_reading_the_slice():

@@ -18,6 +18,9 @@ slice_frames: 8             # 0.5 s per slice
 grid_size: 0.25
 density_method: gaussian
 gaussian_width: 1.0
+boundary_data: doors        # door sensors on the open sides' lines | kernel (see hermes_corridor.yaml)
+door_time_width: 1.0        # s
+door_line_width: 0.5        # m
 frame_step: 4
 rho_max: 8.0                # persons/m^2 at rho = 1: above the 6.0 /m^2 measured upstream (Weidmann's 5.4 is exceeded here)
 v_max: 1.34

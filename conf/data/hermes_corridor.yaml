@@ -27,6 +27,11 @@ slice_frames: 4             # frames per time slice (0.25 s: continuity of the k
 grid_size: 0.2              # m
 flux_method: kernel         # density and flux from one Gaussian kernel (data/kernel.py): they satisfy the
                             # trajectories' mass balance; 'profiles' = PedPy's density x speed profiles
+boundary_data: doors        # the series along the open sides: doors = door sensors on the side lines (each
+                            # crossing's time, place and velocity, data/doors.py; nothing from inside the box)
+                            # | kernel = the kernel fields on the side lines (they see 1.7 m into the box)
+door_time_width: 1.0        # s, doors: full width at half maximum of the time kernel over the crossings
+door_line_width: 0.5        # m, doors: the same along the line
 density_method: gaussian    # (profiles only)
 min_density: 0.05           # persons/m^2: below it a cell carries no velocity (no observation)
 min_pedestrians: 5          # fewer pedestrians in the box and window: refused

@@ -88,7 +88,8 @@ def run(cfg: DictConfig) -> dict:
         start = time.time()
         with Workers(int(settings.get("workers", 1)), int(settings.get("threads", 1))) as workers:
             rows, chosen = run_table(fields, split, specs, settings["exit"], settings["calibration"],
-                                     float(settings["min_gain"]), log.info, runs, ends, extra, workers)
+                                     float(settings["min_gain"]), log.info, runs, ends, extra, workers,
+                                     settings.get("far_from_ends_m"))
             intervals = chosen_intervals(rows, chosen, runs or [fields], ends or [split],
                                          int(settings.get("bootstrap", 0)), settings["calibration"], settings["exit"],
                                          workers)

@@ -23,8 +23,8 @@ import numpy as np
 from crowd_pinn.data.dataset import Dataset, Scenario
 from crowd_pinn.core.errors import DataError
 
-__all__ = ["DIRECTIONS", "FLUX_METHODS", "UNITS", "Trajectories", "analysed_frames", "crossings", "fields", "kernel_slices",
-           "kernel_table", "load", "profile_table", "rotated_states", "rotation", "side_series", "steady_window", "to_dataset"]
+__all__ = ["BOUNDARY_DATA", "DIRECTIONS", "FLUX_METHODS", "UNITS", "Trajectories", "analysed_frames", "crossings", "fields", "kernel_slices",
+           "kernel_table", "load", "profile_table", "rotated_states", "rotation", "sensor_reach", "sensor_sides", "side_series", "steady_window", "to_dataset"]
 
 DIRECTIONS = {"+x": (1.0, 0.0), "-x": (-1.0, 0.0), "+y": (0.0, 1.0), "-y": (0.0, -1.0)}
 UNITS = ("cm", "m")
@@ -178,6 +178,17 @@ def fields(tr: Trajectories, box: dict, frames, slice_frames: int, grid_size: fl
 
 
 FLUX_METHODS = ("kernel", "profiles")
+# the boundary series along the open sides: door sensors on the side lines (data/doors.py), or the
+# kernel fields evaluated on the side lines (they count pedestrians up to 4 sigma inside the box)
+BOUNDARY_DATA = ("doors", "kernel")
+
+
+def sensor_reach(cfg: dict, sensors: str) -> float:
+    """How far inside the box (m) the boundary data see: 0 for door sensors, the kernel's 4 sigma."""
+    from crowd_pinn.data.doors import DOOR_REACH_M
+    from crowd_pinn.data.kernel import fwhm_to_sigma
+
+    return DOOR_REACH_M if sensors == "doors" else 4.0 * fwhm_to_sigma(float(cfg.get("gaussian_width", 1.0)))
 
 
 def analysed_frames(df, box, frames) -> tuple[int, int]:
@@ -251,7 +262,33 @@ def kernel_slices(tr, cfg, R, box_rot, boundaries, obstacles):
     X, Y = np.meshgrid(xc, yc)
     solid = inside_boxes(X, Y, obstacles)
     counts = {s: crossings(states, s, side_at[s]) for s in open_sides}
+    if cfg.get("boundary_data", "doors") == "doors":
+        window = (f_lo / tr.fps, (f_hi + 1) / tr.fps)
+        kf.sides = sensor_sides(cfg, states, tr.fps, window, kf.times, box_rot, boundaries, open_sides, xc, yc)
     return kf, solid, counts
+
+
+def sensor_sides(cfg, states, fps, window, times, box_rot, boundaries, open_sides, xc, yc) -> dict:
+    """{open side: (s, density, vx, vy)} from door sensors on the side lines (data/doors.py), in
+    the layout of KernelFields.sides: the boundary data see the lines' crossings only."""
+    from crowd_pinn.data.doors import crossing_events, door_series
+
+    (x0, x1), (y0, y1) = box_rot
+    at = {"x_min": x0, "x_max": x1, "y_min": y0, "y_max": y1}
+    out = {}
+    for side in open_sides:
+        on_x = side.startswith("x")
+        s_cells, (lo, hi) = (yc, (y0, y1)) if on_x else (xc, (x0, x1))
+        ends = ("y_min", "y_max") if on_x else ("x_min", "x_max")
+        walls = tuple(w for w, end in zip((lo, hi), ends) if boundaries.get(end) == "wall")
+        events = crossing_events(states, side, at[side], fps)
+        events = events[(events.s >= lo) & (events.s <= hi) & (events.t >= window[0]) & (events.t <= window[1])]
+        d = door_series(events, times, s_cells, window, walls, float(cfg.get("door_time_width", 1.0)),
+                        float(cfg.get("door_line_width", 0.5)), float(cfg["v_max"]),
+                        walking=1.0 if on_x else float(np.sign(events.sign.sum()) or 1.0))
+        vx, vy = (d["vn"], d["vs"]) if on_x else (d["vs"], d["vn"])
+        out[side] = (s_cells, d["density"], vx, vy)
+    return out
 
 
 def kernel_table(kf, solid, rho_max: float) -> np.ndarray:
@@ -321,7 +358,9 @@ def to_dataset(cfg: dict, root: Path | None = None) -> Dataset:
                         "data.walkable_area (a polygon) to know which sides are walls")
     corners = R @ np.array([[cfg["box"]["x"][0], cfg["box"]["x"][1]], [cfg["box"]["y"][0], cfg["box"]["y"][1]]])
     box_rot = ((float(corners[0].min()), float(corners[0].max())), (float(corners[1].min()), float(corners[1].max())))
-    series = {}
+    series, sensors = {}, cfg.get("boundary_data", "doors")
+    if sensors not in BOUNDARY_DATA:
+        raise DataError(f"data.boundary_data = '{sensors}' is not one of {', '.join(BOUNDARY_DATA)}")
     if method == "kernel":
         kf, solid, counts = kernel_slices(tr, cfg, R, box_rot, boundaries, obstacles)
         table, n_slices, t_end = kernel_table(kf, solid, rho_max), len(kf.times), float(kf.times[-1] - kf.times[0])
@@ -338,7 +377,8 @@ def to_dataset(cfg: dict, root: Path | None = None) -> Dataset:
                   None, {"source": str(tr.path), "frames": cfg.get("frames"), "grid_size": cfg["grid_size"],
                          "slice_frames": cfg["slice_frames"], "flux_method": method,
                          "density_method": cfg.get("density_method", "gaussian"),
-                         "gaussian_width": cfg.get("gaussian_width", 0.5), "walking_direction": cfg["walking_direction"]})
+                         "gaussian_width": cfg.get("gaussian_width", 0.5), "walking_direction": cfg["walking_direction"],
+                         "boundary_data": sensors, "sensor_reach_m": sensor_reach(cfg, sensors)})
     initial = table[table[:, 0] == 0.0]
     return Dataset(sc, table, None, initial, [f"converted {tr.path.name} ({method}): {n_slices} time slices, "
                                                f"{len(table)} observations"] + notes, series)

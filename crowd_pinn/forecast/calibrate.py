@@ -7,14 +7,15 @@ measured boundary data (forecast/simulate.py) and compared with the measurement 
 cells:
 
     r = [ (forecast - measured)_field / scale_field ]   over windows, slices, cells, fields
-    theta* = argmin ||r||^2   (scipy least_squares, log-parameters inside the plausible range)
+    theta* = argmin ||r||^2   (log-parameters inside the plausible range)
 
 The Jacobian dr/d log(theta) is exact by default (``jacobian = "exact"``): one forward-mode pass
 through the solver carries every free parameter's tangent at once (solver/tangents.py,
 forecast/simulate.py: window_tangents), the adaptive time step included, so it holds at the
-ranges' edges where a finite-difference step does not fit.
-``jacobian = "2-point"`` takes scipy's forward differences (a step of ``diff_step`` in the
-log-parameters) instead.
+ranges' edges where a finite-difference step does not fit. The fit is the bounded structured
+Gauss–Newton of forecast/least_squares.py, one such pass per iterate.
+``jacobian = "2-point"`` takes scipy's least_squares with forward differences (a step of 5 % in
+the log-parameters) instead.
 
 Short windows keep the fit away from the long-horizon instabilities of a wrong model and use the
 whole window; the forecast itself then runs the held-out window in one piece. Each field is

@@ -89,6 +89,25 @@ class GridFields:
             mask[-1, :] = False
         return mask
 
+    @property
+    def sensor_reach(self) -> float | None:
+        """How far inside the box (m) the boundary series see (data.boundary_data), if recorded."""
+        reach = self.scenario.extra.get("sensor_reach_m")
+        return None if reach is None else float(reach)
+
+    def far_cells(self, distance: float) -> np.ndarray:
+        """(ny, nx) the scored cells whose centres lie at least ``distance`` (m) from every open
+        side: the cells the boundary data cannot see when ``distance`` is their reach."""
+        mask = self.interior()
+        d = self.scenario.domain
+        b = self.scenario.boundaries
+        X, Y = np.meshgrid(self.x, self.y)
+        for side, gap in (("x_min", X - d["x"][0]), ("x_max", d["x"][1] - X), ("y_min", Y - d["y"][0]),
+                          ("y_max", d["y"][1] - Y)):
+            if b.get(side) != "wall":
+                mask &= gap >= distance - 1e-9
+        return mask
+
     def state(self, k: int, v_max: float) -> np.ndarray:
         """(3, ny, nx) the measured state at slice k with the unobserved cells filled: density 0,
         the free walking velocity v_max v0 (the model's equilibrium at rho -> 0)."""

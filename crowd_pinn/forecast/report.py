@@ -8,7 +8,7 @@ import numpy as np
 
 from crowd_pinn.forecast.calibrate import PLAUSIBLE, convergence_phrase
 from crowd_pinn.forecast.fields import GridFields
-from crowd_pinn.forecast.study import Row, best_baseline, over_time, plausible_note
+from crowd_pinn.forecast.study import Row, best_baseline, far_distance, over_time, plausible_note
 
 __all__ = ["FORECAST_FILES", "fit_phrase", "forecast_figures", "forecast_record", "markdown_table"]
 
@@ -16,24 +16,33 @@ FORECAST_FILES = ["forecast.json", "forecast.md", "forecast_maps.png", "forecast
 
 
 def forecast_record(f: GridFields, split: int, rows: list[Row], chosen: str | None, settings: dict) -> dict:
-    best = best_baseline(rows)
+    best, best_far = best_baseline(rows), best_baseline(rows, far=True)
+    distance = far_distance(f, settings.get("far_from_ends_m"))
     return {"dataset": f.name, "split_time": float(f.times[split]), "heldout_slices": int(len(f.times) - split),
             "scored_cells": int(f.interior().sum()), "exit": settings["exit"], "chosen": chosen,
-            "best_baseline": best, "rows": [r.record(best) for r in rows],
+            "boundary_data": f.scenario.extra.get("boundary_data"), "sensor_reach_m": f.sensor_reach,
+            "far_distance_m": distance, "far_cells": int(f.far_cells(distance).sum()),
+            "best_baseline": best, "best_baseline_far": best_far, "rows": [r.record(best, best_far) for r in rows],
             "notes": [n for r in rows if r.calibration is not None for n in [plausible_note(r.calibration)] if n]}
 
 
 def markdown_table(record: dict) -> str:
+    far = record.get("far_distance_m")
     lines = [f"# Forecast of {record['dataset']}: t >= {record['split_time']:.2f} s "
              f"({record['heldout_slices']} slices, {record['scored_cells']} scored cells, exit {record['exit']})", "",
-             "| forecast | kind | rho | vx | vy | rho / best baseline | vx / best baseline | parameters | fit |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             f"Boundary data: {record.get('boundary_data') or 'as converted'}; far cells: the "
+             f"{record.get('far_cells', 0)} scored cells at least {far if far is not None else float('nan'):g} m "
+             "from every open side.", "",
+             "| forecast | kind | rho | vx | vy | rho / best baseline | vx / best baseline | far: rho / best | far: vx / best "
+             "| parameters | fit |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    nan = float("nan")
     for r in record["rows"]:
         params = ", ".join(f"{k} {v:.3g}" for k, v in (r.get("parameters") or {}).items())
         mark = " (chosen)" if r["name"] == record["chosen"] else ""
         lines.append(f"| {r['name']}{mark} | {r['kind']} | {r['rmse_rho']:.4f} | {r['rmse_vx']:.4f} | {r['rmse_vy']:.4f} "
-                     f"| {r.get('ratio_rho', float('nan')):.3f} | {r.get('ratio_vx', float('nan')):.3f} | {params} "
-                     f"| {fit_phrase(r)} |")
+                     f"| {r.get('ratio_rho', nan):.3f} | {r.get('ratio_vx', nan):.3f} | {r.get('ratio_far_rho', nan):.3f} "
+                     f"| {r.get('ratio_far_vx', nan):.3f} | {params} | {fit_phrase(r)} |")
     lines += [""] + [f"- {n}" for n in record["notes"]]
     spans = record.get("intervals") or {}
     if spans:

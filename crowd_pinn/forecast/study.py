@@ -32,10 +32,11 @@ from crowd_pinn.forecast.scoring import FIELD_NAMES, error_over_time, rmse
 from crowd_pinn.forecast.simulate import Window, simulate_windows
 from crowd_pinn.forecast.workers import SERIAL, Workers
 
-__all__ = ["BASELINES", "WEIDMANN", "Row", "baseline_rows", "best_baseline", "chosen_intervals", "ladder_specs", "ladder_step", "model_forecast",
+__all__ = ["BASELINES", "FAR_FROM_ENDS_M", "WEIDMANN", "Row", "baseline_rows", "best_baseline", "far_distance", "chosen_intervals", "ladder_specs", "ladder_step", "model_forecast",
            "over_time", "plausible_note", "run_table"]
 
 BASELINES = Registry("forecast baseline")
+FAR_FROM_ENDS_M = 2.0  # the far cells' default distance from the open sides (m)
 WEIDMANN_GAMMA, WEIDMANN_RHO_MAX, WEIDMANN_SPEED = 1.913, 5.4, 1.34
 WEIDMANN = ModelSpec("weidmann", True, (), (), {"alpha": 1.0, "c": WEIDMANN_GAMMA / WEIDMANN_RHO_MAX,
                                                  "v_max": WEIDMANN_SPEED})
@@ -47,12 +48,17 @@ class Row:
     kind: str                    # baseline | published | calibrated
     forecast: np.ndarray         # (L + 1, 3, ny, nx) from the last calibration slice
     scores: dict = field(default_factory=dict)
+    far_scores: dict = field(default_factory=dict)  # on the cells far from the open sides (far_cells)
     calibration: Calibration | None = None
     kept: bool = True
 
-    def record(self, best: dict) -> dict:
+    def record(self, best: dict, best_far: dict | None = None) -> dict:
         out = {"name": self.name, "kind": self.kind, **{f"rmse_{k}": v for k, v in self.scores.items()},
                **{f"ratio_{k}": self.scores[k] / best[k] for k in ("rho", "vx") if best.get(k)}}
+        if self.far_scores:
+            out.update({f"rmse_far_{k}": v for k, v in self.far_scores.items()})
+            out.update({f"ratio_far_{k}": self.far_scores[k] / best_far[k] for k in ("rho", "vx")
+                        if best_far and best_far.get(k)})
         if self.calibration is not None:
             cal = self.calibration
             out.update(parameters=cal.theta, calibration_cost=cal.cost, evaluations=cal.evaluations,
@@ -113,7 +119,8 @@ def calibrate_twice(runs, ends, spec: ModelSpec, warm: dict, exit: str, calibrat
 
 def run_table(f: GridFields, split: int, specs: list[ModelSpec], exit: str, calibration: dict, min_gain: float,
               progress=print, runs: list[GridFields] | None = None, ends: list[int] | None = None,
-              extra: dict | None = None, workers: Workers = SERIAL) -> tuple[list[Row], str]:
+              extra: dict | None = None, workers: Workers = SERIAL,
+              far_from_ends: float | None = None) -> tuple[list[Row], str]:
     """All rows scored on the held-out window; returns (rows, the name of the chosen model).
     ``runs``/``ends`` calibrate on other runs instead (leave-one-run-out); ``extra`` adds
     forecasts made elsewhere ({name: array}, e.g. the PINN's extrapolation)."""
@@ -128,9 +135,17 @@ def run_table(f: GridFields, split: int, specs: list[ModelSpec], exit: str, cali
         progress(f"{f.name}: {spec.name} calibrated, cost {row.calibration.cost:.4f}, "
                  + ", ".join(f"{k} = {v:.3g}" for k, v in row.calibration.theta.items())
                  + f" ({row.calibration.convergence()})")
+    far = f.far_cells(far_distance(f, far_from_ends))
     for row in rows:
         row.scores = rmse(row.forecast[1:], truth[1:], mask)
+        row.far_scores = rmse(row.forecast[1:], truth[1:], far) if far.any() else {}
     return rows, chosen
+
+
+def far_distance(f: GridFields, far_from_ends: float | None = None) -> float:
+    """The distance from the open sides beyond which cells count as far: ``far_from_ends``
+    (forecast.far_from_ends_m, default 2 m), or the boundary data's reach where that is larger."""
+    return max(FAR_FROM_ENDS_M if far_from_ends is None else float(far_from_ends), f.sensor_reach or 0.0)
 
 
 def ladder_step(f: GridFields, split: int, spec: ModelSpec, exit: str, calibration: dict, min_gain: float,
@@ -144,9 +159,12 @@ def ladder_step(f: GridFields, split: int, spec: ModelSpec, exit: str, calibrati
     return row
 
 
-def best_baseline(rows: list[Row]) -> dict:
+def best_baseline(rows: list[Row], far: bool = False) -> dict:
+    """{field: the lowest baseline RMSE} on the scored cells (``far``: on the far cells)."""
     base = [r for r in rows if r.kind in ("baseline", "published")]
-    return {k: min(r.scores[k] for r in base) for k in FIELD_NAMES}
+    if far and not all(r.far_scores for r in base):
+        return {}
+    return {k: min((r.far_scores if far else r.scores)[k] for r in base) for k in FIELD_NAMES}
 
 
 def over_time(rows: list[Row], f: GridFields, split: int) -> dict:
