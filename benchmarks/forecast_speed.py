@@ -1,6 +1,7 @@
 """One run's default forecast table, timed: ``crowd-pinn-forecast`` run back to back on the same
-machine under each calibration setting (the exact Jacobian with converged fits, today's default;
-forward differences with the fit cut at 8 evaluations, the earlier default), each in its own run
+machine under each calibration setting (today's default: the exact Jacobian, the structured
+Gauss–Newton fit to convergence, two worker processes; the earlier default: forward differences
+with the fit cut at 8 evaluations, one process), each in its own run
 folder and MLflow store. Records per setting the wall seconds, and per calibrated row its
 convergence, simulations, parameters at a bound and held-out ratios, and the chosen model's values
 against their own 90 % block-bootstrap intervals.
@@ -31,9 +32,10 @@ BIN = Path(sys.executable).parent
 ENV = {**os.environ, "CROWD_PINN_REAL_DATA_DIR": os.environ.get("CROWD_PINN_REAL_DATA_DIR",
                                                               str(ROOT.parent / "shared" / "data" / "real"))}
 SETTINGS = {
-    "exact, converged (default)": [],
-    "2-point, 8 evaluations (earlier default)": ["forecast.calibration.jacobian=2-point",
-                                                 "forecast.calibration.max_evaluations=8"],
+    "exact, structured Gauss–Newton, 2 workers (default)": [],
+    "2-point, 8 evaluations, 1 process (earlier default)": ["forecast.calibration.jacobian=2-point",
+                                                            "forecast.calibration.max_evaluations=8",
+                                                            "forecast.workers=1"],
 }
 
 

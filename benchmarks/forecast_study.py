@@ -64,7 +64,7 @@ def fields_of(run: str, frames, data_root: str):
     d = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "data" / "hermes_corridor.yaml"))
     d.update(root=data_root, run=f"{run}.txt", frames=frames)
     source = Path(data_root) / f"{run}.txt"
-    code = (ROOT / "crowd_pinn" / "data" / "kernel.py").read_bytes() + (ROOT / "crowd_pinn" / "data" / "trajectories.py").read_bytes()
+    code = b"".join((ROOT / "crowd_pinn" / "data" / name).read_bytes() for name in ("kernel.py", "trajectories.py", "doors.py"))
     key = hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode() + code
                          + f"{source.stat().st_size}:{source.stat().st_mtime_ns}".encode()).hexdigest()[:16]
     cache = Path(os.environ.get("FORECAST_FIELDS_CACHE", Path(tempfile.gettempdir()) / "crowd_pinn_forecast_fields"))
@@ -97,19 +97,23 @@ def save(out: str, name: str, rec: dict, t0: float, what: str) -> dict:
 
 
 def one(job):
-    from crowd_pinn.forecast.study import best_baseline, ladder_specs, run_table
+    from crowd_pinn.forecast.study import best_baseline, far_distance, ladder_specs, run_table
     run, window, data_root, out = job
     s, f, split, t0 = start(run, window, data_root)
-    rows, chosen = run_table(f, split, ladder_specs(s["models"], s["start"]), s["exit"], s["calibration"], s["min_gain"])
-    best = best_baseline(rows)
-    rec = {"run": run, "window": window, "chosen": chosen, "best_baseline": best, "rows": [r.record(best) for r in rows]}
+    rows, chosen = run_table(f, split, ladder_specs(s["models"], s["start"]), s["exit"], s["calibration"], s["min_gain"],
+                             far_from_ends=s.get("far_from_ends_m"))
+    best, best_far = best_baseline(rows), best_baseline(rows, far=True)
+    rec = {"run": run, "window": window, "chosen": chosen, "best_baseline": best, "best_baseline_far": best_far,
+           "boundary_data": f.scenario.extra.get("boundary_data"), "far_distance_m": far_distance(f, s.get("far_from_ends_m")),
+           "rows": [r.record(best, best_far) for r in rows]}
     return save(out, f"{run}_{window}.json", rec, t0, f"chosen {chosen}")
 
 
 # The joint fit over six runs costs six single-run fits per simulation. It starts from the
 # median of the six runs' own calibrated values of the model (the left-out run's never enters)
-# and uses every second shooting window of each run: six runs give 3x the windows of one.
-TRANSFER_SPACING, TRANSFER_EVALUATIONS = 2, 4
+# and uses every second shooting window of each run: six runs give 3x the windows of one. It
+# runs to the same tolerances as a single-run fit.
+TRANSFER_SPACING = 2
 
 
 def others_median(out: str, names: list[str], window: str, model: str) -> dict:
@@ -145,12 +149,13 @@ def transfer(job):
     ends = [o.split_index(s["heldout_share"]) for o in others]
     start_values = {**s["start"], **others_median(out, names, window, model)}
     spec = [sp for sp in ladder_specs(s["models"], start_values) if sp.name == model]
-    calibration = {**s["calibration"], "every": s["calibration"]["every"] * TRANSFER_SPACING,
-                   "max_evaluations": TRANSFER_EVALUATIONS}
-    rows, _ = run_table(target, split, spec, s["exit"], calibration, 0.0, runs=others, ends=ends)
-    best = best_baseline(rows)
+    calibration = {**s["calibration"], "every": s["calibration"]["every"] * TRANSFER_SPACING}
+    rows, _ = run_table(target, split, spec, s["exit"], calibration, 0.0, runs=others, ends=ends,
+                        far_from_ends=s.get("far_from_ends_m"))
+    best, best_far = best_baseline(rows), best_baseline(rows, far=True)
     rec = {"run": run, "window": window, "model": model, "calibrated_on": names, "start": start_values,
-           "calibration": calibration, "best_baseline": best, "rows": [r.record(best) for r in rows],
+           "calibration": calibration, "best_baseline": best, "best_baseline_far": best_far,
+           "rows": [r.record(best, best_far) for r in rows],
            "within": regime(run) if within else None}
     return save(out, f"{run}_{window}_{'regime_' if within else ''}transfer.json", rec, t0, "transfer")
 
@@ -237,6 +242,13 @@ def pinn(job):
     return save(out, f"{run}_{window}_pinn.json", rec, t0, f"PINN rho {scores['rho']:.4f}")
 
 
+def far_cell(row: dict) -> str:
+    """The row's rho / vx ratios on the far cells, or 'not scored' for a record without them."""
+    if "ratio_far_rho" not in row:
+        return "not scored"
+    return f"{row['ratio_far_rho']:.2f} / {row.get('ratio_far_vx', float('nan')):.2f}"
+
+
 def fmt_ratio(row, key):
     return f"{row[f'rmse_{key}']:.4f} ({row.get(f'ratio_{key}', float('nan')):.2f})"
 
@@ -247,9 +259,15 @@ def report(out: Path, window: str) -> str:
     recs = [json.loads((out / f"{r}_{window}.json").read_text()) for r in RUNS if (out / f"{r}_{window}.json").exists()]
     if not recs:
         return ""
-    lines = [f"### Forecast of the held-out last quarter ({window} window): rho and vx RMSE (ratio to the best baseline)", "",
-             "| run | persistence | per-cell mean | Weidmann LWR | chosen model | chosen | PINN extrapolation |",
-             "|---|---|---|---|---|---|---|"]
+    sensors = sorted({str(rec.get("boundary_data") or "kernel") for rec in recs})
+    far = sorted({float(rec.get("far_distance_m") or 2.0) for rec in recs})
+    lines = [f"### Forecast of the held-out last quarter ({window} window, boundary data: {', '.join(sensors)}): "
+             "rho and vx RMSE (ratio to the best baseline)", "",
+             f"Far cells: at least {', '.join(f'{d:g}' for d in far)} m from both open ends; each ratio there is to the "
+             "best baseline on the same cells.", "",
+             "| run | persistence | per-cell mean | Weidmann LWR | chosen model | chosen | chosen, far cells: rho / vx ratio "
+             "| PINN extrapolation |",
+             "|---|---|---|---|---|---|---|---|"]
     for rec in recs:
         by = {r["name"]: r for r in rec["rows"]}
         best = by[rec["chosen"]]
@@ -259,7 +277,7 @@ def report(out: Path, window: str) -> str:
         pinn_cell = f"{fmt_ratio(net, 'rho')} / {fmt_ratio(net, 'vx')}" if net else "not run"
         lines.append(f"| {rec['run']} | " + " | ".join(cells) +
                      f" | **{best['rmse_rho']:.4f}** ({best['ratio_rho']:.2f}) / {best['rmse_vx']:.3f} ({best['ratio_vx']:.2f}) | "
-                     f"{rec['chosen']} | {pinn_cell} |")
+                     f"{rec['chosen']} | {far_cell(best)} | {pinn_cell} |")
     names = list(dict.fromkeys(r["name"] for rec in recs for r in rec["rows"] if r["kind"] == "calibrated"))
     lines += ["", "### The loop on each run: calibration cost (residual) / held-out rho RMSE, step by step; "
               "before (the base model, bellomo_dogbe) and after (the chosen model)", "",
@@ -287,14 +305,15 @@ def report(out: Path, window: str) -> str:
         if not transfers:
             continue
         lines += ["", f"### Leave-one-run-out: {title}, forecasting this one", "",
-                  "| run | calibrated on | best baseline rho / vx | transferred model rho (ratio) / vx (ratio) | parameters |",
-                  "|---|---|---|---|---|"]
+                  "| run | calibrated on | best baseline rho / vx | transferred model rho (ratio) / vx (ratio) "
+                  "| far cells: rho / vx ratio | fit | parameters |",
+                  "|---|---|---|---|---|---|---|"]
         for rec in transfers:
             row = next(r for r in rec["rows"] if r["kind"] == "calibrated")
             par = ", ".join(f"{k} {v:.3g}" for k, v in row["parameters"].items())
             on = "the six others" if not kind else ", ".join(rec["calibrated_on"])
             lines.append(f"| {rec['run']} | {on} | {rec['best_baseline']['rho']:.4f} / {rec['best_baseline']['vx']:.3f} | "
-                         f"{fmt_ratio(row, 'rho')} / {fmt_ratio(row, 'vx')} | {par} |")
+                         f"{fmt_ratio(row, 'rho')} / {fmt_ratio(row, 'vx')} | {far_cell(row)} | {fit_phrase(row)} | {par} |")
     return "\n".join(lines) + "\n"
 
 

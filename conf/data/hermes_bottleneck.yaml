@@ -9,6 +9,7 @@ run: traj_AO_300.txt
 geometry: geo_AO_300.xml
 walkable_area: null
 boundaries: null
+format: txt                 # see hermes_corridor.yaml
 unit: m                     # this file is in metres, with a header
 fps: 16
 walking_direction: "+y"

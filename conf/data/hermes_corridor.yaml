@@ -8,9 +8,11 @@ root: ${oc.env:CROWD_PINN_REAL_DATA,${paths.real_data}/hermes-2009-unidirectiona
 run: uo-180-180-070.txt
 runs: null                  # [run files] of data.root: crowd-pinn-forecast calibrates on them together (shared
                             # parameters) and forecasts data.run from its own data (transfer); the PINN fits data.run
-unit: cm                    # the corridor files are in centimetres, without a header
+format: txt                 # PedPy 1.5's loaders: txt | jupedsim_sqlite | ped_data_archive_hdf5 | vadere | pathfinder_csv
+                            # | pathfinder_json | crowdit | viswalk | auto (from the extension)
+unit: cm                    # the corridor files are in centimetres, without a header (null: from the header)
 fps: 16
-walking_direction: "-y"     # rotated so that it becomes +x
+walking_direction: "-y"     # rotated so that it becomes +x (auto: from the pedestrians' mean displacement)
 box: {x: [0.0, 1.8], y: [-4.0, 4.0]}   # the corridor, file coordinates (m)
 # the walkable area of PedPy's fundamental-diagram notebook for b_cor = 1.8 (file coordinates, m):
 # walls and open ends of the box come from it (crowd_pinn/data/geometry.py); for b_cor = 3.0 move the

@@ -23,7 +23,8 @@ import numpy as np
 from crowd_pinn.data.dataset import Dataset, Scenario
 from crowd_pinn.core.errors import DataError
 
-__all__ = ["BOUNDARY_DATA", "DIRECTIONS", "FLUX_METHODS", "UNITS", "Trajectories", "analysed_frames", "crossings", "fields", "kernel_slices",
+__all__ = ["BOUNDARY_DATA", "DIRECTIONS", "FLUX_METHODS", "FORMATS", "check_contains", "file_walkable_area",
+           "trajectory_format", "walking_direction_of", "UNITS", "Trajectories", "analysed_frames", "crossings", "fields", "kernel_slices",
            "kernel_table", "load", "profile_table", "rotated_states", "rotation", "sensor_reach", "sensor_sides", "side_series", "steady_window", "to_dataset"]
 
 DIRECTIONS = {"+x": (1.0, 0.0), "-x": (-1.0, 0.0), "+y": (0.0, 1.0), "-y": (0.0, -1.0)}
@@ -42,27 +43,77 @@ def _fail(path, msg):
     raise DataError(f"{path}: {msg}")
 
 
-def load(path, unit: str, fps: float | None) -> Trajectories:
-    """Read an ``id frame x y z`` text file (comments '#') with PedPy; check units and frame rate
-    through the walking speeds they imply."""
+# trajectory formats PedPy 1.5 reads (data.format), and the extension each is guessed from
+FORMATS = {"txt": ".txt", "jupedsim_sqlite": ".sqlite", "ped_data_archive_hdf5": ".h5", "vadere": ".traj",
+           "pathfinder_csv": None, "pathfinder_json": ".json", "crowdit": None, "viswalk": None}
+GUESSED = {".txt": "txt", ".sqlite": "jupedsim_sqlite", ".h5": "ped_data_archive_hdf5",
+           ".hdf5": "ped_data_archive_hdf5", ".traj": "vadere", ".json": "pathfinder_json"}
+AREAS = {"jupedsim_sqlite": "load_walkable_area_from_jupedsim_sqlite",
+         "ped_data_archive_hdf5": "load_walkable_area_from_ped_data_archive_hdf5"}  # formats that carry one
+
+
+def trajectory_format(path: Path, fmt: str | None) -> str:
+    """data.format, or the format the file's extension names (auto)."""
+    if fmt in (None, "auto"):
+        guess = GUESSED.get(path.suffix.lower())
+        if guess is None:
+            _fail(path, f"data.format is auto but the extension '{path.suffix}' names no format; set data.format to "
+                        f"one of {', '.join(FORMATS)}")
+        return guess
+    if fmt not in FORMATS:
+        raise DataError(f"data.format = '{fmt}' is not one of auto, {', '.join(FORMATS)}")
+    return fmt
+
+
+def read_pedpy(path: Path, fmt: str, unit: str | None, fps: float | None):
+    """The file through PedPy's own loader for ``fmt``; a text file takes data.unit and data.fps
+    where its header gives none (and must agree where it does)."""
     import pedpy
     from pedpy import TrajectoryUnit
 
+    if fmt == "txt":
+        default_unit = None if unit is None else TrajectoryUnit.CENTIMETER if unit == "cm" else TrajectoryUnit.METER
+        return pedpy.load_trajectory_from_txt(trajectory_file=path, default_frame_rate=float(fps) if fps else None,
+                                              default_unit=default_unit)
+    if fmt == "vadere":
+        if not fps:
+            _fail(path, "a Vadere trajectory file carries no frame rate; set data.fps")
+        return pedpy.load_trajectory_from_vadere(trajectory_file=path, frame_rate=float(fps))
+    return getattr(pedpy, f"load_trajectory_from_{fmt}")(trajectory_file=path)
+
+
+def pedpy_reason(path: Path, fmt: str, error: Exception) -> str:
+    """One sentence for a file PedPy could not read, with what to set."""
+    text = " ".join(str(error).split())
+    if "Frame rate is needed" in text:
+        return f"{path}: the file's header gives no frame rate and data.fps is not set; set data.fps (frames per second)"
+    if "Unit is needed" in text:
+        return f"{path}: the file's header gives no unit and data.unit is not set; set data.unit to cm or m"
+    if "seems to differ" in text:
+        return (f"{path}: data.unit or data.fps disagrees with the file's header ({text[:160]}); set them to the "
+                "header's values or to null")
+    reason = text[:200] if text else type(error).__name__
+    shape = "with columns 'id frame x y z'" if fmt == "txt" else f"in the {fmt} format"
+    return f"{path}: not a trajectory file {shape} ({reason}); check the file or data.format"
+
+
+def load(path, unit: str | None, fps: float | None, fmt: str | None = "txt") -> Trajectories:
+    """Read a trajectory file with PedPy (``fmt``: data.format, see FORMATS; auto by extension);
+    check units and frame rate through the walking speeds they imply."""
     path = Path(path)
-    if unit not in UNITS:
-        raise DataError(f"data.unit = '{unit}' is not a unit; use one of {', '.join(UNITS)}")
+    if unit is not None and unit not in UNITS:
+        raise DataError(f"data.unit = '{unit}' is not a unit; use one of {', '.join(UNITS)} (or null: from the header)")
     if not path.is_file():
         _fail(path, "no such trajectory file; set data.root and data.run to an existing file")
     if path.stat().st_size == 0:
         _fail(path, "the file is empty; pass a trajectory file with rows 'id frame x y z'")
+    fmt = trajectory_format(path, fmt)
     try:
-        traj = pedpy.load_trajectory_from_txt(
-            trajectory_file=path, default_frame_rate=float(fps) if fps else None,
-            default_unit=TrajectoryUnit.CENTIMETER if unit == "cm" else TrajectoryUnit.METER)
+        traj = read_pedpy(path, fmt, unit, fps)
+    except DataError:
+        raise
     except Exception as e:  # PedPy's own messages are long; keep its reason
-        reason = str(e).strip().splitlines()[0][:200] if str(e).strip() else type(e).__name__
-        _fail(path, f"not a trajectory file with columns 'id frame x y z' ({reason}); check the columns and "
-                    "the comment lines")
+        raise DataError(pedpy_reason(path, fmt, e)) from None
     df = traj.data
     if len(df) < 2 or df["frame"].nunique() < 2:
         _fail(path, "holds fewer than two frames; the dynamics need a time series")
@@ -75,20 +126,74 @@ def load(path, unit: str, fps: float | None) -> Trajectories:
     speed = _median_speed(df, traj.frame_rate)
     if speed > 4.0:
         _fail(path, f"implies a median walking speed of {speed:.3g} m/s, implausible for pedestrians; "
-                    f"check data.unit (now '{unit}'; 'cm' divides by 100) and data.fps (now {traj.frame_rate:g})")
+                    f"check data.unit (now '{unit or 'from the file'}'; 'cm' divides by 100) and data.fps (now "
+                    f"{traj.frame_rate:g})")
     if speed < 0.02:
-        _fail(path, f"implies a median walking speed of {speed:.3g} m/s; check data.unit (now '{unit}') "
+        _fail(path, f"implies a median walking speed of {speed:.3g} m/s; check data.unit (now '{unit or 'from the file'}') "
                     f"and data.fps (now {traj.frame_rate:g})")
+    jumps = _jump_share(df, traj.frame_rate)
+    if jumps > 0.01:  # the median is plausible, yet some rows jump: two units (or ids) in one file
+        _fail(path, f"{100 * jumps:.1f} % of the frame-to-frame steps imply more than 10 m/s while the median speed is "
+                    f"{speed:.3g} m/s: the file mixes units or pedestrians; write all rows in one unit (data.unit)")
     return Trajectories(traj, path, float(traj.frame_rate))
 
 
-def _median_speed(df, fps):
+def _steps(df, fps):
+    """Each pedestrian's frame-to-frame speeds (m/s)."""
     d = df.sort_values(["id", "frame"])
     same = d["id"].to_numpy()[1:] == d["id"].to_numpy()[:-1]
     step = np.diff(d["frame"].to_numpy())[same]
     dist = np.hypot(np.diff(d["x"].to_numpy()), np.diff(d["y"].to_numpy()))[same]
     ok = step > 0
-    return float(np.median(dist[ok] / step[ok] * fps)) if ok.any() else 0.0
+    return dist[ok] / step[ok] * fps
+
+
+def _jump_share(df, fps) -> float:
+    speeds = _steps(df, fps)
+    return float(np.mean(speeds > 10.0)) if speeds.size else 0.0
+
+
+def _median_speed(df, fps):
+    speeds = _steps(df, fps)
+    return float(np.median(speeds)) if speeds.size else 0.0
+
+
+def walking_direction_of(tr: Trajectories) -> str:
+    """data.walking_direction = auto: the axis and sign of the pedestrians' mean displacement."""
+    d = tr.data.data.sort_values(["id", "frame"]).groupby("id")
+    shift = (d[["x", "y"]].last() - d[["x", "y"]].first()).mean().to_numpy()
+    if not np.hypot(*shift) > 0.5:
+        _fail(tr.path, f"the pedestrians' mean displacement is {np.hypot(*shift):.2f} m, too little to read the "
+                       "walking direction from; set data.walking_direction to +x, -x, +y or -y")
+    axis = int(np.argmax(np.abs(shift)))
+    return ("+" if shift[axis] > 0 else "-") + "xy"[axis]
+
+
+def file_walkable_area(tr: Trajectories, fmt: str | None):
+    """The walkable area stored in the trajectory file itself (JuPedSim SQLite, the archive's
+    HDF5), as a shapely polygon; None for formats without one."""
+    import pedpy
+
+    fmt = trajectory_format(tr.path, fmt)
+    if fmt not in AREAS:
+        return None
+    try:
+        return getattr(pedpy, AREAS[fmt])(trajectory_file=tr.path).polygon
+    except Exception as e:
+        _fail(tr.path, f"its walkable area could not be read ({' '.join(str(e).split())[:160]}); set data.walkable_area")
+
+
+def check_contains(tr: Trajectories, area, margin: float = 0.2, share: float = 0.95) -> None:
+    """Refuse a walkable area that does not hold the trajectories (another frame or unit)."""
+    from shapely import contains_xy
+
+    df = tr.data.data
+    inside = float(np.mean(contains_xy(area.buffer(margin), df["x"].to_numpy(), df["y"].to_numpy())))
+    if inside < share:
+        x0, y0, x1, y1 = area.bounds
+        _fail(tr.path, f"only {100 * inside:.0f} % of the positions lie inside the walkable area (bounds x {x0:.2f} to "
+                       f"{x1:.2f}, y {y0:.2f} to {y1:.2f} m); the polygon and the trajectories are in different "
+                       "coordinates or units: check data.walkable_area, data.geometry and data.unit")
 
 
 def rotation(direction: str) -> np.ndarray:
@@ -262,6 +367,10 @@ def kernel_slices(tr, cfg, R, box_rot, boundaries, obstacles):
     X, Y = np.meshgrid(xc, yc)
     solid = inside_boxes(X, Y, obstacles)
     counts = {s: crossings(states, s, side_at[s]) for s in open_sides}
+    if "x_min" in counts and counts["x_min"] == 0:  # the walking direction is +x after the rotation
+        raise DataError(f"{tr.path}: nobody crosses the entrance (the box's upstream side, x' = {x0:.2f} m after the "
+                        f"rotation) in frames [{f_lo}, {f_hi}]; the box must lie across the flow: check data.box, "
+                        "data.walking_direction and data.frames")
     if cfg.get("boundary_data", "doors") == "doors":
         window = (f_lo / tr.fps, (f_hi + 1) / tr.fps)
         kf.sides = sensor_sides(cfg, states, tr.fps, window, kf.times, box_rot, boundaries, open_sides, xc, yc)
@@ -337,8 +446,11 @@ def to_dataset(cfg: dict, root: Path | None = None) -> Dataset:
     """The data-set for ``cfg`` (a data=hermes_* config): observations, initial state, scenario and,
     with data.flux_method = kernel, the measured series along the open sides."""
     root = Path(root or cfg["root"])
-    tr = load(root / cfg["run"], cfg["unit"], cfg.get("fps"))
-    R = rotation(cfg["walking_direction"])
+    tr = load(root / cfg["run"], cfg.get("unit"), cfg.get("fps"), cfg.get("format", "txt"))
+    direction = cfg.get("walking_direction") or "auto"
+    if direction == "auto":
+        direction = walking_direction_of(tr)
+    R = rotation(direction)
     rho_max = float(cfg["rho_max"])
     if not rho_max > 0:
         raise DataError(f"data.rho_max must be positive (persons/m^2 at rho = 1), got {rho_max}")
@@ -348,6 +460,10 @@ def to_dataset(cfg: dict, root: Path | None = None) -> Dataset:
     from crowd_pinn.data.geometry import box_layout, rotate_layout, walkable_area
 
     walk = walkable_area(cfg, root)
+    if walk is None:
+        walk = file_walkable_area(tr, cfg.get("format", "txt"))
+    if walk is not None:
+        check_contains(tr, walk)
     boundaries, obstacles, notes = dict(cfg.get("boundaries") or {}), [], []
     if walk is not None:  # walls and open ends from the geometry, then rotated with the data
         sides, rects = box_layout(walk, cfg["box"])
@@ -377,7 +493,7 @@ def to_dataset(cfg: dict, root: Path | None = None) -> Dataset:
                   None, {"source": str(tr.path), "frames": cfg.get("frames"), "grid_size": cfg["grid_size"],
                          "slice_frames": cfg["slice_frames"], "flux_method": method,
                          "density_method": cfg.get("density_method", "gaussian"),
-                         "gaussian_width": cfg.get("gaussian_width", 0.5), "walking_direction": cfg["walking_direction"],
+                         "gaussian_width": cfg.get("gaussian_width", 0.5), "walking_direction": direction,
                          "boundary_data": sensors, "sensor_reach_m": sensor_reach(cfg, sensors)})
     initial = table[table[:, 0] == 0.0]
     return Dataset(sc, table, None, initial, [f"converted {tr.path.name} ({method}): {n_slices} time slices, "
