@@ -34,6 +34,10 @@ forecast:
     pressure: {effects: [pressure], free: [alpha, c, v_max, rho_jam, kappa]}
     exit_capacity: {effects: [pressure], free: [alpha, c, v_max, rho_jam, kappa, exit_capacity]}
     wall_slowdown: {effects: [pressure, wall_slowdown], free: [alpha, c, v_max, rho_jam, kappa, wall_drop, wall_width]}
+  trace:                       # trace the chosen model's calibration residual to the effects it lacks
+    enabled: false             # (forecast/trace.py): a score test per library effect, the best refitted
+    candidates: null           # null: every library effect the chosen model lacks
+    refits: 2                  # how many of the best-scored candidates are refitted with their strength free
   bootstrap: 8                 # block-bootstrap replicates for the chosen model's 90 % intervals (0: none)
   pinn_run: null               # a crowd-pinn-train run dir on the same data that held out the forecast
                                # window (data.heldout_window): adds the PINN's extrapolation row

@@ -327,9 +327,14 @@ def run_states(tmp_path):
 def test_forecast_command_writes_the_table_figures_and_one_run(tmp_path, store_template):
     out = tmp_path / "run"
     seed_store(store_template, tmp_path)
-    r = run_cli(["crowd-pinn-forecast", *SMALL, f"hydra.run.dir={out}"], tmp_path, tmp_path / "cache")
+    r = run_cli(["crowd-pinn-forecast", *SMALL, f"hydra.run.dir={out}", "forecast.trace.enabled=true",
+                 "forecast.trace.candidates=[pressure,linear_drag]", "forecast.trace.refits=1"], tmp_path, tmp_path / "cache")
     assert r.returncode == 0, r.stderr[-2000:]
     record = json.loads((out / "forecast.json").read_text())
+    trace = record["trace"]  # the chosen model's residual traced to the two candidates, the best one refitted
+    assert trace["model"] == record["chosen"] and 1 <= len(trace["candidates"]) <= 2
+    assert {c["effect"] for c in trace["candidates"]} <= {"pressure", "linear_drag"}
+    assert sum(trace["residual"]["fields"].values()) == pytest.approx(1.0) and "Trace of" in (out / "forecast.md").read_text()
     names = [row["name"] for row in record["rows"]]
     assert names[:3] == ["per_cell_mean", "persistence", "weidmann_lwr"] and "pressure" in names
     assert all(np.isfinite(row["rmse_rho"]) for row in record["rows"]) and record["chosen"] in names
@@ -428,3 +433,43 @@ def test_two_worker_processes_give_the_serial_table():
         assert workers.pool is not None  # the fits did run in worker processes
     assert parallel.theta == serial.theta and parallel.cost == serial.cost
     assert spans == chosen_intervals(rows, chosen, [fields], [split], 3, settings, "free", SERIAL)
+
+
+# ---------------------------------------------------------------- tracing the residual
+def test_the_score_test_traces_a_missing_pressure_law_and_finds_nothing_on_a_complete_model():
+    """Truth with a pressure law, the base model calibrated without it: of the library's effects
+    the pressure law's term is among the two that explain a clear share of the calibration cost
+    (anticipation, a similar term, is the other), and refitting those two puts the pressure law
+    first, with the true kappa and none of the cost left."""
+    from crowd_pinn.forecast.trace import refit_top, residual_split, trace_candidates
+
+    base = ModelSpec("bellomo_dogbe", False, (), ("alpha", "c"), {"alpha": 1.0, "c": 0.5, "v_max": 1.34})
+    settings = {"horizon": 8, "every": 4, "exit": "free"}
+    fields, _ = truth_fields(CrowdModel(1.34, effects=["pressure"]), {"alpha": 1.5, "c": 0.8, "kappa": 0.8})
+    split = fields.split_index(0.25)
+    cal = calibrate([fields], [split], base, max_evaluations=40, **settings)
+    traces = trace_candidates([fields], [split], cal, None, **settings)
+    scored = {t.effect: t.share for t in traces}
+    top = [t.effect for t in traces[:2]]
+    assert "pressure" in top and scored["pressure"] > 0.3  # among the two best-scored, with a clear share
+    assert all(share < 0.15 for name, share in scored.items() if name not in top)
+    ranked = refit_top([fields], [split], cal, traces, 2, {"horizon": 8, "every": 4, "max_evaluations": 40}, "free")
+    assert ranked[0].effect == "pressure" and ranked[0].refit_share > 0.999  # the refit removes all of it
+    assert ranked[0].refit.theta["kappa"] == pytest.approx(0.8, rel=1e-3)
+    assert ranked[0].refit_share >= scored["pressure"]  # the score test promised less than the refit gives
+    split_of = residual_split([fields], [split], cal, **settings)
+    assert sum(split_of["fields"].values()) == pytest.approx(1.0) and sum(split_of["along_x"]) == pytest.approx(1.0)
+
+
+def test_a_complete_model_leaves_nothing_to_trace():
+    from crowd_pinn.forecast.trace import trace_candidates
+
+    base = ModelSpec("bellomo_dogbe", False, (), ("alpha", "c"), {"alpha": 1.0, "c": 0.5, "v_max": 1.34})
+    settings = {"horizon": 8, "every": 4, "exit": "free"}
+    fields, _ = truth_fields(CrowdModel(1.34), {"alpha": 1.5, "c": 0.8})
+    split = fields.split_index(0.25)
+    cal = calibrate([fields], [split], base, max_evaluations=40, **settings)
+    assert cal.cost < 1e-10
+    traces = trace_candidates([fields], [split], cal, ["pressure", "viscosity", "linear_drag"], **settings)
+    assert {t.effect for t in traces} == {"pressure", "viscosity", "linear_drag"}
+    assert max(t.share for t in traces) < 0.05

@@ -25,6 +25,7 @@ from crowd_pinn.forecast.calibrate import check_jacobian
 from crowd_pinn.forecast.pinn_row import pinn_extrapolation
 from crowd_pinn.forecast.report import FORECAST_FILES, forecast_figures, forecast_record, markdown_table
 from crowd_pinn.forecast.study import chosen_intervals, ladder_specs, run_table
+from crowd_pinn.forecast.trace import trace_record
 from crowd_pinn.forecast.workers import Workers
 from crowd_pinn.reporting.outputs import write_json
 from crowd_pinn.tracking.run import tracked_run
@@ -93,7 +94,8 @@ def run(cfg: DictConfig) -> dict:
             intervals = chosen_intervals(rows, chosen, runs or [fields], ends or [split],
                                          int(settings.get("bootstrap", 0)), settings["calibration"], settings["exit"],
                                          workers)
-        record = {**forecast_record(fields, split, rows, chosen, settings), "intervals": intervals,
+            trace = chosen_trace(rows, chosen, runs or [fields], ends or [split], settings)
+        record = {**forecast_record(fields, split, rows, chosen, settings), "intervals": intervals, "trace": trace,
                   "wall_s": time.time() - start, "mlflow_run_id": tracked.run_id}
         outputs = [write_json(out_dir / "forecast.json", record), out_dir / "forecast.md"]
         outputs[1].write_text(markdown_table(record), encoding="utf-8")
@@ -105,6 +107,16 @@ def run(cfg: DictConfig) -> dict:
     print(markdown_table(record))
     log.info(f"forecast: {out_dir / 'forecast.json'}")
     return record
+
+
+def chosen_trace(rows, chosen, runs, ends, settings: dict) -> dict | None:
+    """forecast.trace.enabled: the chosen model's residual traced to the library's effects."""
+    options = settings.get("trace") or {}
+    row = next((r for r in rows if r.name == chosen), None)
+    if not options.get("enabled") or row is None or row.calibration is None:
+        return None
+    log.info(f"tracing {chosen}'s calibration residual to the library's effects")
+    return trace_record(runs, ends, row.calibration, options, settings["calibration"], settings["exit"])
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="forecast")

@@ -40,6 +40,7 @@ from crowd_pinn.model import EFFECTS, CrowdModel, get_effect
 from crowd_pinn.solver.tangents import seeded
 
 __all__ = ["JACOBIANS", "PLAUSIBLE", "STOPS", "Calibration", "convergence_phrase", "Interval", "ModelSpec", "bootstrap",
+           "field_scales", "window_residuals",
            "calibrate", "check_jacobian", "residual_jacobian", "residuals", "shooting_windows"]
 
 JACOBIANS = ("exact", "2-point")

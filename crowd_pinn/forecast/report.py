@@ -9,6 +9,7 @@ import numpy as np
 from crowd_pinn.forecast.calibrate import PLAUSIBLE, convergence_phrase
 from crowd_pinn.forecast.fields import GridFields
 from crowd_pinn.forecast.study import Row, best_baseline, far_distance, over_time, plausible_note
+from crowd_pinn.forecast.trace import trace_lines
 
 __all__ = ["FORECAST_FILES", "fit_phrase", "forecast_figures", "forecast_record", "markdown_table"]
 
@@ -50,6 +51,8 @@ def markdown_table(record: dict) -> str:
         for name, v in spans.items():
             verdict = "identified" if v["identified"] else f"NOT identified ({v['why']})"
             lines.append(f"- {name}: [{v['low']:.3g}, {v['high']:.3g}] {PLAUSIBLE[name][2]}, {verdict}")
+    if record.get("trace"):
+        lines += trace_lines(record["trace"])
     return "\n".join(lines) + "\n"
 
 
