@@ -92,3 +92,11 @@ def test_the_secant_update_satisfies_the_structured_secant_equation():
     tau = min(1.0, abs(s @ ys) / abs(s @ S @ s))
     np.testing.assert_allclose(new, new.T, atol=1e-14)
     np.testing.assert_allclose(new @ s, ys + (tau * S @ s - tau * S @ s), atol=1e-12)  # S+ s = y#
+
+
+def test_a_rough_cost_that_rejects_every_step_is_a_stall_not_a_convergence():
+    """A residual whose Jacobian points the wrong way (as a rough residual's local slope can):
+    every trial raises the cost, the step shrinks below xtol, and the fit says it stalled."""
+    fit = solve_bounded(lambda x: (np.array([x[0] - 1.0]), np.array([[-1.0]])), [0.0], [-5.0], [5.0], max_passes=200)
+    assert fit.status == 3 and not fit.converged and fit.message.startswith("stalled")
+    assert fit.optimality > 0.5

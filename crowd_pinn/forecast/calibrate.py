@@ -210,7 +210,8 @@ def calibrate(runs: list[GridFields], ends: list[int], spec: ModelSpec, horizon:
         stop = STOPS.get(fit.status, str(fit.status))
     theta = {k: float(v) for k, v in zip(spec.free, np.exp(fit.x))}
     edge = [k for k, z, a, b in zip(spec.free, fit.x, lo, hi) if min(z - a, b - z) < 0.02]
-    return Calibration(spec, theta, float(np.mean(fit.fun ** 2)), calls[0], edge, converged=fit.status > 0,
+    converged = fit.converged if jacobian == "exact" else fit.status > 0
+    return Calibration(spec, theta, float(np.mean(fit.fun ** 2)), calls[0], edge, converged=converged,
                        stop=stop, optimality=float(fit.optimality))
 
 

@@ -27,8 +27,10 @@ positive definite on F, or the augmented model predicted worse than Gauss–Newt
 step, or the last trial was rejected, the step falls back to Gauss–Newton.
 
 Stops (``status``): the cost fell by less than ``ftol`` of itself over an accepted step (2), the
-projected gradient's largest entry fell below ``gtol`` (1), the steps shrank below ``xtol`` (3),
-or ``max_passes`` passes were spent (0, not converged).
+projected gradient's largest entry fell below ``gtol`` (1) — both converged; rejected trials
+shrank the step below ``xtol`` (3, stalled: not converged, the residual is rough at that scale or
+the derivatives are wrong; 4, converged, where the gradient has fallen to 1e-6 of the start's and
+only round-off is left), or ``max_passes`` passes were spent (0, not converged).
 """
 from __future__ import annotations
 
@@ -37,10 +39,13 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["LsqResult", "STATUS", "projected_gradient", "solve_bounded"]
+__all__ = ["CONVERGED", "LsqResult", "STATUS", "projected_gradient", "solve_bounded"]
 
 STATUS = {0: "the evaluation budget ran out", 1: "gradient tolerance (gtol)", 2: "cost change below ftol",
-          3: "step below xtol"}
+          3: "stalled: no step longer than xtol lowers the cost", 4: "step below xtol at a vanished gradient"}
+# a stall is not a minimum (rejected trials shrank the step while the gradient stayed), unless the
+# gradient has fallen to 1e-6 of the start's: then the cost is at round-off (4)
+CONVERGED = (1, 2, 4)
 
 
 @dataclass
@@ -56,7 +61,7 @@ class LsqResult:
 
     @property
     def converged(self) -> bool:
-        return self.status > 0
+        return self.status in CONVERGED
 
     @property
     def message(self) -> str:
@@ -131,10 +136,12 @@ def solve_bounded(residual_jacobian: Callable[[np.ndarray], tuple[np.ndarray, np
     r, J = residual_jacobian(x)
     passes, iterations, n = 1, 0, len(x)
     S, use_s, damping, grow, cheap_trial = np.zeros((n, n)), False, 1e-3, 2.0, False
+    first_optimality = None  # the start's projected gradient: the scale a vanished gradient is judged by
     while True:
         f, g = 0.5 * float(r @ r), J.T @ r
         pg = projected_gradient(g, x, lo, hi)
         optimality = float(np.max(np.abs(pg), initial=0.0))
+        first_optimality = optimality if first_optimality is None else first_optimality
         if optimality < gtol or passes >= max_passes:
             return LsqResult(x, r, J, f, 1 if optimality < gtol else 0, passes, iterations, optimality)
         free, JtJ = pg != 0.0, J.T @ J
@@ -142,7 +149,8 @@ def solve_bounded(residual_jacobian: Callable[[np.ndarray], tuple[np.ndarray, np
         H = JtJ + S if use_s and model_step(JtJ + S, D, g, free, 0.0) is not None else JtJ
         step = box_step(H, D, g, x, lo, hi, free, damping)
         if np.linalg.norm(step) <= xtol * (xtol + np.linalg.norm(x)):
-            return LsqResult(x, r, J, f, 3, passes, iterations, optimality)
+            vanished = optimality <= 1e-6 * first_optimality
+            return LsqResult(x, r, J, f, 4 if vanished else 3, passes, iterations, optimality)
         predicted = -(float(g @ step) + 0.5 * float(step @ H @ step))
         if cheap_trial and residual is not None:
             r_new, J_new = residual(x + step), None
