@@ -414,6 +414,7 @@ def test_a_fit_says_whether_it_converged_and_the_table_shows_it():
     assert fit_phrase(old).endswith("convergence not recorded")
 
 
+@pytest.mark.slow
 def test_two_worker_processes_give_the_serial_table():
     """The ladder step's two starts and the bootstrap replicates on two spawned worker processes
     (forecast.workers = 2) end where the serial run ends, value for value."""
