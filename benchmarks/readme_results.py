@@ -46,7 +46,7 @@ def _training_row(name: str, command: str, what: str) -> str:
 def _forecast_row(name: str, command: str) -> str:
     r = json.loads((RESULTS / name).read_text())
     chosen = next(row for row in r["rows"] if row["name"] == r["chosen"])
-    best = min((row for row in r["rows"] if row["kind"] == "baseline"), key=lambda row: row["rmse_rho"])
+    best = min((row for row in r["rows"] if row["kind"] in ("baseline", "published")), key=lambda row: row["rmse_rho"])
     return (f"| `{command}`: {r['run']}, last quarter forecast by the chosen model ({r['chosen']}) | rho RMSE "
             f"{chosen['rmse_rho']:.4f}, {chosen['ratio_rho']:.2f} of the best baseline ({best['name']}, "
             f"{best['rmse_rho']:.4f}) | {r['wall_s'] / 60:.0f} min | {_link(name)} |")
