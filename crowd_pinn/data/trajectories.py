@@ -319,13 +319,11 @@ def rotated_states(tr: Trajectories, R: np.ndarray, frame_step: int):
 
 
 def crossings(states, side: str, at: float) -> int:
-    """How many pedestrians cross the line of ``side`` (x = at or y = at) in ``states``."""
-    col = "px" if side.startswith("x") else "py"
-    s = states.sort_values(["id", "frame"])
-    pos = s[col].to_numpy() - at
-    same = s["id"].to_numpy()[1:] == s["id"].to_numpy()[:-1]
-    crossed = same & (np.sign(pos[1:]) != np.sign(pos[:-1]))
-    return int(np.unique(s["id"].to_numpy()[1:][crossed]).size)
+    """How many pedestrians cross the line of ``side`` (x = at or y = at) in ``states``: the
+    door sensor's crossings (data/doors.py), counted once per pedestrian."""
+    from crowd_pinn.data.doors import crossing_events
+
+    return int(crossing_events(states, side, at, 1.0)["id"].nunique())
 
 
 def kernel_slices(tr, cfg, R, box_rot, boundaries, obstacles):

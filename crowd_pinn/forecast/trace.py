@@ -136,7 +136,7 @@ def refit_top(runs: list[GridFields], ends: list[int], cal: Calibration, traces:
     return sorted(done, key=lambda t: -t.refit_share) + rest
 
 
-def trace_record(runs, ends, cal: Calibration, settings: dict, calibration: dict, exit: str, workers=None) -> dict:
+def trace_record(runs, ends, cal: Calibration, settings: dict, calibration: dict, exit: str) -> dict:
     """forecast.trace for the chosen model: the candidates scored, the best ``refits`` refitted,
     and where the residual sits; a record for forecast.json."""
     candidates = settings.get("candidates")
