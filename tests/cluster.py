@@ -20,6 +20,8 @@ import time
 import urllib.request
 from pathlib import Path
 
+from processes import stop_process_group
+
 BINARIES = ("munged", "slurmctld", "slurmd", "sbatch", "squeue", "scontrol", "sinfo", "initdb", "pg_ctl", "createdb")
 PG_BIN = Path("/usr/lib/postgresql")
 
@@ -166,11 +168,11 @@ class Cluster:
         """SIGTERM to each service this cluster started (the MLflow server's whole process group),
         newest first, then SIGKILL to any still alive after 30 s."""
         for name, pid in reversed(self.pids):
+            if name == "mlflow server":  # with the job consumers it spawns
+                stop_process_group(pid, grace_s=60)
+                continue
             try:
-                if name == "mlflow server":
-                    os.killpg(pid, signal.SIGTERM)
-                else:
-                    os.kill(pid, signal.SIGINT if name == "postgres" else signal.SIGTERM)
+                os.kill(pid, signal.SIGINT if name == "postgres" else signal.SIGTERM)
             except ProcessLookupError:
                 continue
             deadline = time.time() + 30

@@ -16,6 +16,7 @@ from hydra import compose, initialize_config_dir
 from mlflow.tracking import MlflowClient
 
 from conftest import SMALL_DATA
+from processes import stop_process_group
 
 BIN = Path(sys.executable).parent
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
@@ -111,8 +112,8 @@ def test_mlflow_server_serves_the_store(sweep, tmp_path):
         kids = [r for r in runs if any(t["key"] == "mlflow.parentRunId" for t in r["data"].get("tags", []))]
         assert len(kids) == 2 and all({"alpha", "c"} <= {m["key"] for m in k["data"]["metrics"]} for k in kids)
     finally:
-        os.killpg(p.pid, signal.SIGTERM)
-        p.wait(timeout=30)
+        killed = stop_process_group(p.pid, grace_s=120)
+    assert not killed, f"mlflow ui outlived SIGTERM for 120 s; SIGKILL ended:\n{killed}\n{log.read_text()[-3000:]}"
     with socket.socket() as s:  # SIGTERM ended the server: its port no longer answers
         assert s.connect_ex(("127.0.0.1", port)) != 0
 
