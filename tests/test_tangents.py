@@ -40,7 +40,11 @@ OPERATIONS = {
     "index_select": lambda x, y, z: x.index_select(1, torch.tensor([0, 2])) * y.index_select(1, torch.tensor([3, 1])),
     "index_copy": lambda x, y, z: (x * z).index_copy(2, torch.tensor([4, 0]), y.narrow(2, 1, 2))
     + torch.zeros_like(x).index_copy(1, torch.tensor([1]), y.narrow(1, 0, 1) * z),
+    # a plain tensor against a Dual cap (the exit capacity's limit on a flux that carries no tangent yet)
+    "plain against dual": lambda x, y, z: torch.where(PLAIN > z, z / PLAIN, torch.ones_like(PLAIN)) * x
+    + torch.where(PLAIN.le(z) | PLAIN.ge(2 * z) | PLAIN.lt(z) | torch.gt(PLAIN, z), y, x),
 }
+PLAIN = torch.linspace(0.1, 1.5, 5, dtype=torch.float64)
 
 
 @pytest.mark.parametrize("name", list(OPERATIONS))

@@ -5,6 +5,18 @@
 defaults:
   - override /optimizer@_global_.optimizer: natgrad
 name: default
+fitter: auto            # which fitter runs the loop: pinn (the PINN's fitted state, scattered data) | simulation
+                        # (calibration by simulation, crowd_pinn/forecast/loop_fitter.py: measured fields on a grid,
+                        # with forecast.* settings) | auto: simulation for data=hermes_corridor and for a data set of
+                        # gridded fields (crowd-pinn-convert), pinn otherwise
+simulation:             # the loop with the simulation fitter (crowd_pinn/diagnosis/loop.py); it keeps an effect by
+                        # diagnosis.refit_z on its validation forecast and stops after selector.max_effects
+  base: fundamental_diagram  # the base model: one of forecast.models
+  candidates: null      # null: every library effect and exit_capacity
+  refits: 2             # each round refits this many of the best-scored candidates (exit_capacity is always refitted)
+  validation_share: 0.25  # the last share of the calibration window the loop judges its fits on (the forecast
+                        # window stays unseen)
+  block_s: 1.0          # s: the validation forecast's time blocks for the refit test's block bootstrap
 fit:                    # where the configured optimizer is fit.optimizer: its settings and each fit's
   optimizer: natgrad    # iterations (another optimizer keeps its own: diagnosis/pipeline.py fit_config)
   settings: {rows: 512, damping_decay: 0.95, scale_physical: true}  # these replace optimizer.*: set them here;

@@ -3,17 +3,20 @@ the model lacks, add that effect, and report the error before and after (the met
 crowd_pinn/diagnosis/pipeline.py).
 
     crowd-pinn-diagnose data=hidden_pressure [diagnosis.candidates=[...]] [diagnosis.selector.max_effects=1]
+    crowd-pinn-diagnose data=hermes_corridor data.run=uo-050-180-180.txt   # measured: the simulation fitter
 """
 from __future__ import annotations
 
 import logging
 import sys
+import time
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from crowd_pinn.cli.entry import (CONFIG_PATH, check_paths, hydra_context, hydra_log, run_command,
                                   torch_threads)
+from crowd_pinn.core.errors import ConfigError, DataError
 from crowd_pinn.core.owned_dir import claim_run_dir
 from crowd_pinn.core.runtime import configure
 from crowd_pinn.diagnosis.fits import seed_fit_names, split_threads
@@ -23,7 +26,8 @@ from crowd_pinn.tracking.run import tracked_run
 from crowd_pinn.tracking.store import job_experiment
 from crowd_pinn.training.build import check_trainer
 
-__all__ = ["DIAGNOSIS_FILES", "hydra_main", "main", "print_table", "run", "seed_fit_folders"]
+__all__ = ["DIAGNOSIS_FILES", "FITTERS", "chosen_fitter", "hydra_main", "main", "print_table", "run", "run_measured",
+           "seed_fit_folders"]
 
 log = logging.getLogger("crowd_pinn")
 
@@ -85,9 +89,86 @@ def seed_fit_folders(config: dict) -> list[str]:
     return seed_fit_names(first, seeds)
 
 
+FITTERS = ("auto", "pinn", "simulation")
+
+
+def chosen_fitter(config: dict) -> str:
+    """diagnosis.fitter, with auto resolved: the simulation for measured trajectories and for a data
+    set of fields on a grid, the PINN for scattered data."""
+    fitter = config["diagnosis"].get("fitter", "auto")
+    if fitter not in FITTERS:
+        raise ConfigError(f"diagnosis.fitter = {fitter!r} is not one of {', '.join(FITTERS)}")
+    if fitter != "auto":
+        return fitter
+    kind = config["data"].get("kind")
+    if kind == "trajectories":
+        return "simulation"
+    if kind == "dataset" and config["data"].get("path"):
+        from crowd_pinn.data.sources import open_source
+        from crowd_pinn.forecast import GridFields
+        try:
+            GridFields.of(open_source(config["data"])[0])
+        except DataError:
+            return "pinn"
+        return "simulation"
+    return "pinn"
+
+
+def run_measured(config: dict, cfg: DictConfig) -> dict:
+    """The loop with the simulation fitter (crowd_pinn/forecast/loop_run.py): one MLflow run."""
+    from crowd_pinn.cli.forecast import calibration_runs, load_fields
+    from crowd_pinn.forecast import forecast_boundaries
+    from crowd_pinn.forecast.calibrate import check_jacobian
+    from crowd_pinn.forecast.loop_run import LOOP_FILES, base_spec, loop_figure, loop_markdown, simulation_loop
+
+    settings, dg = config["forecast"], config["diagnosis"]
+    configure(torch_threads(settings.get("threads", 1)), "tuned")
+    out_dir, choices, _ = hydra_context()
+    check_paths(out_dir.resolve(), config["tracking"]["uri"])
+    claim_run_dir(out_dir, "crowd-pinn-diagnose", LOOP_FILES, hydra_log())
+    # build: the data, the base model and the candidates, checked before any run opens
+    fields = load_fields(config["data"])
+    split = fields.split_index(float(settings["heldout_share"]))
+    forecast_boundaries(fields, settings["exit"])
+    check_jacobian(settings["calibration"].get("jacobian", "exact"))
+    loop = dg.get("simulation") or {}
+    base_spec(settings, loop.get("base", "fundamental_diagram"))
+    runs, ends = calibration_runs(config, fields)
+    from crowd_pinn.forecast.loop_fitter import loop_candidates, validation_split
+    loop_candidates(loop.get("candidates"))
+    for e in ends or [split]:
+        validation_split(e, float(loop.get("validation_share", 0.25)))
+    from mlflow.tracking import MlflowClient
+
+    exp_id, sweep_parent = job_experiment(config["tracking"]["uri"], config["tracking"]["experiment"])
+    client = MlflowClient(config["tracking"]["uri"])
+    tags = {**{k: str(v) for k, v in choices.items() if not k.startswith("hydra")}, "command": "diagnose",
+            "diagnosis.fitter": "simulation"}
+    if sweep_parent:
+        tags["mlflow.parentRunId"] = sweep_parent
+    with tracked_run(client, exp_id, "diagnose", tags, params=config) as tracked:
+        start = time.time()
+        record = simulation_loop(fields, split, settings, loop, float(dg.get("refit_z", 2.0)),
+                                 int(dg["selector"].get("max_effects", 2)), runs, ends, log.info)
+        record.update(wall_s=time.time() - start, mlflow_run_id=tracked.run_id)
+        outputs = [write_json(out_dir / "diagnosis.json", record), out_dir / "diagnosis.md"]
+        outputs[1].write_text(loop_markdown(record), encoding="utf-8")
+        outputs.append(loop_figure(record, out_dir / "loop_residual.png"))
+        ba = record["before_after"]
+        tracked.metrics.add({f"{role}_{k}": v for role in ("before", "after") for k, v in ba[role].items()
+                             if isinstance(v, float)}, 0)
+        tracked.set_tag("selected", ",".join(record["loop"]["kept"]) or "none")
+        tracked.log_outputs(outputs)
+    print(loop_markdown(record))
+    log.info(f"diagnosis: {out_dir / 'diagnosis.json'}")
+    return {**record, "unexplained_fraction": record["loop"]["unexplained_share"]}
+
+
 def run(cfg: DictConfig) -> dict:
     # compose
     config = OmegaConf.to_container(cfg, resolve=True)
+    if chosen_fitter(config) == "simulation":
+        return run_measured(config, cfg)
     config["trainer"] = check_trainer(config["trainer"])
     threads = torch_threads(config["trainer"].get("threads"))
     configure(threads, config["trainer"].get("allocator", "tuned"))

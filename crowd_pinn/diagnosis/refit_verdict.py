@@ -9,7 +9,11 @@ summed over the fields, each field scaled by its spread over the held-out set,
     d_i = e_i(base) - e_i(augmented),    gain = mean(d),    se = std(d) / sqrt(n),
 
 and the augmented model wins when gain > z se (z = diagnosis.refit_z, 2 by default): better
-beyond what the choice of held-out points alone would give. "base" here is the control: the base
+beyond what the choice of held-out points alone would give. Where the held-out points are not
+independent (a forecast's cells and time slices: an error made at one slice is carried to the next),
+std(d) / sqrt(n) is far too small; given ``blocks`` (a block label per point, e.g. its time block),
+se is the moving-block bootstrap's instead: the spread of mean(d) over resamples of whole blocks
+(``block_bootstrap_se``). "base" here is the control: the base
 model, from the base fit, trained on for as many iterations as the refit, so that a refit that wins
 only by its longer training (an effect whose parameter goes to zero) does not count as a win. It must also win beyond the seed
 spread: with base-model fits from other seeds (diagnosis.refit_seeds of them, fresh networks, the
@@ -40,7 +44,7 @@ import numpy as np
 
 from crowd_pinn.model import get_effect
 
-__all__ = ["RefitVerdict", "heldout_gain", "implausible", "judge_refit", "seed_spread"]
+__all__ = ["RefitVerdict", "block_bootstrap_se", "heldout_gain", "implausible", "judge_refit", "seed_spread"]
 
 
 @dataclass
@@ -61,21 +65,45 @@ class RefitVerdict:
         return asdict(self)
 
 
-def heldout_gain(pred_base: np.ndarray, pred_after: np.ndarray, observed: np.ndarray) -> tuple[float, float, float, float]:
+def block_bootstrap_se(d: np.ndarray, blocks: np.ndarray, replicates: int = 2000, seed: int = 0) -> float:
+    """The standard error of mean(d) when the points come in dependent blocks (``blocks``: a label
+    per point, consecutive labels adjacent in time): the spread of mean(d) over moving-block
+    resamples. With B blocks, a resample is ceil(B / k) runs of k consecutive blocks (k = round(B^(1/3)),
+    the usual rate for the mean), each run starting at a random block; the points of the chosen
+    blocks are pooled. With one point per block and k = 1 this is the ordinary bootstrap of the mean."""
+    labels, index = np.unique(blocks, return_inverse=True)
+    count = len(labels)
+    if count < 2:
+        return float("inf")  # one block: no spread can be measured, nothing can win beyond it
+    sums, sizes = np.bincount(index, weights=d, minlength=count), np.bincount(index, minlength=count)
+    run = max(1, int(round(count ** (1.0 / 3.0))))
+    starts = np.random.default_rng(seed).integers(0, count - run + 1, size=(replicates, -(-count // run)))
+    chosen = (starts[:, :, None] + np.arange(run)[None, None, :]).reshape(replicates, -1)
+    means = sums[chosen].sum(axis=1) / sizes[chosen].sum(axis=1)
+    return float(means.std(ddof=1))
+
+
+def heldout_gain(pred_base: np.ndarray, pred_after: np.ndarray, observed: np.ndarray,
+                 blocks: np.ndarray | None = None) -> tuple[float, float, float, float]:
     """(gain, its standard error, scaled MSE of the base, of the augmented model) at the held-out
-    rows; predictions and observations are (n, 3) (rho, vx, vy)."""
+    rows; predictions and observations are (n, 3) (rho, vx, vy); ``blocks``: the rows' dependent
+    blocks (module docstring), None for independent rows."""
     scale = np.maximum(observed.std(axis=0), 1e-12)
     e_base = (((pred_base - observed) / scale) ** 2).sum(axis=1)
     e_after = (((pred_after - observed) / scale) ** 2).sum(axis=1)
     d = e_base - e_after
-    return float(d.mean()), float(d.std(ddof=1) / np.sqrt(len(d))), float(e_base.mean()), float(e_after.mean())
+    se = float(d.std(ddof=1) / np.sqrt(len(d))) if blocks is None else block_bootstrap_se(d, np.asarray(blocks))
+    return float(d.mean()), se, float(e_base.mean()), float(e_after.mean())
 
 
-def implausible(effects, params: dict) -> dict:
-    """{parameter: (value, low, high)} of the effects' fitted parameters outside their range."""
+def implausible(effects, params: dict, ranges: dict | None = None) -> dict:
+    """{parameter: (value, low, high)} of the effects' fitted parameters outside their range
+    (the library's Effect.plausible; ``ranges`` {effect: {parameter: (low, high)}} for what a
+    fitter adds outside the library, such as an exit capacity)."""
     out = {}
     for name in effects:
-        for key, (low, high) in get_effect(name).plausible.items():
+        plausible = (ranges or {}).get(name) or get_effect(name).plausible
+        for key, (low, high) in plausible.items():
             if key in params and not low <= float(params[key]) <= high:
                 out[key] = (float(params[key]), low, high)
     return out
@@ -97,14 +125,16 @@ def seed_spread(pred_reference, pred_seeds, observed, mse_level: float | None = 
 
 def judge_refit(effects, params_after: dict, pred_base, pred_after, heldout, z: float = 2.0,
                 pred_seeds=(), pred_reference=None, unexplained: float | None = None,
-                max_unexplained: float = 1.0) -> RefitVerdict:
+                max_unexplained: float = 1.0, blocks=None, ranges: dict | None = None) -> RefitVerdict:
     """The verdict on the refit with ``effects`` added (module docstring). ``pred_base``: the
     held-out predictions of the model the refit must beat (the pipeline passes the control: the base
     model trained on with the refit's budget); ``pred_seeds``: those of base-model fits from other
     seeds, whose spread is measured against ``pred_reference`` (the base fit with the same budget as
     theirs; default ``pred_base``); ``unexplained``: the share of the base residual's excess the
-    refit leaves, rejected above ``max_unexplained``."""
-    outside = implausible(effects, params_after)
+    refit leaves, rejected above ``max_unexplained``; ``blocks``: the held-out rows' dependent
+    blocks (the block bootstrap's standard error); ``ranges``: plausible ranges of what is not a
+    library effect (:func:`implausible`)."""
+    outside = implausible(effects, params_after, ranges)
     flaws = [f"{k} = {v:.3g} lies outside its plausible range [{lo:g}, {hi:g}]" for k, (v, lo, hi) in outside.items()]
     if unexplained is not None and unexplained > max_unexplained:
         flaws.append(f"it leaves {100 * unexplained:.0f} % of the base residual's excess over the noise floor "
@@ -115,19 +145,21 @@ def judge_refit(effects, params_after: dict, pred_base, pred_after, heldout, z: 
         return RefitVerdict(not flaws, None, None, None, None, outside, "; ".join([why, *flaws]),
                          unexplained=unexplained)
     observed = heldout[:, 3:6]
-    gain, se, mse_base, mse_after = heldout_gain(pred_base, pred_after, observed)
+    gain, se, mse_base, mse_after = heldout_gain(pred_base, pred_after, observed, blocks)
     reference = pred_base if pred_reference is None else pred_reference
     spread, mse_seeds, mse_reference = seed_spread(reference, pred_seeds, observed, mse_base)
     reasons = []
     if not gain > z * se:
+        kind = "its block-bootstrap standard error" if blocks is not None else "its standard error"
         reasons.append(f"the augmented model does not predict the held-out observations better (gain {gain:.3g} "
-                       f"< {z:g} x its standard error {se:.3g}; scaled MSE {mse_base:.4g} -> {mse_after:.4g})")
+                       f"< {z:g} x {kind} {se:.3g}; scaled MSE {mse_base:.4g} -> {mse_after:.4g})")
     elif spread is not None and not gain > spread:
         reasons.append(f"its held-out gain {gain:.3g} is within the seed spread {spread:.3g} (scaled MSE of the base "
                        f"fit {mse_reference:.4g}, from other seeds {', '.join(f'{m:.4g}' for m in mse_seeds)}, at "
                        f"their budget; of the control {mse_base:.4g})")
     reasons += flaws
     kept = not reasons
-    beyond = "its standard error and the seed spread" if spread is not None else "its standard error"
+    error = "its block-bootstrap standard error" if blocks is not None else "its standard error"
+    beyond = f"{error} and the seed spread" if spread is not None else error
     why = f"kept: held-out error lower beyond {beyond}, values plausible" if kept else "rejected: " + "; ".join(reasons)
     return RefitVerdict(kept, gain, se, mse_base, mse_after, outside, why, spread, mse_seeds, mse_reference, unexplained)

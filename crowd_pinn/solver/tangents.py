@@ -369,4 +369,10 @@ TORCH_RULES = {
     torch.Tensor.__lt__: lambda a, b: primal_of(a) < primal_of(b),
     torch.Tensor.__ge__: lambda a, b: primal_of(a) >= primal_of(b),
     torch.Tensor.__le__: lambda a, b: primal_of(a) <= primal_of(b),
+    # a plain tensor compared with a Dual (a flux limit whose cap is calibrated, met by a flux that
+    # does not depend on the parameters yet): torch dispatches the method form
+    torch.Tensor.gt: lambda a, b: primal_of(a) > primal_of(b), torch.gt: lambda a, b: primal_of(a) > primal_of(b),
+    torch.Tensor.lt: lambda a, b: primal_of(a) < primal_of(b), torch.lt: lambda a, b: primal_of(a) < primal_of(b),
+    torch.Tensor.ge: lambda a, b: primal_of(a) >= primal_of(b), torch.ge: lambda a, b: primal_of(a) >= primal_of(b),
+    torch.Tensor.le: lambda a, b: primal_of(a) <= primal_of(b), torch.le: lambda a, b: primal_of(a) <= primal_of(b),
 }
