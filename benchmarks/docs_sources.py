@@ -41,6 +41,7 @@ SOURCES: dict[tuple[str, str], Source] = {
     ("docs/real-data.md", "FORECAST"): Source("benchmarks/results/forecast/table.md",
                                               "python benchmarks/forecast_study.py --windows steady",
                                               render="forecast_study:committed_report"),
+    ("docs/real-data.md", "LOOP"): Source("benchmarks/results/loop/table.md", "python benchmarks/loop_study.py --jobs 2"),
     ("docs/diagnosis.md", "TODAY"): Source("benchmarks/results/diagnosis_today/table.md", _DIAG),
     ("docs/diagnosis.md", "TODAY_BIAS"): Source("benchmarks/results/diagnosis_today/bias.md", _DIAG),
     ("docs/cluster.md", "COMMAND_TIMES"): Source("benchmarks/results/command_times.json",

@@ -37,7 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def settings():
     from omegaconf import OmegaConf
-    cfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "forecast.yaml").forecast)
+    cfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "forecast_settings" / "default.yaml"))
     if os.environ.get("FORECAST_MAX_EVALUATIONS"):  # --max-evaluations, passed to the worker processes
         cfg["calibration"]["max_evaluations"] = int(os.environ["FORECAST_MAX_EVALUATIONS"])
     if os.environ.get("FORECAST_MODELS"):  # --models: the first steps of the ladder only

@@ -237,14 +237,14 @@ def test_parameters_calibrated_on_other_runs_transfer_to_a_run_never_seen():
 
 # ---------------------------------------------------------------- exact parameter derivatives
 def derivative_cases():
-    """(name, first_order, effects, free): every model of the forecast ladder (conf/forecast.yaml),
+    """(name, first_order, effects, free): every model of the forecast ladder (conf/forecast_settings/default.yaml),
     Weidmann's LWR with its diagram free, and every library effect with its own parameters."""
     from omegaconf import OmegaConf
 
     from crowd_pinn.cli.entry import config_dir
     from crowd_pinn.model import EFFECTS, get_effect
 
-    ladder = OmegaConf.to_container(OmegaConf.load(Path(config_dir()) / "forecast.yaml").forecast.models)
+    ladder = OmegaConf.to_container(OmegaConf.load(Path(config_dir()) / "forecast_settings" / "default.yaml").models)
     cases = [(name, bool(m.get("first_order")), tuple(m.get("effects") or ()), tuple(m["free"])) for name, m in ladder.items()]
     cases.append(("lwr", True, (), ("c", "v_max", "rho_jam")))
     for name in EFFECTS.names():

@@ -104,6 +104,18 @@ def test_the_loop_adds_a_missing_pressure_law_and_nothing_after_it():
     assert record["unexplained_share"] < 1e-3 and json.dumps(record)
 
 
+def test_the_loop_finds_a_density_dependent_relaxation():
+    """Truth whose relaxation rate grows with density, alpha (1 + eta rho) with eta 1.5: the score
+    test puts density_relaxation first and the loop adds it at the true eta (validated on 1.5 s:
+    blocks of one slice, noise-free truth)."""
+    fields = corridor(CrowdModel(1.34, effects=["density_relaxation"]), {"alpha": 1.0, "c": 0.8, "eta": 1.5},
+                      amplitude=0.2)
+    result = loop_on(fields, ["density_relaxation", "pressure", "linear_drag"], block_s=0.25, max_effects=1)
+    assert result.record()["kept"] == ["density_relaxation"]
+    assert result.final.parameters["eta"] == pytest.approx(1.5, rel=0.05)
+    assert result.final.parameters["alpha"] == pytest.approx(1.0, rel=0.05)
+
+
 def test_the_loop_adds_nothing_to_a_complete_model():
     fields = corridor(CrowdModel(1.34), {"alpha": 1.5, "c": 0.8})
     result = loop_on(fields, ["pressure", "viscosity", EXIT_CAPACITY])

@@ -168,8 +168,11 @@ def close_loop(fitter: Fitter, candidates, refits: int = 2, max_effects: int = 3
         if not rest:
             break
         round_ += 1
+        progress(f"{fitter.name}: round {round_}, scoring {len(rest)} candidates on the residual")
         ranked = fitter.rank(current, rest)
         rankings.append(ranked)
+        progress(f"{fitter.name}: round {round_}, " + ", ".join(
+            f"{c.effect} {'not scoreable' if c.share is None else f'{c.share:.1%}'}" for c in ranked))
         scored = [c for c in ranked if c.share is not None and c.share > 0][:refits]
         tries = scored + [c for c in ranked if c.share is None]
         kept = None

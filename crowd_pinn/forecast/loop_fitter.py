@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from crowd_pinn.diagnosis.loop import Candidate, Fit, Fitter, Validation
-from crowd_pinn.forecast.calibrate import PLAUSIBLE, Calibration, ModelSpec
+from crowd_pinn.forecast.calibrate import PLAUSIBLE, Calibration, ModelSpec, calibrate
 from crowd_pinn.forecast.fields import GridFields
 from crowd_pinn.forecast.simulate import Window, simulate_windows
 from crowd_pinn.forecast.study import calibrate_twice
@@ -105,9 +105,16 @@ class SimulationFitter(Fitter):
         return float(np.clip(np.percentile(flows, 90), lo * 1.05, hi * 0.95)) if len(flows) else float(np.sqrt(lo * hi))
 
     def fit(self, effects: tuple, warm: Fit | None = None) -> Fit:
-        spec = self.spec(tuple(effects))
-        warm_values = dict(warm.parameters) if warm is not None else {}
-        cal = calibrate_twice(self.runs, self.fit_ends, spec, warm_values, self.exit, self.calibration, self.workers)
+        """The base model with ``effects`` calibrated on the fitting slices: the base model from the
+        configured start and ``warm``'s values (the better of the two), a trial from ``warm``'s
+        values with the added effect at its start (a trial nests the model it extends, so it
+        starts where that one ended)."""
+        if warm is None:
+            cal = calibrate_twice(self.runs, self.fit_ends, self.spec(tuple(effects)), {}, self.exit,
+                                  self.calibration, self.workers)
+        else:
+            cal = calibrate(self.runs, self.fit_ends, self.spec(tuple(effects), warm.parameters), exit=self.exit,
+                            **self.calibration)
         return Fit(tuple(effects), dict(cal.theta), float(cal.cost), bool(cal.converged), list(cal.at_bound), cal)
 
     def rank(self, fit: Fit, candidates: list[str]) -> list[Candidate]:

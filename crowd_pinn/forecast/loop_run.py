@@ -44,13 +44,16 @@ def simulation_loop(fields: GridFields, split: int, forecast: dict, loop: dict, 
         fitter = SimulationFitter(runs or [fields], ends or [split], base, calibration, forecast["exit"],
                                   float(loop.get("validation_share", 0.25)), float(loop.get("block_s", 1.0)), workers)
         result = close_loop(fitter, candidates, int(loop.get("refits", 2)), max_effects, z, progress)
-        final = fitter.spec(result.final.effects)
-        specs = [base] if final.name == base.name else [base, final]
+        # both recalibrated on the whole window, each started from its own loop fit (and the final
+        # one also from the base's recalibrated values: run_table's second start)
+        start = fitter.spec((), result.base.parameters)
+        final = fitter.spec(result.final.effects, result.final.parameters)
+        specs = [start] if final.name == start.name else [start, final]
         rows, _ = run_table(fields, split, specs, forecast["exit"], calibration, 0.0, progress, runs, ends, None,
                             workers, forecast.get("far_from_ends_m"))
     table = forecast_record(fields, split, rows, specs[-1].name, forecast)
     record = {"dataset": fields.name, "fitter": "simulation", "loop": result.record(), "forecast": table,
-              "before_after": before_after(table, base.name, specs[-1].name)}
+              "before_after": before_after(table, start.name, specs[-1].name)}
     return record
 
 

@@ -3,9 +3,11 @@ multiplier) test per candidate, and where the residual sits.
 
 At the calibrated values theta* of a model, each candidate effect of the library enters with its
 strength parameter s at the floor of its plausible range (where the effect is all but absent; its
-shape parameters at their initial values). One forward-mode pass through the solver gives the
-residual r and the exact Jacobian J = [dr/dtheta, dr/ds] there (forecast/calibrate.py), and the
-Gauss–Newton model of the cost predicts how much of it a step in (theta, s) removes:
+shape parameters at their initial values). One forward-mode pass through the solver at theta*
+gives dr/dtheta, shared by every candidate, and one pass per candidate with a single tangent
+gives its residual r and dr/ds there (forecast/calibrate.py): J = [dr/dtheta, dr/ds], the
+information at the restricted fit, as the score test takes it. The Gauss–Newton model of the
+cost predicts how much of it a step in (theta, s) removes:
 
     fall(theta, s) = 1/2 g^T (J^T J)^-1 g,     g = J^T r
     explained share = (fall(theta, s) - fall(theta)) / (1/2 r^T r)
@@ -83,10 +85,11 @@ def trace_candidates(runs: list[GridFields], ends: list[int], cal: Calibration, 
         effect, s = get_effect(name), strength_of(name)
         lo, hi, _ = PLAUSIBLE[s]
         values = {**base_values, **{k: v for k, v in effect.init.items() if k != s}, **effect.constants, s: lo}
-        spec = ModelSpec(f"{cal.spec.name}+{name}", cal.spec.first_order, (*cal.spec.effects, name),
-                         (*cal.spec.free, s), values)
-        r, J = residual_jacobian(runs, windows, spec, {k: values[k] for k in spec.free}, scales, exit)
-        fall, step = predicted_fall(J, r)
+        # one tangent, in s: at its floor the effect is all but absent, so the base parameters'
+        # columns are J0's (the information matrix at the restricted fit, as the score test takes it)
+        only_s = ModelSpec(f"{cal.spec.name}+{name}", cal.spec.first_order, (*cal.spec.effects, name), (s,), values)
+        r, J_s = residual_jacobian(runs, windows, only_s, {s: values[s]}, scales, exit)
+        fall, step = predicted_fall(np.hstack([J0, J_s]), r)
         grows = step[-1] > 0  # the step in log s: the effect must get stronger to help
         share = max(fall - base_fall, 0.0) / cost if grows and cost > 0 else 0.0
         out.append(Trace(name, s, share, float(np.clip(lo * np.exp(min(step[-1], 50.0)), lo, hi))))
