@@ -66,6 +66,10 @@ def ratio(r: dict, key: str) -> str:
     return "-" if v is None else f"{v:.2f}"
 
 
+def share(step: dict) -> str:
+    return "n/a" if step["share"] is None else f"{step['share']:.0%}"
+
+
 def report() -> str:
     """table.md: per run, the kept effects, the steps with their reasons, and before → after."""
     lines = ["| run | kept | tried (score-test share; calibration cost fall; verdict) | unexplained | "
@@ -74,8 +78,8 @@ def report() -> str:
     for path in sorted(OUT.glob("*/diagnosis.json")):
         rec = json.loads(path.read_text())
         loop, ba = rec["loop"], rec["before_after"]
-        tried = "; ".join(f"{s['effect']} ({'n/a' if s['share'] is None else f'{s['share']:.0%}'}; "
-                          f"{s['cost_fall']:.1%}; {'kept' if s['kept'] else 'rejected'})" for s in loop["steps"])
+        tried = "; ".join(f"{s['effect']} ({share(s)}; {s['cost_fall']:.1%}; {'kept' if s['kept'] else 'rejected'})"
+                          for s in loop["steps"])
         b, a = ba["before"], ba["after"]
         lines.append(f"| {rec['dataset']} | {', '.join(loop['kept']) or 'nothing'} | {tried or '-'} | "
                      f"{loop['unexplained_share']:.1%} | {ratio(b, 'ratio_rho')} → {ratio(a, 'ratio_rho')} | "
