@@ -1,5 +1,5 @@
 """Synthetic checks of the loop on trajectories of a microscopic simulator (JuPedSim, on PyPI:
-``pip install jupedsim``; not a dependency of the package): a 1.8 m corridor walked along +x by a
+``pip install ".[jupedsim]"``; not a dependency of the package itself): a 1.8 m corridor walked along +x by a
 crowd released from a reservoir upstream, seen through the box x = -4 ... 4 m with door sensors at
 its two ends, as a HERMES run is.
 
@@ -94,13 +94,31 @@ def simulate(scene: str, path: Path, agents: int, exit_width: float, seed: int) 
             "capacity_per_m_of_corridor": float(flow / WIDTH), "simulated_s": float(sim.elapsed_time())}
 
 
-def loop_command(sqlite: Path, work: Path) -> list[str]:
+def loop_command(sqlite: Path, work: Path, exit: str) -> list[str]:
     exe = Path(sys.executable).parent / "crowd-pinn-diagnose"
     return [str(exe), "data=hermes_corridor", f"data.root={sqlite.parent}", f"data.run={sqlite.name}",
             "data.format=jupedsim_sqlite", "data.unit=null", "data.fps=null", "data.walking_direction=auto",
             "data.walkable_area=null", f"data.box={{x: [{BOX[0]}, {BOX[1]}], y: [0.0, {WIDTH}]}}",
-            f"data.slice_frames={FPS // 4}", "data.frame_step=4", "forecast.workers=1", "forecast.threads=1",
+            f"data.slice_frames={FPS // 4}", "data.frame_step=4", f"forecast.exit={exit}", "forecast.workers=1",
+            "forecast.threads=1",
             f"hydra.run.dir={work / 'out'}", f"tracking.uri=sqlite:///{work / 'mlflow.db'}"]
+
+
+def run_loop(scene: str, exit: str, sqlite: Path, work: Path):
+    """crowd-pinn-diagnose on the scene's trajectories; its records copied to the results."""
+    work.mkdir(parents=True, exist_ok=True)
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    start = time.time()
+    with open(work / "log.txt", "w") as log:
+        rc = subprocess.run(loop_command(sqlite, work, exit), cwd=work, env=env, stdout=log,
+                            stderr=subprocess.STDOUT).returncode
+    print(f"{scene}, exit {exit}: loop exit {rc} after {time.time() - start:.0f} s (log {work / 'log.txt'})", flush=True)
+    if rc == 0:
+        target = OUT / f"jupedsim-{scene}-exit-{exit}"
+        target.mkdir(parents=True, exist_ok=True)
+        for name in COPIED:
+            shutil.copy2(work / "out" / name, target / name)
+        shutil.copy2(sqlite.parent / "truth.json", target / "truth.json")
 
 
 def main(argv=None):
@@ -111,6 +129,8 @@ def main(argv=None):
     ap.add_argument("--exit-width", type=float, default=1.0)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "crowd_pinn_jupedsim")
+    ap.add_argument("--exit", nargs="+", default=["measured", "free"], choices=["measured", "free"],
+                    help="forecast.exit of the loop: the exit's door sensor fed to the model, or a free outflow")
     args = ap.parse_args(argv)
     for scene in args.scenes:
         work = args.work / scene
@@ -123,25 +143,15 @@ def main(argv=None):
             (work / "truth.json").write_text(json.dumps(truth, indent=1))
             print(f"{scene}: simulated in {time.time() - start:.0f} s: {truth}", flush=True)
         if "loop" in args.phases:
-            env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-            start = time.time()
-            with open(work / "log.txt", "w") as log:
-                rc = subprocess.run(loop_command(sqlite, work), cwd=work, env=env, stdout=log,
-                                    stderr=subprocess.STDOUT).returncode
-            print(f"{scene}: loop exit {rc} after {time.time() - start:.0f} s (log {work / 'log.txt'})", flush=True)
-            if rc == 0:
-                target = OUT / f"jupedsim-{scene}"
-                target.mkdir(parents=True, exist_ok=True)
-                for name in COPIED:
-                    shutil.copy2(work / "out" / name, target / name)
-                shutil.copy2(work / "truth.json", target / "truth.json")
+            for exit in args.exit:
+                run_loop(scene, exit, sqlite, work / f"exit-{exit}")
     if "report" in args.phases:
         print(report())
 
 
 def report() -> str:
-    lines = ["| scene | truth: exit capacity (1/(m s)) | kept | found | off | rho / best: before → after |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| scene | exit | truth: exit capacity (1/(m s)) | kept | found | off | rho / best: before → after |",
+             "|---|---|---|---|---|---|---|"]
     for folder in sorted(OUT.glob("jupedsim-*")):
         truth = json.loads((folder / "truth.json").read_text())
         rec = json.loads((folder / "diagnosis.json").read_text())
@@ -150,8 +160,9 @@ def report() -> str:
         want = truth["capacity_per_m_of_corridor"] if truth["scene"] == "bottleneck" else None
         off = f"{100 * (found - want) / want:+.1f} %" if found is not None and want else "-"
         ba = rec["before_after"]
-        lines.append(f"| {truth['scene']} | {want if want is None else f'{want:.3f}'} | "
-                     f"{', '.join(rec['loop']['kept']) or 'nothing'} | {found if found is None else f'{found:.3f}'} | "
+        exit = folder.name.rsplit("-exit-", 1)[-1]
+        lines.append(f"| {truth['scene']} | {exit} | {'-' if want is None else f'{want:.3f}'} | "
+                     f"{', '.join(rec['loop']['kept']) or 'nothing'} | {'-' if found is None else f'{found:.3f}'} | "
                      f"{off} | {ba['before']['ratio_rho']:.2f} → {ba['after']['ratio_rho']:.2f} |")
     text = ("### The loop on JuPedSim trajectories (`python benchmarks/jupedsim_corridor.py`)\n\n"
             "A 1.8 m corridor seen through the box x = -4 ... 4 m with door sensors, walked by a crowd released "

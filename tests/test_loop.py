@@ -10,7 +10,7 @@ import pytest
 
 from conftest import run_cli, seed_store
 from crowd_pinn.data.dataset import Scenario
-from crowd_pinn.diagnosis.loop import close_loop
+from crowd_pinn.diagnosis.loop import Candidate, Fit, Fitter, Validation, close_loop
 from crowd_pinn.diagnosis.refit_verdict import block_bootstrap_se, heldout_gain
 from crowd_pinn.forecast import GridFields, ModelSpec
 from crowd_pinn.forecast.loop_fitter import EXIT_CAPACITY, SimulationFitter, validation_split
@@ -86,6 +86,51 @@ def test_the_validation_split_leaves_slices_on_both_sides():
     from crowd_pinn.core.errors import DataError
     with pytest.raises(DataError, match="validation_share"):
         validation_split(6, 0.1)
+
+
+class ToyFitter(Fitter):
+    """A fitter whose fits are given: each effect moves the validation forecast ``pull[effect]`` of
+    the way to the observation and lowers the cost by ``fall[effect]``; nothing is simulated."""
+
+    name = "toy"
+
+    def __init__(self, pull: dict, fall: dict, n=400, seed=0):
+        rng = np.random.default_rng(seed)
+        self.observed = rng.normal(size=(n, 3))
+        self.offset = 1.0 + 0.1 * rng.normal(size=(n, 3))  # the base forecast's error
+        self.pull, self.fall = pull, fall
+
+    def fit(self, effects, warm=None):
+        cost = 1.0 - sum(self.fall[e] for e in effects)
+        return Fit(tuple(effects), {f"s_{e}": 0.5 for e in effects}, cost)
+
+    def rank(self, fit, candidates):
+        return sorted([Candidate(c, self.fall[c], f"s_{c}") for c in candidates], key=lambda c: -c.share)
+
+    def validate(self, fit):
+        left = np.prod([1.0 - self.pull[e] for e in fit.effects]) if fit.effects else 1.0
+        blocks = np.arange(len(self.observed)) // 20
+        return Validation(self.observed + left * self.offset, self.observed, blocks)
+
+    def residual(self, fit):
+        return {"fields": {"rho": 1.0, "vx": 0.0, "vy": 0.0}, "x": [0.0], "along_x": [1.0]}
+
+    def ranges(self, effect):
+        return {f"s_{effect}": (0.0, 1.0)}
+
+
+def test_the_loop_keeps_what_helps_and_nothing_that_changes_nothing():
+    """A toy fitter: 'strong' halves the validation error, 'tiny' removes 0.1 % of it, with
+    errors that change deterministically (the paired test alone would pass it by many standard
+    errors); the loop keeps strong, rejects tiny by min_gain, and stops."""
+    fitter = ToyFitter({"strong": 0.3, "tiny": 0.0005}, {"strong": 0.2, "tiny": 0.01})
+    result = close_loop(fitter, ["strong", "tiny"], refits=2, max_effects=2, progress=lambda m: None, min_gain=0.02)
+    assert result.record()["kept"] == ["strong"]
+    tiny = [s for s in result.steps if s.effect == "tiny"]
+    assert tiny and all(not s.kept and "min_gain" in s.verdict.why for s in tiny)
+    assert tiny[0].verdict.gain > 2 * tiny[0].verdict.gain_se  # the paired test alone would have kept it
+    lenient = close_loop(fitter, ["strong", "tiny"], refits=2, max_effects=2, progress=lambda m: None)
+    assert lenient.record()["kept"] == ["strong", "tiny"]
 
 
 # ---------------------------------------------------------------- the loop on known truth

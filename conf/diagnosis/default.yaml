@@ -17,6 +17,9 @@ simulation:             # the loop with the simulation fitter (crowd_pinn/diagno
   validation_share: 0.25  # the last share of the calibration window the loop judges its fits on (the forecast
                         # window stays unseen)
   block_s: 1.0          # s: the validation forecast's time blocks for the refit test's block bootstrap
+  min_gain: 0.02        # a kept trial lowers the validation error by at least this share of it (beyond the test's
+                        # standard errors): two nearly equal forecasts differ almost deterministically, so an effect
+                        # that changes nothing could otherwise win
 fit:                    # where the configured optimizer is fit.optimizer: its settings and each fit's
   optimizer: natgrad    # iterations (another optimizer keeps its own: diagnosis/pipeline.py fit_config)
   settings: {rows: 512, damping_decay: 0.95, scale_physical: true}  # these replace optimizer.*: set them here;

@@ -8,7 +8,8 @@ effects are kept.
                                                   not scoreable, refitted anyway)
               for the best ``refits`` of them:    trial = fitter.fit(fit_k.effects + (e,), warm=fit_k)
                                                   verdict = judge_refit(trial against fit_k on the
-                                                  validation data, blocked)
+                                                  validation data, blocked), and a gain of at
+                                                  least min_gain of the validation error
               the kept trial of lowest cost becomes fit_k+1; no kept trial ends the loop
 
 A fitter supplies the fits and the data they are judged on (``Fitter``); the refit test is the one
@@ -136,9 +137,12 @@ class LoopResult:
                 "residual_before": self.residual_before, "residual_after": self.residual_after}
 
 
-def judge(fitter: Fitter, current: Fit, trial: Fit, effect: str, z: float) -> RefitVerdict:
-    """The refit test of ``trial`` (``current`` + ``effect``) on the fitter's validation data, and
-    the added strength's edge check."""
+def judge(fitter: Fitter, current: Fit, trial: Fit, effect: str, z: float, min_gain: float = 0.0) -> RefitVerdict:
+    """The refit test of ``trial`` (``current`` + ``effect``) on the fitter's validation data, the
+    added strength's edge check, and the gain's size: at least ``min_gain`` of the current
+    model's validation error. Why the last: the paired differences of two nearly equal
+    forecasts are nearly deterministic, so an effect that changes nothing can win by many
+    standard errors of nothing (a linear drag at 0.01 1/s, cost unchanged to five digits)."""
     before, after = fitter.validate(current), fitter.validate(trial)
     heldout = np.concatenate([np.zeros_like(after.observed), after.observed], axis=1)  # judge_refit's layout
     ranges = fitter.ranges(effect)
@@ -150,6 +154,11 @@ def judge(fitter: Fitter, current: Fit, trial: Fit, effect: str, z: float) -> Re
                f"the effect is not identified inside it")
         verdict.kept = False
         verdict.why = (verdict.why + "; " + why) if verdict.why.startswith("rejected") else "rejected: " + why
+    if verdict.kept and verdict.gain is not None and verdict.gain < min_gain * verdict.heldout_mse_base:
+        verdict.kept = False
+        verdict.why = (f"rejected: its validation gain is {100 * verdict.gain / verdict.heldout_mse_base:.2f} % of the "
+                       f"validation error, below the {100 * min_gain:g} % an added effect must bring "
+                       f"(diagnosis.simulation.min_gain)")
     if not trial.converged and verdict.kept:
         verdict.kept = False
         verdict.why = "rejected: the refit did not converge"
@@ -157,9 +166,10 @@ def judge(fitter: Fitter, current: Fit, trial: Fit, effect: str, z: float) -> Re
 
 
 def close_loop(fitter: Fitter, candidates, refits: int = 2, max_effects: int = 3, z: float = 2.0,
-               progress=print) -> LoopResult:
+               progress=print, min_gain: float = 0.0) -> LoopResult:
     """The loop (module docstring); ``refits``: how many of each round's best-ranked candidates
-    are refitted (every unscoreable one is, besides)."""
+    are refitted (every unscoreable one is, besides); ``min_gain``: the smallest share of the
+    validation error a kept trial must remove (:func:`judge`)."""
     base = fitter.fit(())
     progress(f"{fitter.name}: base model fitted, cost {base.cost:.5g}")
     current, steps, rankings, round_ = base, [], [], 0
@@ -178,7 +188,7 @@ def close_loop(fitter: Fitter, candidates, refits: int = 2, max_effects: int = 3
         kept = None
         for cand in tries:
             trial = fitter.fit(current.effects + (cand.effect,), warm=current)
-            verdict = judge(fitter, current, trial, cand.effect, z)
+            verdict = judge(fitter, current, trial, cand.effect, z, min_gain)
             step = LoopStep(round_, cand.effect, cand.share, current.cost, trial.cost, verdict, trial.parameters,
                             verdict.kept)
             steps.append(step)
@@ -191,7 +201,7 @@ def close_loop(fitter: Fitter, candidates, refits: int = 2, max_effects: int = 3
         for s in steps:  # of this round's kept trials only the best one is taken
             if s.round == round_ and s is not kept[1] and s.kept:
                 s.kept = False
-                s.verdict.why += f"; {kept[1].effect} passed too and lowered the cost more"
+                s.verdict.why = f"passed the test, but {kept[1].effect} passed too and lowered the cost more"
         current = kept[0]
     return LoopResult(fitter.name, base, current, steps, rankings, fitter.residual(base),
                       fitter.residual(current) if current is not base else fitter.residual(base))

@@ -104,7 +104,8 @@ def implausible(effects, params: dict, ranges: dict | None = None) -> dict:
     for name in effects:
         plausible = (ranges or {}).get(name) or get_effect(name).plausible
         for key, (low, high) in plausible.items():
-            if key in params and not low <= float(params[key]) <= high:
+            # a relative 1e-9 of slack: a fit bounded in log space ends on exp(log(high)), not on high
+            if key in params and not low * (1 - 1e-9) <= float(params[key]) <= high * (1 + 1e-9):
                 out[key] = (float(params[key]), low, high)
     return out
 

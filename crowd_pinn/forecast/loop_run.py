@@ -43,7 +43,8 @@ def simulation_loop(fields: GridFields, split: int, forecast: dict, loop: dict, 
     with Workers(int(forecast.get("workers", 1)), int(forecast.get("threads", 1))) as workers:
         fitter = SimulationFitter(runs or [fields], ends or [split], base, calibration, forecast["exit"],
                                   float(loop.get("validation_share", 0.25)), float(loop.get("block_s", 1.0)), workers)
-        result = close_loop(fitter, candidates, int(loop.get("refits", 2)), max_effects, z, progress)
+        result = close_loop(fitter, candidates, int(loop.get("refits", 2)), max_effects, z, progress,
+                            float(loop.get("min_gain", 0.02)))
         # both recalibrated on the whole window, each started from its own loop fit (and the final
         # one also from the base's recalibrated values: run_table's second start)
         start = fitter.spec((), result.base.parameters)
