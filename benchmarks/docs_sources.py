@@ -42,6 +42,8 @@ SOURCES: dict[tuple[str, str], Source] = {
                                               "python benchmarks/forecast_study.py --windows steady",
                                               render="forecast_study:committed_report"),
     ("docs/real-data.md", "LOOP"): Source("benchmarks/results/loop/table.md", "python benchmarks/loop_study.py --jobs 2"),
+    ("docs/real-data.md", "JUPEDSIM"): Source("benchmarks/results/loop/jupedsim.md",
+                                              "python benchmarks/jupedsim_corridor.py --scenes bottleneck --exit free"),
     ("docs/diagnosis.md", "TODAY"): Source("benchmarks/results/diagnosis_today/table.md", _DIAG),
     ("docs/diagnosis.md", "TODAY_BIAS"): Source("benchmarks/results/diagnosis_today/bias.md", _DIAG),
     ("docs/cluster.md", "COMMAND_TIMES"): Source("benchmarks/results/command_times.json",

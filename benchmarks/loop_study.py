@@ -66,6 +66,11 @@ def ratio(r: dict, key: str) -> str:
     return "-" if v is None else f"{v:.2f}"
 
 
+def measured_records() -> list[Path]:
+    """The measured runs' records (the JuPedSim scenes of jupedsim_corridor.py have their own table)."""
+    return [p for p in sorted(OUT.glob("*/diagnosis.json")) if not p.parent.name.startswith("jupedsim-")]
+
+
 def share(step: dict) -> str:
     return "n/a" if step["share"] is None else f"{step['share']:.0%}"
 
@@ -75,7 +80,7 @@ def report() -> str:
     lines = ["| run | kept | tried (score-test share; calibration cost fall; verdict) | unexplained | "
              "rho / best: before → after | vx / best: before → after | far rho: before → after | wall |",
              "|---|---|---|---|---|---|---|---|"]
-    for path in sorted(OUT.glob("*/diagnosis.json")):
+    for path in measured_records():
         rec = json.loads(path.read_text())
         loop, ba = rec["loop"], rec["before_after"]
         tried = "; ".join(f"{s['effect']} ({share(s)}; {s['cost_fall']:.1%}; {'kept' if s['kept'] else 'rejected'})"
@@ -86,7 +91,7 @@ def report() -> str:
                      f"{ratio(b, 'ratio_vx')} → {ratio(a, 'ratio_vx')} | {ratio(b, 'ratio_far_rho')} → "
                      f"{ratio(a, 'ratio_far_rho')} | {rec['wall_s'] / 60:.0f} min |")
     reasons = []
-    for path in sorted(OUT.glob("*/diagnosis.json")):
+    for path in measured_records():
         rec = json.loads(path.read_text())
         for s in rec["loop"]["steps"]:
             reasons.append(f"- {rec['dataset']}, round {s['round']}, + {s['effect']}: {s['why']}")
