@@ -116,21 +116,12 @@ def chosen_fitter(config: dict) -> str:
 
 def run_measured(config: dict, cfg: DictConfig) -> dict:
     """The loop with the simulation fitter (crowd_pinn/forecast/loop_run.py): one MLflow run."""
-    from crowd_pinn.cli.forecast import calibration_runs, load_fields
-    from crowd_pinn.forecast import forecast_boundaries
-    from crowd_pinn.forecast.calibrate import check_jacobian
+    from crowd_pinn.cli.forecast import calibration_runs, prepare_measured
     from crowd_pinn.forecast.loop_run import LOOP_FILES, base_spec, loop_figure, loop_markdown, simulation_loop
 
     settings, dg = config["forecast"], config["diagnosis"]
-    configure(torch_threads(settings.get("threads", 1)), "tuned")
-    out_dir, choices, _ = hydra_context()
-    check_paths(out_dir.resolve(), config["tracking"]["uri"])
-    claim_run_dir(out_dir, "crowd-pinn-diagnose", LOOP_FILES, hydra_log())
     # build: the data, the base model and the candidates, checked before any run opens
-    fields = load_fields(config["data"])
-    split = fields.split_index(float(settings["heldout_share"]))
-    forecast_boundaries(fields, settings["exit"])
-    check_jacobian(settings["calibration"].get("jacobian", "exact"))
+    out_dir, choices, fields, split = prepare_measured(config, "crowd-pinn-diagnose", LOOP_FILES)
     loop = dg.get("simulation") or {}
     base_spec(settings, loop.get("base", "fundamental_diagram"))
     runs, ends = calibration_runs(config, fields)

@@ -31,7 +31,7 @@ from crowd_pinn.reporting.outputs import write_json
 from crowd_pinn.tracking.run import tracked_run
 from crowd_pinn.tracking.store import job_experiment
 
-__all__ = ["hydra_main", "load_fields", "main", "run"]
+__all__ = ["calibration_runs", "hydra_main", "load_fields", "main", "prepare_measured", "run"]
 
 log = logging.getLogger("crowd_pinn")
 
@@ -59,19 +59,27 @@ def calibration_runs(config: dict, target: GridFields):
     return runs, [r.split_index(share) for r in runs]
 
 
-def run(cfg: DictConfig) -> dict:
-    # compose
-    config = OmegaConf.to_container(cfg, resolve=True)
+def prepare_measured(config: dict, command: str, files: list[str]):
+    """What a command on measured fields does before any run opens: threads, the run directory
+    claimed for ``files``, the data on its grid with its split, the boundary series and the
+    Jacobian checked. Returns (out_dir, Hydra choices, fields, split)."""
     settings = config["forecast"]
     configure(torch_threads(settings.get("threads", 1)), "tuned")
     out_dir, choices, _ = hydra_context()
     check_paths(out_dir.resolve(), config["tracking"]["uri"])
-    claim_run_dir(out_dir, "crowd-pinn-forecast", FORECAST_FILES, hydra_log())
-    # build: the data and the models, checked before any run opens
+    claim_run_dir(out_dir, command, files, hydra_log())
     fields = load_fields(config["data"])
     split = fields.split_index(float(settings["heldout_share"]))
     forecast_boundaries(fields, settings["exit"])  # an open side without its series: refused before any run
     check_jacobian(settings["calibration"].get("jacobian", "exact"))
+    return out_dir, choices, fields, split
+
+
+def run(cfg: DictConfig) -> dict:
+    # compose
+    config = OmegaConf.to_container(cfg, resolve=True)
+    settings = config["forecast"]
+    out_dir, choices, fields, split = prepare_measured(config, "crowd-pinn-forecast", FORECAST_FILES)
     specs = ladder_specs(settings["models"], settings["start"])
     runs, ends = calibration_runs(config, fields)
     extra = {}
