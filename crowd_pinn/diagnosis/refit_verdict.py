@@ -152,6 +152,8 @@ def judge_refit(effects, params_after: dict, pred_base, pred_after, heldout, z: 
     reasons = []
     if not gain > z * se:
         kind = "its block-bootstrap standard error" if blocks is not None else "its standard error"
+        if not np.isfinite(se):
+            kind = "its block-bootstrap standard error (the held-out points fill one block: no spread can be measured)"
         reasons.append(f"the augmented model does not predict the held-out observations better (gain {gain:.3g} "
                        f"< {z:g} x {kind} {se:.3g}; scaled MSE {mse_base:.4g} -> {mse_after:.4g})")
     elif spread is not None and not gain > spread:
