@@ -163,9 +163,10 @@ class FiniteVolumeSolver:
         self.series_table = {side: (s.times, torch.from_numpy(np.stack([np.stack([np.interp(self.series_at[side], s.s, v[c])
                                                                                for c in range(3)]) for v in s.values])))
                              for side, s in self.series.items()}
-        # the fastest given state enters the CFL bound (it sits in the ghost cells)
-        self.series_speed = max([float(np.abs(s.values[:, 1]).max() / grid.dx + np.abs(s.values[:, 2]).max() / grid.dy)
-                                 for s in self.series.values()], default=0.0)
+        # the given states sit in the ghost cells, so they enter the CFL bound: per side and sample,
+        # the fastest state along the side, |vx|/dx + |vy|/dy (series_speed reads the samples around t)
+        self.series_speeds = {side: (times, (table[:, 1].abs() / grid.dx + table[:, 2].abs() / grid.dy).amax(dim=1).numpy())
+                              for side, (times, table) in self.series_table.items()}
         self.time = 0.0  # of the stage being evaluated (a measured boundary state depends on it)
         self.params = {k: torch.tensor(float(v), dtype=torch.float64) if isinstance(v, numbers.Real) else v
                        for k, v in params.items()}
@@ -239,6 +240,16 @@ class FiniteVolumeSolver:
         w = (self.time - times[k]) / (times[k + 1] - times[k])
         w = float(np.clip(w, 0.0, 1.0)) if isinstance(w, numbers.Real) else w.clamp(0.0, 1.0)
         return ((1 - w) * table[k] + w * table[k + 1]).to(dtype)
+
+    def series_speed(self, t: float) -> float:
+        """The fastest given boundary state over the samples that a step from ``t`` can read: the
+        one at or before t and the next two (a step is far shorter than a sample interval; the
+        stage states are linear between samples, so their speed is at most the samples')."""
+        fastest = 0.0
+        for times, speeds in self.series_speeds.values():
+            k = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 1))
+            fastest = max(fastest, float(speeds[k:k + 3].max()))
+        return fastest
 
     def pad(self, W: torch.Tensor) -> torch.Tensor:
         """Primitive W (3, ny, nx) -> (3, ny+4, nx+4) with two ghost layers per side, each from its
@@ -449,8 +460,9 @@ class FiniteVolumeSolver:
             a = law[1].clamp_min(0).sqrt()
             vx, vy = vx + a, vy + a
         speed = (vx / self.grid.dx + vy / self.grid.dy).max()
-        if float(speed) < self.series_speed:  # the fastest given boundary state bounds the step
-            speed = torch.tensor(self.series_speed, dtype=U.dtype)
+        given = self.series_speed(float(self.time))
+        if float(speed) < given:  # the fastest given boundary state bounds the step
+            speed = torch.tensor(given, dtype=U.dtype)
         dt = self.cfl / speed.clamp_min(1e-8)
         if self.first_order:
             return dt

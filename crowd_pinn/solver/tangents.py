@@ -49,6 +49,8 @@ def seeded(values: dict, names) -> dict:
 
 def _const(x):
     """A constant operand as a tensor (numbers stay numbers: torch broadcasts them)."""
+    if type(x) is float or type(x) is int:
+        return float(x)
     if isinstance(x, (numbers.Number, np.number)):
         return float(x)
     return x
@@ -56,19 +58,31 @@ def _const(x):
 
 def _t(x) -> torch.Tensor:
     """x as a tensor; a number becomes float64 (torch.as_tensor would make it float32 and round it)."""
+    if type(x) is torch.Tensor:
+        return x
     return torch.tensor(float(x), dtype=torch.float64) if isinstance(x, (numbers.Number, np.number)) else x
 
 
 def _lift(t: torch.Tensor, ndim: int) -> torch.Tensor:
     """Tangents (P, *s) with singleton dims inserted after P so that they broadcast against a
     primal of rank ``ndim`` (numpy broadcasting aligns the trailing dims)."""
-    extra = ndim - (t.dim() - 1)
+    extra = ndim - t.dim() + 1
     return t.reshape(t.shape[0], *([1] * extra), *t.shape[1:]) if extra > 0 else t
 
 
 def _full(t: torch.Tensor, shape) -> torch.Tensor:
     """Tangents broadcast to (P, *shape)."""
+    if t.shape[1:] == shape:
+        return t
     return _lift(t, len(shape)).expand(t.shape[0], *shape)
+
+
+def _new(primal: torch.Tensor, tangent: torch.Tensor) -> "Dual":
+    """A Dual from a primal tensor and its tangents (P, *primal.shape), without checks: the
+    rules below build every result with this (a rule runs hundreds of times per solver stage)."""
+    out = object.__new__(Dual)
+    out.primal, out.tangent = primal, tangent
+    return out
 
 
 def _combine(primal, parts):
@@ -80,7 +94,7 @@ def _combine(primal, parts):
     total = _lift(parts[0], primal.dim())
     for p in parts[1:]:
         total = total + _lift(p, primal.dim())
-    return Dual(primal, _full(total, primal.shape) if tuple(total.shape[1:]) != tuple(primal.shape) else total)
+    return _new(primal, _full(total, primal.shape))
 
 
 def _scaled(tangent, factor, ndim):
@@ -90,34 +104,76 @@ def _scaled(tangent, factor, ndim):
     return _lift(tangent, ndim) * factor
 
 
+# The arithmetic rules take the common cases first (Dual with Dual, Dual with a number or a plain
+# tensor) with as few Python calls as possible: on the solver's small grids the Python around an
+# operation costs as much as the operation itself.
 def add(a, b):
-    out = _t(_const(primal_of(a)) + _const(primal_of(b)))
-    return _combine(out, [tangent_of(a), tangent_of(b)])
+    if type(a) is Dual:
+        if type(b) is Dual:
+            out = a.primal + b.primal
+            n = out.dim()
+            return _new(out, _full(_lift(a.tangent, n) + _lift(b.tangent, n), out.shape))
+        out = a.primal + _const(b)
+        return _new(out, _full(a.tangent, out.shape))
+    if type(b) is Dual:
+        out = _const(a) + b.primal
+        return _new(out, _full(b.tangent, out.shape))
+    return _t(_const(a) + _const(b))
 
 
 def sub(a, b):
-    out = _t(_const(primal_of(a)) - _const(primal_of(b)))
-    tb = tangent_of(b)
-    return _combine(out, [tangent_of(a), None if tb is None else -tb])
+    if type(a) is Dual:
+        if type(b) is Dual:
+            out = a.primal - b.primal
+            n = out.dim()
+            return _new(out, _full(_lift(a.tangent, n) - _lift(b.tangent, n), out.shape))
+        out = a.primal - _const(b)
+        return _new(out, _full(a.tangent, out.shape))
+    if type(b) is Dual:
+        out = _const(a) - b.primal
+        return _new(out, _full(-b.tangent, out.shape))
+    return _t(_const(a) - _const(b))
 
 
 def mul(a, b):
-    pa, pb = _const(primal_of(a)), _const(primal_of(b))
-    out = _t(pa * pb)
-    n = out.dim()
-    return _combine(out, [_scaled(tangent_of(a), pb, n), _scaled(tangent_of(b), pa, n)])
+    if type(a) is Dual:
+        pa = a.primal
+        if type(b) is Dual:
+            pb = b.primal
+            out = pa * pb
+            n = out.dim()
+            return _new(out, _full(_lift(a.tangent, n) * pb + _lift(b.tangent, n) * pa, out.shape))
+        pb = _const(b)
+        out = pa * pb
+        return _new(out, _full(_lift(a.tangent, out.dim()) * pb, out.shape))
+    if type(b) is Dual:
+        pa, pb = _const(a), b.primal
+        out = pa * pb
+        return _new(out, _full(_lift(b.tangent, out.dim()) * pa, out.shape))
+    return _t(_const(a) * _const(b))
 
 
 def div(a, b):
-    pa, pb = _const(primal_of(a)), _const(primal_of(b))
-    out = _t(pa / pb)
-    n = out.dim()
-    ta, tb = tangent_of(a), tangent_of(b)
-    return _combine(out, [_scaled(ta, 1.0 / _t(pb), n) if ta is not None else None,
-                          _scaled(tb, -out / pb, n) if tb is not None else None])
+    if type(b) is not Dual:
+        if type(a) is not Dual:
+            return _t(_const(a) / _const(b))
+        pb = _const(b)
+        out = a.primal / pb
+        return _new(out, _full(_lift(a.tangent, out.dim()) * (1.0 / pb), out.shape))
+    pb = b.primal
+    if type(a) is Dual:
+        out = a.primal / pb
+        n = out.dim()
+        return _new(out, _full(_lift(a.tangent, n) * (1.0 / pb) + _lift(b.tangent, n) * (-out / pb), out.shape))
+    out = _const(a) / pb
+    return _new(out, _full(_lift(b.tangent, out.dim()) * (-out / pb), out.shape))
 
 
 def power(a, b):
+    if type(a) is Dual and type(b) is not Dual:
+        pa, pb = a.primal, _const(b)
+        out = pa ** pb
+        return _new(out, _full(_lift(a.tangent, out.dim()) * (pb * pa ** (pb - 1)), out.shape))
     pa, pb = _const(primal_of(a)), _const(primal_of(b))
     out = _t(pa ** pb)
     n = out.dim()
@@ -132,19 +188,19 @@ def power(a, b):
 
 def unary(a, value, slope):
     """f(a) with f(a) = ``value`` and f'(a) = ``slope`` (tensors of the primal's shape)."""
-    return _combine(value, [_scaled(tangent_of(a), slope, value.dim())])
+    return _new(value, _lift(a.tangent, value.dim()) * slope)
 
 
 def where(cond, a, b):
     cond = primal_of(cond)
-    out = torch.where(cond, _t(primal_of(a)), _t(primal_of(b)))
-    ta, tb = tangent_of(a), tangent_of(b)
-    if ta is None and tb is None:
+    da, db = type(a) is Dual, type(b) is Dual
+    out = torch.where(cond, a.primal if da else _t(a), b.primal if db else _t(b))
+    if not (da or db):
         return out
-    shape = (max(t.shape[0] for t in (ta, tb) if t is not None), *out.shape)
-    za = _full(ta, out.shape) if ta is not None else torch.zeros(shape, dtype=out.dtype)
-    zb = _full(tb, out.shape) if tb is not None else torch.zeros(shape, dtype=out.dtype)
-    return Dual(out, torch.where(cond, za, zb))
+    n = out.dim()
+    ta = _lift(a.tangent, n) if da else 0.0
+    tb = _lift(b.tangent, n) if db else 0.0
+    return _new(out, _full(torch.where(cond, ta, tb), out.shape))
 
 
 def extreme(a, b, take_a):
@@ -222,7 +278,7 @@ class Dual:
     __rpow__ = lambda self, other: power(other, self)
 
     def __neg__(self):
-        return Dual(-self.primal, -self.tangent)
+        return _new(-self.primal, -self.tangent)
 
     # comparisons read the primal
     __gt__ = lambda self, other: self.primal > _const(primal_of(other))
@@ -280,8 +336,10 @@ class Dual:
 
     # ---------------------------------------------------------------- shape
     def __getitem__(self, idx):
+        if type(idx) is int:
+            return _new(self.primal[idx], self.tangent[:, idx])
         idx = idx.primal if isinstance(idx, Dual) else idx
-        return Dual(self.primal[idx], self.tangent[_index(idx)])
+        return _new(self.primal[idx], self.tangent[_index(idx)])
 
     def index_select(self, dim, index):
         return Dual(self.primal.index_select(dim, index), self.tangent.index_select(dim if dim < 0 else dim + 1, index))
@@ -291,7 +349,7 @@ class Dual:
 
     def narrow(self, dim, start, length):
         d = dim if dim < 0 else dim + 1
-        return Dual(self.primal.narrow(dim, start, length), self.tangent.narrow(d, start, length))
+        return _new(self.primal.narrow(dim, start, length), self.tangent.narrow(d, start, length))
 
     def flip(self, dim):
         dims = (dim,) if isinstance(dim, int) else tuple(dim)
