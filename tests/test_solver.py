@@ -148,3 +148,31 @@ def test_whole_lines_of_faces_are_found_and_a_partial_line_is_not():
     assert full_lines(torch.zeros(5, 4, dtype=torch.bool), 0).tolist() == []
     mask[4, 2] = True
     assert full_lines(mask, 0) is None
+
+
+@pytest.mark.parametrize("mode", ["no pressure", "pressure", "first order"])
+@pytest.mark.parametrize("axis", [0, 1])
+def test_the_wall_flux_is_the_rusanov_flux_of_the_mirror_pair_to_the_last_bit(mode, axis):
+    """wall_flux (closed form) against _face_flux of a state and its mirror image (the normal
+    velocity negated), the wall on either side: the same numbers, and the same tangents when
+    the parameters carry derivatives."""
+    from crowd_pinn.solver.tangents import seeded
+
+    grid = Grid((0.0, 2.0), (0.0, 1.0), 5, 3)
+    model = CrowdModel(1.34, (1.0, 0.0), ["pressure"] if mode == "pressure" else [])
+    params = {"alpha": 1.3, "c": 0.7, **({"kappa": 0.2} if mode == "pressure" else {})}
+    g = torch.Generator().manual_seed(axis)
+    W = torch.stack([0.05 + 0.9 * torch.rand(3, 5, generator=g, dtype=torch.float64),
+                     torch.randn(3, 5, generator=g, dtype=torch.float64), torch.randn(3, 5, generator=g, dtype=torch.float64)])
+    flip = torch.ones(3, 1, 1, dtype=torch.float64)
+    flip[1 + axis] = -1.0
+    for p in (params, seeded(params, list(params))):
+        solver = FiniteVolumeSolver(model, grid, p, OPEN_X, first_order=mode == "first order")
+        for solid_left in (True, False):
+            general = solver._face_flux(W * flip, W, axis) if solid_left else solver._face_flux(W, W * flip, axis)
+            closed = solver.wall_flux(W, axis, solid_left=solid_left)
+            if isinstance(general, torch.Tensor):
+                assert torch.equal(closed, general)
+            else:
+                assert torch.equal(closed.primal, general.primal)
+                assert torch.allclose(closed.tangent, general.tangent, rtol=1e-14, atol=1e-15)

@@ -30,7 +30,7 @@ from crowd_pinn.forecast.calibrate import PLAUSIBLE, Calibration, ModelSpec, boo
 from crowd_pinn.forecast.fields import GridFields
 from crowd_pinn.forecast.scoring import FIELD_NAMES, error_over_time, rmse
 from crowd_pinn.forecast.simulate import Window, simulate_windows
-from crowd_pinn.forecast.workers import SERIAL, Workers
+from crowd_pinn.forecast.workers import SERIAL, Task, Workers
 
 __all__ = ["BASELINES", "FAR_FROM_ENDS_M", "WEIDMANN", "Row", "baseline_rows", "best_baseline", "far_distance", "chosen_intervals", "ladder_specs", "ladder_step", "model_forecast",
            "over_time", "plausible_note", "run_table"]
@@ -104,14 +104,17 @@ def ladder_specs(models: dict, start: dict) -> list[ModelSpec]:
 
 
 def calibrate_twice(runs, ends, spec: ModelSpec, warm: dict, exit: str, calibration: dict,
-                    workers: Workers = SERIAL) -> Calibration:
+                    workers: Workers = SERIAL, start_fit: Task | None = None) -> Calibration:
     """The better (lower calibration cost) of two fits: from the configured start and from the
     last kept step's values (so a nested step cannot end worse than the step it extends, and a
-    poor local minimum of the last step is not inherited). The two run side by side on ``workers``."""
-    starts = [spec]
+    poor local minimum of the last step is not inherited). The configured-start fit goes to
+    ``workers`` (or is ``start_fit``, submitted earlier) while this process fits from ``warm``."""
+    start_fit = start_fit or workers.submit(calibrate, runs, ends, spec, exit=exit, **calibration)
+    fits = []
     if warm and any(abs(value - spec.values.get(name, 0.0)) > 1e-12 for name, value in warm.items()):
-        starts.append(ModelSpec(spec.name, spec.first_order, spec.effects, spec.free, {**spec.values, **warm}))
-    fits = workers.run([(calibrate, (runs, ends, s), {"exit": exit, **calibration}) for s in starts])
+        warm_spec = ModelSpec(spec.name, spec.first_order, spec.effects, spec.free, {**spec.values, **warm})
+        fits.append(calibrate(runs, ends, warm_spec, exit=exit, **calibration))
+    fits.insert(0, start_fit.result())
     best = min(fits, key=lambda c: c.cost)
     best.evaluations = sum(c.evaluations for c in fits)  # the cost of the step; the convergence is the best fit's
     return best
@@ -127,8 +130,12 @@ def run_table(f: GridFields, split: int, specs: list[ModelSpec], exit: str, cali
     truth, mask = f.values[split - 1:], f.interior()
     rows = baseline_rows(f, split, exit) + [Row(name, "extrapolation", a) for name, a in (extra or {}).items()]
     chosen, best_cost, warm = None, np.inf, {}
-    for spec in specs:
-        row = ladder_step(f, split, spec, exit, calibration, min_gain, best_cost, warm, runs, ends, workers)
+    # the configured-start fits of the later steps wait on nothing: submitted now, they run on the
+    # workers while this process walks the chain of warm starts (the first step's is fitted here)
+    ahead = [Task(calibrate, (runs or [f], ends or [split], specs[0]), {"exit": exit, **calibration})] if specs else []
+    ahead += [workers.submit(calibrate, runs or [f], ends or [split], spec, exit=exit, **calibration) for spec in specs[1:]]
+    for spec, start_fit in zip(specs, ahead):
+        row = ladder_step(f, split, spec, exit, calibration, min_gain, best_cost, warm, runs, ends, workers, start_fit)
         if row.kept:
             chosen, best_cost, warm = spec.name, row.calibration.cost, dict(row.calibration.theta)
         rows.append(row)
@@ -149,11 +156,12 @@ def far_distance(f: GridFields, far_from_ends: float | None = None) -> float:
 
 
 def ladder_step(f: GridFields, split: int, spec: ModelSpec, exit: str, calibration: dict, min_gain: float,
-                best_cost: float, warm: dict, runs=None, ends=None, workers: Workers = SERIAL) -> Row:
+                best_cost: float, warm: dict, runs=None, ends=None, workers: Workers = SERIAL,
+                start_fit: Task | None = None) -> Row:
     """One step of the ladder: ``spec`` calibrated (from its start and from ``warm``, the last kept
     step's values), its held-out forecast, and whether it is kept: its calibration cost is at
     least ``min_gain`` below ``best_cost``, the last kept step's. Not scored here."""
-    cal = calibrate_twice(runs or [f], ends or [split], spec, warm, exit, calibration, workers)
+    cal = calibrate_twice(runs or [f], ends or [split], spec, warm, exit, calibration, workers, start_fit)
     row = Row(spec.name, "calibrated", model_forecast(f, split, spec, cal.theta, exit), calibration=cal)
     row.kept = cal.cost <= (1.0 - min_gain) * best_cost
     return row

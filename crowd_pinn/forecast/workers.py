@@ -1,19 +1,22 @@
-"""Independent fits side by side in worker processes.
+"""Independent fits side by side: this process and worker processes.
 
-A forecast table has fits that do not wait on each other: the two starts of a ladder step (the
-configured start and the last kept step's values) and the block-bootstrap replicates. With
-``forecast.workers`` > 1 they run in that many spawned processes, each at ``forecast.threads``
-torch threads; the results come back in the order the calls were given, so a table is the same
-whatever the number of workers (the fits are deterministic). One process is the default for a
-job that shares its cores (a study runs its jobs side by side).
+A forecast table has fits that do not wait on each other: the configured-start fit of every
+ladder step (the chain of warm starts needs only the steps before it), and the block-bootstrap
+replicates. With ``forecast.workers`` = N > 1 they run on N processes at once: this one and N - 1
+spawned workers, each at ``forecast.threads`` torch threads. The workers take the calls in the
+order given; this process, when it waits for a result, runs a call that no worker has begun
+itself (taken from the end of the queue, so the two ends meet), so neither side idles while work
+is left. Each result comes back to the call it belongs to, so a table is the same whatever the
+number of workers (the fits are deterministic). One process is the default for a job that shares
+its cores (a study runs its jobs side by side).
 """
 from __future__ import annotations
 
 import multiprocessing
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor
 from typing import Callable
 
-__all__ = ["Workers"]
+__all__ = ["SERIAL", "Task", "Workers"]
 
 
 def start_worker(threads: int) -> None:
@@ -22,9 +25,32 @@ def start_worker(threads: int) -> None:
     torch.set_num_threads(int(threads))
 
 
+class Task:
+    """One call, run by a worker or, if none has begun it when its result is wanted (or when
+    :meth:`take` is called), here."""
+
+    def __init__(self, fn: Callable, args: tuple, kwargs: dict, future: Future | None = None):
+        self.fn, self.args, self.kwargs, self.future = fn, args, kwargs, future
+        self.done, self.value = False, None
+
+    def take(self) -> bool:
+        """Run the call here if no worker has begun it; True when it ran here."""
+        if self.done or (self.future is not None and not self.future.cancel()):
+            return False
+        self.value, self.done = self.fn(*self.args, **self.kwargs), True
+        return True
+
+    def result(self):
+        if not self.done and not self.take():
+            self.value, self.done = self.future.result(), True
+        return self.value
+
+
 class Workers:
-    """``run(calls)`` with calls [(function, args, kwargs)]: their results in order, run here
-    (``workers`` <= 1) or in a pool of spawned processes opened on first use and closed on exit."""
+    """``submit(fn, *args, **kwargs)`` gives a :class:`Task`; ``run(calls)`` with calls
+    [(function, args, kwargs)] gives their results in order. ``workers`` <= 1 runs everything
+    here, when its result is wanted; more opens ``workers`` - 1 spawned processes on first use,
+    closed on exit."""
 
     def __init__(self, workers: int = 1, threads: int = 1):
         self.workers, self.threads, self.pool = int(workers), int(threads), None
@@ -37,14 +63,21 @@ class Workers:
             self.pool.shutdown(wait=True, cancel_futures=True)
             self.pool = None
 
+    def submit(self, fn: Callable, *args, **kwargs) -> Task:
+        if self.workers <= 1:
+            return Task(fn, args, kwargs)
+        if self.pool is None:  # spawn: a forked torch can hang in its thread pool
+            self.pool = ProcessPoolExecutor(self.workers - 1, mp_context=multiprocessing.get_context("spawn"),
+                                            initializer=start_worker, initargs=(self.threads,))
+        return Task(fn, args, kwargs, self.pool.submit(fn, *args, **kwargs))
+
     def run(self, calls: list[tuple[Callable, tuple, dict]]) -> list:
         if self.workers <= 1 or len(calls) <= 1:
             return [fn(*args, **kwargs) for fn, args, kwargs in calls]
-        if self.pool is None:  # spawn: a forked torch can hang in its thread pool
-            self.pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                            initializer=start_worker, initargs=(self.threads,))
-        futures = [self.pool.submit(fn, *args, **kwargs) for fn, args, kwargs in calls]
-        return [f.result() for f in futures]
+        tasks = [self.submit(fn, *args, **kwargs) for fn, args, kwargs in calls]
+        for task in reversed(tasks):  # this process works from the end while the workers take the front
+            task.take()
+        return [task.result() for task in tasks]
 
 
 SERIAL = Workers(1)

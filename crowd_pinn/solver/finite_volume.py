@@ -372,7 +372,6 @@ class FiniteVolumeSolver:
         Along an axis where no fluid cell borders a solid one (rows of wall cells spanning the
         domain, seen along x) every face of a solid cell is zeroed: the fluid cells see no
         change, and a mirror flux at a domain edge carries no mass either."""
-        n = 1 + axis
         masks = self.solid_faces[axis]
         if not masks["mixed"]:
             return torch.where(masks["any"], torch.zeros_like(F), F)
@@ -380,22 +379,41 @@ class FiniteVolumeSolver:
         Wc = centre.narrow(dim, 1, centre.shape[dim] - 2)  # real cells (3, ..)
         Wpad = torch.cat([Wc.narrow(dim, 0, 1), Wc, Wc.narrow(dim, Wc.shape[dim] - 1, 1)], dim=dim)
         WLc, WRc = Wpad.narrow(dim, 0, m - 1), Wpad.narrow(dim, 1, m - 1)
-        flip = torch.ones(3, dtype=F.dtype)
-        flip[n] = -1.0
-        flip = flip.view(3, *([1] * (F.dim() - 1)))
         lines = masks["lines"]
         if all(v is not None for v in lines.values()):  # whole lines of faces (a strip's separator row):
             # the mirror fluxes on those lines only, not on every face
             left, right = lines["left"], lines["right"]
-            F = F.index_copy(dim, left, self._face_flux(WRc.index_select(dim, left) * flip, WRc.index_select(dim, left), axis))
-            F = F.index_copy(dim, right, self._face_flux(WLc.index_select(dim, right), WLc.index_select(dim, right) * flip, axis))
+            F = F.index_copy(dim, left, self.wall_flux(WRc.index_select(dim, left), axis, solid_left=True))
+            F = F.index_copy(dim, right, self.wall_flux(WLc.index_select(dim, right), axis, solid_left=False))
             both = lines["both"]
             return F.index_copy(dim, both, torch.zeros_like(F.index_select(dim, both))) if len(both) else F
-        F_leftsolid = self._face_flux(WRc * flip, WRc, axis)
-        F_rightsolid = self._face_flux(WLc, WLc * flip, axis)
+        F_leftsolid = self.wall_flux(WRc, axis, solid_left=True)
+        F_rightsolid = self.wall_flux(WLc, axis, solid_left=False)
         Fw = torch.where(masks["left"], F_leftsolid, F)
         Fw = torch.where(masks["right"], F_rightsolid, Fw)
         return torch.where(masks["both"], torch.zeros_like(Fw), Fw)
+
+    def wall_flux(self, W, axis: int, solid_left: bool):
+        """The Rusanov flux between the fluid state W and its mirror image across a wall face
+        (:meth:`_face_flux` of (mirror, W) or (W, mirror)), in closed form: the mass and tangential
+        fluxes cancel exactly, and the normal momentum flux is rho v_n^2 + p -+ s rho v_n (the
+        wall on the left: -), with s the Rusanov speed of W (the mirror has the same). The same
+        numbers as the general flux to the last bit (the cancelled terms are exact), for a fifth
+        of its operations."""
+        n = 1 + axis
+        rho, vn = W[0], W[n]
+        momentum = rho * vn
+        law = self.pressure_of(rho) if self.pressure_of is not None else None
+        if self.first_order:
+            s = self.lwr_speed(W, n)
+        elif law is None:
+            s = vn.abs()
+        else:
+            s = vn.abs() + law[1].clamp_min(0).sqrt()
+        normal = momentum * vn if law is None else momentum * vn + law[0]
+        normal = normal - s * momentum if solid_left else normal + s * momentum
+        zero = torch.zeros_like(primal_of(rho))
+        return torch.stack([zero, normal, zero] if n == 1 else [zero, zero, normal])
 
     def state(self, U: torch.Tensor) -> torch.Tensor:
         """Primitive (rho, vx, vy) of U; in first-order mode the velocity is v_e(rho) v0."""

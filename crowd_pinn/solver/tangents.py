@@ -232,6 +232,9 @@ def index_copy(a, dim, index, source):
     return Dual(out, ta.index_copy(dim if dim < 0 else dim + 1, index, ts))
 
 
+_BOUNDS = (float, int, type(None))  # clamp bounds that take the fast path
+
+
 def _index(idx):
     return (slice(None), *(idx if isinstance(idx, tuple) else (idx,)))
 
@@ -305,6 +308,10 @@ class Dual:
         return div(1.0, self)
 
     def clamp(self, min=None, max=None):
+        if type(min) in _BOUNDS and type(max) in _BOUNDS:  # numbers: one clamp, the tangent kept inside
+            p = self.primal
+            inside = p >= min if max is None else (p <= max if min is None else (p >= min) & (p <= max))
+            return _new(p.clamp(min, max), torch.where(inside, self.tangent, 0.0))
         out = self
         if min is not None:
             out = extreme(out, min, lambda a, b: a >= b)
