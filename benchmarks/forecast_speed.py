@@ -1,12 +1,13 @@
 """One run's default forecast table, timed: ``crowd-pinn-forecast`` run back to back on the same
 machine under each calibration setting (today's default: the exact Jacobian, the structured
-Gauss–Newton fit to convergence, two worker processes; the earlier default: forward differences
-with the fit cut at 8 evaluations, one process), each in its own run
-folder and MLflow store. Records per setting the wall seconds, and per calibrated row its
+Gauss–Newton fit to convergence, two processes; the earlier default: forward differences with the
+fit cut at 8 evaluations, one process) and, with ``--earlier DIR``, today's default command run
+by the code of another checkout (an earlier commit: ``git worktree add DIR COMMIT``), each in its
+own run folder and MLflow store. Records per setting the wall seconds, and per calibrated row its
 convergence, simulations, parameters at a bound and held-out ratios, and the chosen model's values
 against their own 90 % block-bootstrap intervals.
 
-    python benchmarks/forecast_speed.py [--run uo-050-180-180] [--out benchmarks/results/forecast_speed.json]
+    python benchmarks/forecast_speed.py [--run uo-050-180-180] [--earlier DIR] [--out benchmarks/results/forecast_speed.json]
 
 Writes docs/real-data.md's FORECAST_SPEED block.
 """
@@ -32,7 +33,7 @@ BIN = Path(sys.executable).parent
 ENV = {**os.environ, "CROWD_PINN_REAL_DATA_DIR": os.environ.get("CROWD_PINN_REAL_DATA_DIR",
                                                               str(ROOT.parent / "shared" / "data" / "real"))}
 SETTINGS = {
-    "exact, structured Gauss–Newton, 2 workers (default)": [],
+    "exact, structured Gauss–Newton, 2 processes (default)": [],
     "2-point, 8 evaluations, 1 process (earlier default)": ["forecast.calibration.jacobian=2-point",
                                                             "forecast.calibration.max_evaluations=8",
                                                             "forecast.workers=1"],
@@ -56,15 +57,26 @@ def chosen_inside(record: dict) -> dict:
                 "inside": spans[k]["low"] <= v <= spans[k]["high"]} for k, v in row["parameters"].items() if k in spans}
 
 
-def measure(run: str) -> dict:
+def commit_of(checkout: Path) -> str:
+    return subprocess.run(["git", "-C", str(checkout), "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                          check=True).stdout.strip()
+
+
+def measure(run: str, earlier: Path | None = None) -> dict:
+    """Each setting's table, in turn; ``earlier``: also the default command on that checkout's code."""
     out = {"run": run, "threads": 1, "settings": {}}
-    for label, overrides in SETTINGS.items():
+    settings = {label: (overrides, ENV) for label, overrides in SETTINGS.items()}
+    if earlier is not None:
+        label = f"the same default command on the code of {commit_of(earlier)}"
+        settings[label] = ([], {**ENV, "PYTHONPATH": str(Path(earlier).resolve())})
+        out["earlier_commit"] = commit_of(earlier)
+    for label, (overrides, env) in settings.items():
         with tempfile.TemporaryDirectory() as tmp:
             folder = Path(tmp) / "run"
             args = [str(BIN / "crowd-pinn-forecast"), "data=hermes_corridor", f"data.run={run}.txt",
                     f"hydra.run.dir={folder}", f"tracking.uri=sqlite:///{Path(tmp) / 'mlflow.db'}", *overrides]
             t0 = time.perf_counter()
-            done = subprocess.run(args, cwd=tmp, capture_output=True, text=True, env=ENV)
+            done = subprocess.run(args, cwd=tmp, capture_output=True, text=True, env=env)
             wall = time.perf_counter() - t0
             if done.returncode != 0:
                 raise SystemExit(f"{label}: crowd-pinn-forecast failed:\n{done.stderr[-3000:]}")
@@ -102,8 +114,9 @@ def main(argv=None) -> None:
     ap.add_argument("--run", default="uo-050-180-180")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "forecast_speed.json")
     ap.add_argument("--docs", type=Path, default=ROOT / "docs" / "real-data.md")
+    ap.add_argument("--earlier", type=Path, default=None, help="a checkout of an earlier commit: its code runs the default too")
     a = ap.parse_args(argv)
-    result = measure(a.run)
+    result = measure(a.run, a.earlier)
     a.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = a.out.with_suffix(".tmp")
     tmp.write_text(json.dumps(result, indent=2) + "\n")

@@ -89,9 +89,16 @@ def start(run: str, window: str, data_root: str):
     return s, f, f.split_index(s["heldout_share"]), time.time()
 
 
+def write_whole(path: Path, rec: dict) -> None:
+    """The JSON record whole or not at all: another job of the study may be reading it."""
+    part = path.with_suffix(f".{os.getpid()}.part")
+    part.write_text(json.dumps(rec, indent=1))
+    part.replace(path)
+
+
 def save(out: str, name: str, rec: dict, t0: float, what: str) -> dict:
     rec["wall_s"] = time.time() - t0
-    (Path(out) / name).write_text(json.dumps(rec, indent=1))
+    write_whole(Path(out) / name, rec)
     print(f"{name}: {what}, {rec['wall_s']:.0f} s", flush=True)
     return rec
 
@@ -174,7 +181,7 @@ def intervals(job):
     wall = rec["wall_s"]
     rec = save(out, f"{run}_{window}.json", rec, t0, "intervals")
     rec["intervals_wall_s"], rec["wall_s"] = rec["wall_s"], wall
-    (Path(out) / f"{run}_{window}.json").write_text(json.dumps(rec, indent=1))
+    write_whole(Path(out) / f"{run}_{window}.json", rec)
 
 
 def figures(job):
@@ -323,6 +330,12 @@ def committed_report() -> str:
     return report(ROOT / "benchmarks" / "results" / "forecast", "steady")
 
 
+def call(job):
+    """(function, arguments) of one study job, for a pool map over jobs of several phases."""
+    function, arguments = job
+    return function(arguments)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--jobs", type=int, default=2)
@@ -355,15 +368,19 @@ def main():
     with Pool(a.jobs) as pool:
         if "tables" in a.phases:
             pool.map(one, jobs, chunksize=1)
+        # once the tables are written, the intervals and leave-one-run-out fits wait on nothing:
+        # one queue for both, so that no worker idles while the other finishes a phase
+        later = []
         if "intervals" in a.phases:
-            pool.map(intervals, [(*j, a.replicates) for j in jobs], chunksize=1)
+            later += [(intervals, (*j, a.replicates)) for j in jobs]
+        if "transfer" in a.phases and a.transfer:
+            later += [(transfer, (r, w, a.data_root, a.out, a.transfer, a.within_regime)) for w in a.windows[:1]
+                      for r in a.runs]
+        pool.map(call, later, chunksize=1)
         if "figures" in a.phases:
             pool.map(figures, jobs, chunksize=1)
         if "pinn" in a.phases:
             pool.map(pinn, jobs, chunksize=1)
-        if "transfer" in a.phases and a.transfer:
-            pool.map(transfer, [(r, w, a.data_root, a.out, a.transfer, a.within_regime) for w in a.windows[:1]
-                                for r in a.runs], chunksize=1)
     if "report" in a.phases:
         text = "".join(report(Path(a.out), w) for w in a.windows)
         (Path(a.out) / "table.md").write_text(text)

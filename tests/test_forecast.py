@@ -474,3 +474,33 @@ def test_a_complete_model_leaves_nothing_to_trace():
     traces = trace_candidates([fields], [split], cal, ["pressure", "viscosity", "linear_drag"], **settings)
     assert {t.effect for t in traces} == {"pressure", "viscosity", "linear_drag"}
     assert max(t.share for t in traces) < 0.05
+
+
+# ---------------------------------------------------------------- the device
+@pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has a GPU")
+def test_a_missing_gpu_is_refused_in_one_sentence_before_any_run(tmp_path):
+    r = run_cli(["crowd-pinn-forecast", *SMALL, f"hydra.run.dir={tmp_path / 'f'}", "forecast.device=cuda"], tmp_path,
+                tmp_path / "cache")
+    assert r.returncode == 2 and "forecast.device=cuda: torch sees no CUDA GPU here" in r.stderr
+    assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "mlflow.db").exists()
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA GPU")
+def test_the_calibration_residual_and_its_jacobian_on_the_gpu_are_the_cpus():
+    """The residual and its exact Jacobian computed with the solver on the GPU (torch's
+    default-device context, as crowd-pinn-forecast runs it) equal the CPU's to round-off, float64 on both."""
+    from crowd_pinn.core.runtime import on_device
+    from crowd_pinn.forecast.calibrate import field_scales, residual_jacobian, shooting_windows
+
+    fields, _ = truth_fields(CrowdModel(1.34, (1.0, 0.0), ["pressure"]), {"alpha": 1.5, "c": 0.8, "kappa": 0.1})
+    split = fields.split_index(0.25)
+    spec = ModelSpec("pressure", False, ("pressure",), ("alpha", "c", "v_max", "kappa"),
+                     {"alpha": 1.2, "c": 0.6, "v_max": 1.3, "kappa": 0.08})
+    windows = shooting_windows([fields], [split], 8, 4)
+    scales = field_scales([fields], [split])
+    theta = {k: spec.values[k] for k in spec.free}
+    r_cpu, J_cpu = residual_jacobian([fields], windows, spec, theta, scales, "measured")
+    with on_device("cuda"):
+        r_gpu, J_gpu = residual_jacobian([fields], windows, spec, theta, scales, "measured")
+    assert np.allclose(r_gpu, r_cpu, rtol=1e-10, atol=1e-12) and np.allclose(J_gpu, J_cpu, rtol=1e-9, atol=1e-10)

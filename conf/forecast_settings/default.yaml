@@ -30,6 +30,8 @@ bootstrap: 8                 # block-bootstrap replicates for the chosen model's
 pinn_run: null               # a crowd-pinn-train run dir on the same data that held out the forecast
                              # window (data.heldout_window): adds the PINN's extrapolation row
 threads: 1                   # torch threads per process
+device: auto                 # where the solver runs: auto (a CUDA GPU where torch sees one, else cpu), cpu,
+                             # cuda or cuda:N; float64 on both
 workers: 2                   # processes for the fits that do not wait on each other (the ladder steps'
                              # configured-start fits beside the chain of warm starts, the bootstrap
                              # replicates): this one and workers - 1 others (forecast/workers.py); 1 runs them in turn

@@ -18,7 +18,7 @@ from crowd_pinn.cli.entry import (CONFIG_PATH, check_paths, hydra_context, hydra
                                   torch_threads)
 from crowd_pinn.core.errors import ConfigError, DataError
 from crowd_pinn.core.owned_dir import claim_run_dir
-from crowd_pinn.core.runtime import configure
+from crowd_pinn.core.runtime import configure, on_device
 from crowd_pinn.diagnosis.fits import seed_fit_names, split_threads
 from crowd_pinn.diagnosis.pipeline import diagnose, prepare
 from crowd_pinn.reporting.outputs import write_json
@@ -121,7 +121,7 @@ def run_measured(config: dict, cfg: DictConfig) -> dict:
 
     settings, dg = config["forecast"], config["diagnosis"]
     # build: the data, the base model and the candidates, checked before any run opens
-    out_dir, choices, fields, split = prepare_measured(config, "crowd-pinn-diagnose", LOOP_FILES)
+    out_dir, choices, fields, split, device = prepare_measured(config, "crowd-pinn-diagnose", LOOP_FILES)
     loop = dg.get("simulation") or {}
     base_spec(settings, loop.get("base", "fundamental_diagram"))
     runs, ends = calibration_runs(config, fields)
@@ -137,7 +137,7 @@ def run_measured(config: dict, cfg: DictConfig) -> dict:
             "diagnosis.fitter": "simulation"}
     if sweep_parent:
         tags["mlflow.parentRunId"] = sweep_parent
-    with tracked_run(client, exp_id, "diagnose", tags, params=config) as tracked:
+    with tracked_run(client, exp_id, "diagnose", tags, params=config) as tracked, on_device(device):
         start = time.time()
         record = simulation_loop(fields, split, settings, loop, float(dg.get("refit_z", 2.0)),
                                  int(dg["selector"].get("max_effects", 2)), runs, ends, log.info)

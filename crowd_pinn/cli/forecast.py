@@ -18,7 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from crowd_pinn.cli.entry import CONFIG_PATH, check_paths, hydra_context, hydra_log, run_command, torch_threads
 from crowd_pinn.core.owned_dir import claim_run_dir
-from crowd_pinn.core.runtime import configure
+from crowd_pinn.core.runtime import configure, on_device, resolve_device
 from crowd_pinn.data.sources import check_serves, open_source
 from crowd_pinn.forecast import GridFields, forecast_boundaries
 from crowd_pinn.forecast.calibrate import check_jacobian
@@ -62,8 +62,10 @@ def calibration_runs(config: dict, target: GridFields):
 def prepare_measured(config: dict, command: str, files: list[str]):
     """What a command on measured fields does before any run opens: threads, the run directory
     claimed for ``files``, the data on its grid with its split, the boundary series and the
-    Jacobian checked. Returns (out_dir, Hydra choices, fields, split)."""
+    Jacobian checked, the device resolved (forecast.device). Returns (out_dir, Hydra choices,
+    fields, split, device)."""
     settings = config["forecast"]
+    device = resolve_device(settings.get("device", "auto"), "forecast.device")  # a missing GPU: one sentence, no run
     configure(torch_threads(settings.get("threads", 1)), "tuned")
     out_dir, choices, _ = hydra_context()
     check_paths(out_dir.resolve(), config["tracking"]["uri"])
@@ -72,14 +74,14 @@ def prepare_measured(config: dict, command: str, files: list[str]):
     split = fields.split_index(float(settings["heldout_share"]))
     forecast_boundaries(fields, settings["exit"])  # an open side without its series: refused before any run
     check_jacobian(settings["calibration"].get("jacobian", "exact"))
-    return out_dir, choices, fields, split
+    return out_dir, choices, fields, split, device
 
 
 def run(cfg: DictConfig) -> dict:
     # compose
     config = OmegaConf.to_container(cfg, resolve=True)
     settings = config["forecast"]
-    out_dir, choices, fields, split = prepare_measured(config, "crowd-pinn-forecast", FORECAST_FILES)
+    out_dir, choices, fields, split, device = prepare_measured(config, "crowd-pinn-forecast", FORECAST_FILES)
     specs = ladder_specs(settings["models"], settings["start"])
     runs, ends = calibration_runs(config, fields)
     extra = {}
@@ -95,7 +97,9 @@ def run(cfg: DictConfig) -> dict:
     # run
     with tracked_run(client, exp_id, "forecast", tags, params=config) as tracked:
         start = time.time()
-        with Workers(int(settings.get("workers", 1)), int(settings.get("threads", 1))) as workers:
+        # every tensor the solver makes lands on the device (torch's default-device context), the
+        # worker processes' too
+        with on_device(device), Workers(int(settings.get("workers", 1)), int(settings.get("threads", 1))) as workers:
             rows, chosen = run_table(fields, split, specs, settings["exit"], settings["calibration"],
                                      float(settings["min_gain"]), log.info, runs, ends, extra, workers,
                                      settings.get("far_from_ends_m"))

@@ -22,15 +22,16 @@ from crowd_pinn.core.errors import ConfigError
 if TYPE_CHECKING:
     import torch
 
-__all__ = ["busy_cores", "configure", "default_threads", "resolve_device", "tune_allocator"]
+__all__ = ["busy_cores", "configure", "default_threads", "on_device", "resolve_device", "tune_allocator"]
 
 M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
 _TUNED = False
 
 
-def resolve_device(name) -> "torch.device":
-    """trainer.device: auto (a CUDA GPU where torch sees one, else the CPU), cpu, cuda or cuda:N.
-    A GPU that is not there is refused in one sentence, never silently replaced by the CPU."""
+def resolve_device(name, key: str = "trainer.device") -> "torch.device":
+    """``key`` (trainer.device, forecast.device): auto (a CUDA GPU where torch sees one, else the
+    CPU), cpu, cuda or cuda:N. A GPU that is not there is refused in one sentence, never silently
+    replaced by the CPU."""
     import torch  # here, not at the top: a command checks its config before torch is loaded
 
     name = "auto" if name is None else str(name).strip().lower()
@@ -40,14 +41,26 @@ def resolve_device(name) -> "torch.device":
         return torch.device("cpu")
     if name == "cuda" or (name.startswith("cuda:") and name[5:].isdigit()):
         if not torch.cuda.is_available():
-            raise ConfigError(f"trainer.device={name}: torch sees no CUDA GPU here (torch {torch.__version__}); "
-                              "use trainer.device=cpu or auto")
+            raise ConfigError(f"{key}={name}: torch sees no CUDA GPU here (torch {torch.__version__}); "
+                              f"use {key}=cpu or auto")
         index = int(name[5:]) if ":" in name else 0
         if index >= torch.cuda.device_count():
-            raise ConfigError(f"trainer.device={name}: this machine has {torch.cuda.device_count()} CUDA device(s), "
+            raise ConfigError(f"{key}={name}: this machine has {torch.cuda.device_count()} CUDA device(s), "
                               f"numbered from 0; use cuda:0 to cuda:{torch.cuda.device_count() - 1}")
         return torch.device("cuda", index)
-    raise ConfigError(f"trainer.device={name} is not a device; use auto, cpu, cuda or cuda:N")
+    raise ConfigError(f"{key}={name} is not a device; use auto, cpu, cuda or cuda:N")
+
+
+def on_device(device):
+    """A context in which torch makes new tensors on ``device`` (torch's default-device context):
+    nothing on the CPU, where they land anyway, since that context intercepts every torch call
+    (about 6 % more per operation on the solver's small arrays)."""
+    import contextlib
+
+    import torch
+
+    device = torch.device(device)
+    return contextlib.nullcontext() if device.type == "cpu" else device
 
 
 def busy_cores(window_s: float = 0.25) -> float | None:

@@ -111,7 +111,7 @@ def start_states(runs, windows, model, ny: int, nx: int) -> torch.Tensor:
         rows = slice(k * (ny + 1), k * (ny + 1) + ny)
         rest[:, rows] = runs[w.run].state(w.start, 0.0)
         unit[:, rows] = runs[w.run].state(w.start, 1.0) - rest[:, rows]
-    return torch.from_numpy(rest) + model.v_max * torch.from_numpy(unit)
+    return torch.as_tensor(rest) + model.v_max * torch.as_tensor(unit)
 
 
 def run_strips(runs, windows, model, params, exit, first_order, capacity=None):

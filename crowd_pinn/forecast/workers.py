@@ -19,10 +19,12 @@ from typing import Callable
 __all__ = ["SERIAL", "Task", "Workers"]
 
 
-def start_worker(threads: int) -> None:
+def start_worker(threads: int, device: str) -> None:
     import torch
 
     torch.set_num_threads(int(threads))
+    if torch.device(device).type != "cpu":  # the device the command runs its solver on (the CPU needs no mode)
+        torch.set_default_device(device)
 
 
 class Task:
@@ -50,7 +52,7 @@ class Workers:
     """``submit(fn, *args, **kwargs)`` gives a :class:`Task`; ``run(calls)`` with calls
     [(function, args, kwargs)] gives their results in order. ``workers`` <= 1 runs everything
     here, when its result is wanted; more opens ``workers`` - 1 spawned processes on first use,
-    closed on exit."""
+    closed on exit, on the default device of the moment they open (``with torch.device(...)``)."""
 
     def __init__(self, workers: int = 1, threads: int = 1):
         self.workers, self.threads, self.pool = int(workers), int(threads), None
@@ -67,8 +69,10 @@ class Workers:
         if self.workers <= 1:
             return Task(fn, args, kwargs)
         if self.pool is None:  # spawn: a forked torch can hang in its thread pool
+            import torch
+
             self.pool = ProcessPoolExecutor(self.workers - 1, mp_context=multiprocessing.get_context("spawn"),
-                                            initializer=start_worker, initargs=(self.threads,))
+                                            initializer=start_worker, initargs=(self.threads, str(torch.get_default_device())))
         return Task(fn, args, kwargs, self.pool.submit(fn, *args, **kwargs))
 
     def run(self, calls: list[tuple[Callable, tuple, dict]]) -> list:

@@ -160,13 +160,14 @@ class FiniteVolumeSolver:
         self.series_at = {side: self.ghost_positions(side) for side in self.series}
         # each series sampled once at its side's ghost positions: (times, (T, 3, L)); a stage then
         # only interpolates in time, differentiably in the stage's time
-        self.series_table = {side: (s.times, torch.from_numpy(np.stack([np.stack([np.interp(self.series_at[side], s.s, v[c])
-                                                                               for c in range(3)]) for v in s.values])))
-                             for side, s in self.series.items()}
+        tables = {side: np.stack([np.stack([np.interp(self.series_at[side], s.s, v[c]) for c in range(3)]) for v in s.values])
+                  for side, s in self.series.items()}
+        self.series_table = {side: (self.series[side].times, torch.as_tensor(table)) for side, table in tables.items()}
         # the given states sit in the ghost cells, so they enter the CFL bound: per side and sample,
         # the fastest state along the side, |vx|/dx + |vy|/dy (series_speed reads the samples around t)
-        self.series_speeds = {side: (times, (table[:, 1].abs() / grid.dx + table[:, 2].abs() / grid.dy).amax(dim=1).numpy())
-                              for side, (times, table) in self.series_table.items()}
+        self.series_speeds = {side: (self.series[side].times,
+                                     (np.abs(table[:, 1]) / grid.dx + np.abs(table[:, 2]) / grid.dy).max(axis=1))
+                              for side, table in tables.items()}
         self.time = 0.0  # of the stage being evaluated (a measured boundary state depends on it)
         self.params = {k: torch.tensor(float(v), dtype=torch.float64) if isinstance(v, numbers.Real) else v
                        for k, v in params.items()}
@@ -178,9 +179,9 @@ class FiniteVolumeSolver:
         self.diffusivity = sum(get_effect(e).diffusivity({**model.fixed(), **self.params}) for e in model.effects
                                if get_effect(e).diffusivity is not None)
         self.solid_np = grid.solid_mask(obstacles)
-        self.solid = torch.from_numpy(self.solid_np)
+        self.solid = torch.as_tensor(self.solid_np)
         X, Y = grid.centres()
-        self.X, self.Y = torch.from_numpy(X), torch.from_numpy(Y)
+        self.X, self.Y = torch.as_tensor(X), torch.as_tensor(Y)
         # faces touching a solid cell (interior obstacles): mirrored states; a cell with a solid
         # neighbour along an axis reconstructs first order along that axis (only: a wall above a
         # cell does not blur the flow along it)
@@ -202,7 +203,7 @@ class FiniteVolumeSolver:
             if side not in SIDES or not cap > 0:
                 raise ConfigError(f"capacity needs a side ({', '.join(SIDES)}) and a positive flux, got {side}: {cap}")
         # distance to the nearest wall, for effects of the geometry (model/effects.py: wall_slowdown)
-        self.wall_distance = torch.from_numpy(grid.wall_distance(self.boundaries, self.solid_np)) \
+        self.wall_distance = torch.as_tensor(grid.wall_distance(self.boundaries, self.solid_np)) \
             if model.needs("wall_distance") else None
         d = model.direction(self.X, self.Y)
         self.direction_padded = torch.nn.functional.pad(torch.stack(d)[None], (2, 2, 2, 2), mode="replicate")[0]
@@ -480,7 +481,7 @@ class FiniteVolumeSolver:
         speed = (vx / self.grid.dx + vy / self.grid.dy).max()
         given = self.series_speed(float(self.time))
         if float(speed) < given:  # the fastest given boundary state bounds the step
-            speed = torch.tensor(given, dtype=U.dtype)
+            speed = torch.tensor(given, dtype=U.dtype, device=U.device)
         dt = self.cfl / speed.clamp_min(1e-8)
         if self.first_order:
             return dt
@@ -508,18 +509,20 @@ class FiniteVolumeSolver:
     def snapshot(self, U: torch.Tensor, snaps: list, tangents: list):
         """Append the primitive state of U (and its tangent, when U carries one)."""
         W = self.state(U)
-        snaps.append(primal_of(W).detach().numpy().copy())
+        snaps.append(primal_of(W).detach().cpu().numpy().copy())
         tangent = tangent_of(W)
-        tangents.append(None if tangent is None else tangent.detach().numpy().copy())
+        tangents.append(None if tangent is None else tangent.detach().cpu().numpy().copy())
 
     def run(self, rho0, v0x, v0y, times) -> Solution:
         """Integrate from t = times[0] and return snapshots at every entry of ``times``.
         The initial fields are arrays or (dual) tensors."""
         times = np.asarray(times, float)
-        W = torch.stack([a if isinstance(a, Dual) else torch.as_tensor(a, dtype=torch.float64) for a in (rho0, v0x, v0y)])
+        device = self.solid.device  # the solver's: the default device when it was built
+        W = torch.stack([a if isinstance(a, Dual) else torch.as_tensor(a, dtype=torch.float64, device=device)
+                         for a in (rho0, v0x, v0y)])
         W = torch.where(self.solid[None], torch.zeros_like(W), W)
         U = self.conservative(W)
-        t, steps = torch.tensor(float(times[0]), dtype=torch.float64), 0
+        t, steps = torch.tensor(float(times[0]), dtype=torch.float64, device=device), 0
         self.time = t
         self.mass_out = 0.0
         snaps, tangents = [], []

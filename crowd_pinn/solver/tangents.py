@@ -214,7 +214,7 @@ def join(parts, dim: int, stacked: bool):
     primals = [_t(primal_of(p)) for p in parts]
     out = torch.stack(primals, dim) if stacked else torch.cat(primals, dim)
     P = next(t.shape[0] for t in map(tangent_of, parts) if t is not None)
-    tangents = [tangent_of(p) if isinstance(p, Dual) else torch.zeros(P, *q.shape, dtype=q.dtype)
+    tangents = [tangent_of(p) if isinstance(p, Dual) else torch.zeros(P, *q.shape, dtype=q.dtype, device=q.device)
                 for p, q in zip(parts, primals)]
     d = dim if dim < 0 else dim + 1  # a negative dim counts from the end in both
     return Dual(out, torch.stack(tangents, d) if stacked else torch.cat(tangents, d))
@@ -227,8 +227,9 @@ def index_copy(a, dim, index, source):
     if ta is None and ts is None:
         return out
     P = (ta if ta is not None else ts).shape[0]
-    ta = _full(ta, out.shape) if ta is not None else torch.zeros(P, *out.shape, dtype=out.dtype)
-    ts = _full(ts, primal_of(source).shape) if ts is not None else torch.zeros(P, *primal_of(source).shape, dtype=out.dtype)
+    ta = _full(ta, out.shape) if ta is not None else torch.zeros(P, *out.shape, dtype=out.dtype, device=out.device)
+    ts = _full(ts, primal_of(source).shape) if ts is not None else torch.zeros(P, *primal_of(source).shape, dtype=out.dtype,
+                                                                               device=out.device)
     return Dual(out, ta.index_copy(dim if dim < 0 else dim + 1, index, ts))
 
 
