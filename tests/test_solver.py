@@ -176,3 +176,29 @@ def test_the_wall_flux_is_the_rusanov_flux_of_the_mirror_pair_to_the_last_bit(mo
             else:
                 assert torch.equal(closed.primal, general.primal)
                 assert torch.allclose(closed.tangent, general.tangent, rtol=1e-14, atol=1e-15)
+
+
+def test_a_step_size_that_divides_the_snapshot_interval_gives_the_derivative_of_the_smooth_side():
+    """At alpha = 10 the relaxation bound makes the step 0.01 s, which divides a 0.25 s snapshot
+    interval: the last step of each interval is then a tie between the stable step and the time
+    left. The derivative in alpha must be that of the side where the last step is the remainder
+    (the snapshot's time fixed), against central differences taken just below the tie; taking the
+    stable step there gave the snapshot time a derivative and the calibration gradient the wrong sign."""
+    from crowd_pinn.solver.tangents import seeded
+
+    grid = Grid((0.0, 8.0), (0.0, 1.8), 10, 3)
+    X, Y = grid.centres()
+    rho0 = 0.3 + 0.2 * np.exp(-(X - 3) ** 2)
+    model = CrowdModel(1.34, (1.0, 0.0))
+    times = [0.0, 0.25, 0.5]
+
+    def run(alpha):
+        p = alpha if isinstance(alpha, dict) else {"alpha": alpha, "c": 0.6}
+        return FiniteVolumeSolver(model, grid, p, OPEN_X).run(rho0, 0.5 + 0 * X, 0 * X, times)
+
+    tie = run(seeded({"alpha": 10.0, "c": 0.6}, ["alpha"]))
+    assert tie.steps == 50  # 0.25 / (0.25 * 0.4 / 10) steps per interval: the bound binds and divides it
+    h = 1e-6
+    below = (run(10.0 * (1 - 2 * h)).states - run(10.0 * (1 - 4 * h)).states) / (2 * 10.0 * h)  # d/d alpha at 10 (1 - 3h)
+    scale = np.abs(below).max()
+    assert scale > 1e-3 and np.abs(tie.tangents[0] - below).max() <= 1e-5 * scale

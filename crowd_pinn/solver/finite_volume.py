@@ -531,7 +531,7 @@ class FiniteVolumeSolver:
         rmin, rmax = float(U[0][~self.solid].min()), float(U[0][~self.solid].max())
         for target in times[1:]:
             while float(t) < target - 1e-12:
-                dt = smaller(self.stable_dt(U), target - t)  # the last step ends on the snapshot's time
+                dt = last_or_stable(self.stable_dt(U), target - t)  # the last step ends on the snapshot's time
                 U = self.step(U, dt)
                 t = t + dt
                 self.time = t
@@ -564,6 +564,16 @@ def full_lines(mask: torch.Tensor, dim: int) -> torch.Tensor | None:
     rebuilt = torch.zeros_like(mask)
     rebuilt.index_fill_(dim, lines, True)
     return lines if bool((rebuilt == mask).all()) else None
+
+
+def last_or_stable(stable, remaining):
+    """The step to take: the time left to the snapshot when the stable step reaches it (to a
+    relative 1e-9, which also catches a stable step that divides the interval exactly), else the
+    stable step. The remainder's tangent is minus the tangents of the steps before it, so the
+    snapshot's time carries no derivative; taking the stable step on such a tie would give the
+    snapshot time the derivative of the step size (a stable step of 0.01 s at alpha = 10 divides
+    a 0.25 s slice: the fits that stalled there had a gradient of the wrong sign in alpha)."""
+    return remaining if float(remaining) <= float(stable) * (1.0 + 1e-9) else stable
 
 
 def smaller(a, b):
