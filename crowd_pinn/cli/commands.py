@@ -65,7 +65,7 @@ COMMANDS = {c.module: c for c in (
             "held-out rest beside the baselines (persistence, per-cell mean, Weidmann's LWR)",
             ("forecast.heldout_share=0.25  forecast.exit=measured|free  forecast.min_gain=0.05",
              "forecast.calibration.jacobian=exact|2-point  forecast.calibration.max_evaluations=40",
-             "forecast.workers=2  forecast.threads=1  forecast.bootstrap=8",
+             "forecast.workers=2  forecast.threads=1  forecast.bootstrap=8  forecast.device=auto|cpu|cuda",
              "forecast.pinn_run=RUN_DIR  data.runs=[A.txt,B.txt]",
              "data.run=FILE (with data=hermes_corridor)  data.path=DIR (with data=dataset)"),
             "crowd-pinn-forecast data=hermes_corridor data.run=uo-180-180-095.txt"),
