@@ -235,7 +235,7 @@ class FiniteVolumeSolver:
         if side not in self.series:
             return None
         times, table = self.series_table[side]
-        k = int(np.clip(np.searchsorted(times, float(self.time), side="right") - 1, 0, len(times) - 1))
+        k = sample_before(times, float(self.time))
         if k + 1 == len(times):
             return table[k].to(dtype)
         w = (self.time - times[k]) / (times[k + 1] - times[k])
@@ -248,7 +248,7 @@ class FiniteVolumeSolver:
         stage states are linear between samples, so their speed is at most the samples')."""
         fastest = 0.0
         for times, speeds in self.series_speeds.values():
-            k = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 1))
+            k = sample_before(times, t)
             fastest = max(fastest, float(speeds[k:k + 3].max()))
         return fastest
 
@@ -564,6 +564,11 @@ def full_lines(mask: torch.Tensor, dim: int) -> torch.Tensor | None:
     rebuilt = torch.zeros_like(mask)
     rebuilt.index_fill_(dim, lines, True)
     return lines if bool((rebuilt == mask).all()) else None
+
+
+def sample_before(times: np.ndarray, t: float) -> int:
+    """The index of the last sample at or before ``t`` (the first before the series, the last after it)."""
+    return int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 1))
 
 
 def last_or_stable(stable, remaining):
