@@ -30,6 +30,23 @@ def test_rosenbrock_zero_residual_valley_is_found():
     np.testing.assert_allclose(fit.x, [1.0, 1.0], atol=1e-6)
 
 
+def test_a_small_fall_along_a_flat_valley_far_from_its_minimum_is_not_convergence():
+    # Rosenbrock's valley under a large residual that no parameter moves (C = 30 in two entries):
+    # damped steps along the curved floor each lower the cost by less than ftol of itself while
+    # the minimum (1, 1), cost C^2, is still 23x ftol of the cost away. Converged must mean that
+    # what is left to gain is below ftol, as the known minimum measures it.
+    C, weight, ftol = 30.0, 0.1, 1e-6
+
+    def rj(x):
+        r = np.array([C, C, 10 * (x[1] - x[0] ** 2), weight * (1 - x[0])])
+        return r, np.array([[0.0, 0.0], [0.0, 0.0], [-20 * x[0], 10.0], [-weight, 0.0]])
+
+    fit = solve_bounded(rj, [-1.2, 1.0], [-5, -5], [5, 5], ftol=ftol, gtol=1e-12, max_passes=400)
+    assert fit.converged
+    left_to_gain = fit.cost - C ** 2
+    assert 0.0 <= left_to_gain <= ftol * fit.cost
+
+
 def exponential_problem():
     rng = np.random.default_rng(2)
     t = np.linspace(0, 2, 30)

@@ -26,7 +26,9 @@ accepted when the cost falls; lambda follows Nielsen's rule from the gain ratio.
 positive definite on F, or the augmented model predicted worse than Gauss–Newton at the last
 step, or the last trial was rejected, the step falls back to Gauss–Newton.
 
-Stops (``status``): the cost fell by less than ``ftol`` of itself over an accepted step (2), the
+Stops (``status``): the cost fell by less than ``ftol`` of itself over an accepted step and a full
+Gauss–Newton step from there predicts a fall below ``ftol`` of the cost too (2; NL2SOL's relative
+function convergence: a small fall alone also happens along a flat valley far from its minimum), the
 projected gradient's largest entry fell below ``gtol`` (1) — both converged; rejected trials
 shrank the step below ``xtol`` (3, stalled: not converged, the residual is rough at that scale or
 the derivatives are wrong; 4, converged, where the gradient has fallen to 1e-6 of the start's and
@@ -171,9 +173,22 @@ def solve_bounded(residual_jacobian: Callable[[np.ndarray], tuple[np.ndarray, np
             S, use_s = structured_model(S, step, g, JtJ, J, J_new, r_new, f - f_new)
         damping, grow, cheap_trial = damping * max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3), 2.0, False
         x, r, J, iterations = x + step, r_new, J_new, iterations + 1
-        if f - f_new < ftol * f:
+        if f - f_new < ftol * f and predicted_fall(J, r, x, lo, hi) <= ftol * f_new:
             optimality = float(np.max(np.abs(projected_gradient(J.T @ r, x, lo, hi)), initial=0.0))
             return LsqResult(x, r, J, f_new, 2, passes, iterations, optimality)
+
+
+def predicted_fall(J: np.ndarray, r: np.ndarray, x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+    """The fall of 1/2 ||r||^2 that a full, undamped Gauss–Newton step from x, kept in the box,
+    predicts: 0 at a minimum. A small actual fall alone is no minimum: along a flat valley
+    floor (c of v_e where the data never reach the jam) damped steps gain little each while the
+    minimum is still far; NL2SOL's relative function convergence asks the model instead."""
+    g = J.T @ r
+    free = projected_gradient(g, x, lo, hi) != 0.0
+    JtJ = J.T @ J
+    D = np.maximum(np.diag(JtJ), 1e-12 * max(np.max(np.diag(JtJ), initial=0.0), 1.0))
+    step = box_step(JtJ, D, g, x, lo, hi, free, 0.0)
+    return max(-(float(g @ step) + 0.5 * float(step @ JtJ @ step)), 0.0)
 
 
 def structured_model(S, step, g, JtJ, J, J_new, r_new, fall: float) -> tuple[np.ndarray, bool]:
