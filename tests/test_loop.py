@@ -133,6 +133,18 @@ def test_the_loop_keeps_what_helps_and_nothing_that_changes_nothing():
     assert lenient.record()["kept"] == ["strong", "tiny"]
 
 
+def test_of_two_trials_that_pass_the_round_keeps_the_one_that_forecasts_the_validation_data_better():
+    """'fits' lowers the calibration cost most (0.3) but moves the validation forecast only 20 %
+    of the way; 'forecasts' lowers the cost less (0.1) and moves it 40 %: both pass, and the loop
+    keeps 'forecasts', saying why the other was not taken."""
+    fitter = ToyFitter({"fits": 0.2, "forecasts": 0.4}, {"fits": 0.3, "forecasts": 0.1})
+    result = close_loop(fitter, ["fits", "forecasts"], refits=2, max_effects=1, progress=lambda m: None)
+    assert result.record()["kept"] == ["forecasts"]
+    fits = next(s for s in result.steps if s.effect == "fits")
+    assert not fits.kept and "forecast the validation data better" in fits.verdict.why
+    assert fits.verdict.gain < next(s for s in result.steps if s.effect == "forecasts").verdict.gain
+
+
 # ---------------------------------------------------------------- the loop on known truth
 def test_the_loop_adds_a_missing_pressure_law_and_nothing_after_it():
     """Truth with a pressure law (kappa 0.8), the base model without it: round 1 keeps the pressure

@@ -10,13 +10,19 @@ effects are kept.
                                                   verdict = judge_refit(trial against fit_k on the
                                                   validation data, blocked), and a gain of at
                                                   least min_gain of the validation error
-              the kept trial of lowest cost becomes fit_k+1; no kept trial ends the loop
+              the kept trial of largest validation gain becomes fit_k+1; no kept trial
+                                                  ends the loop
 
 A fitter supplies the fits and the data they are judged on (``Fitter``); the refit test is the one
 the PINN diagnosis uses (refit_verdict.judge_refit), with its standard error from a block bootstrap
 where the validation points are dependent (a forecast's cells and time slices). The simulation
 fitter (forecast/loop_fitter.py) calibrates by simulation on the first part of a calibration window
 and validates on its last part: the forecast window that a table scores is never seen by the loop.
+
+Why the validation gain picks among kept trials, not the calibration cost: the loop is for the
+forecast, and a term that fits the calibration window's noise lowers the cost without forecasting
+better (on a measured run, pressure lowered the cost more than anticipation while anticipation
+removed more of the validation error).
 
 Why a trial is refitted, not taken from its score: the score test is a linearization where the
 effect is all but absent; an effect whose term bends in its strength can do more or less than it
@@ -194,14 +200,15 @@ def close_loop(fitter: Fitter, candidates, refits: int = 2, max_effects: int = 3
             steps.append(step)
             progress(f"{fitter.name}: round {round_}, + {cand.effect}: cost {current.cost:.5g} -> {trial.cost:.5g}, "
                      f"{verdict.why}")
-            if verdict.kept and (kept is None or trial.cost < kept[0].cost):
+            if verdict.kept and (kept is None or verdict.gain > kept[1].verdict.gain):
                 kept = (trial, step)
         if kept is None:
             break
-        for s in steps:  # of this round's kept trials only the best one is taken
+        for s in steps:  # of this round's kept trials only the one that forecasts the validation data best
             if s.round == round_ and s is not kept[1] and s.kept:
                 s.kept = False
-                s.verdict.why = f"passed the test, but {kept[1].effect} passed too and lowered the cost more"
+                s.verdict.why = (f"passed the test, but {kept[1].effect} passed too and forecast the validation "
+                                 f"data better (gain {kept[1].verdict.gain:.3g} against {s.verdict.gain:.3g})")
         current = kept[0]
     return LoopResult(fitter.name, base, current, steps, rankings, fitter.residual(base),
                       fitter.residual(current) if current is not base else fitter.residual(base))
