@@ -18,7 +18,8 @@ torch.set_default_dtype(torch.float64)
 V_MAX, ALPHA, C = 1.4, 2.0, 1.5
 V0 = (0.8, 0.6)
 PARAMS = {"kappa": 0.3, "gamma": 2.0, "beta": 0.7, "mu": 0.2, "eta": 0.8, "ell": 0.9, "drag": 0.4,
-          "wall_drop": 0.3, "wall_width": 2.0}
+          "wall_drop": 0.3, "wall_width": 2.0, "memory": 0.6}
+T_START = 0.0  # the state an effect of the start state (speed_memory) reads its departure from
 Y_WALLS = 10.0  # the geometry effects see walls at y = 0 and y = 10 (the tests' domain is 20 x 10)
 
 
@@ -78,6 +79,10 @@ def _expected_source(name, x, y, t, h=1e-4):
     if name == "wall_slowdown":  # target v_e (1 - drop exp(-d / width)) v0, d = min(y, 10 - y)
         k = -ALPHA * P["wall_drop"] * np.exp(-np.minimum(y, Y_WALLS - y) / P["wall_width"]) * ve
         return k * V0[0], k * V0[1]
+    if name == "speed_memory":  # alpha memory (v(t0) - v_e(rho(t0)) v0), the start state at T_START
+        U0 = manufactured_field(torch.tensor(np.stack([x, y, np.full_like(x, T_START)], 1))).numpy()
+        k = ALPHA * P["memory"]
+        return k * (U0[:, 1] - _ve(U0[:, 0]) * V0[0]), k * (U0[:, 2] - _ve(U0[:, 0]) * V0[1])
     raise AssertionError(f"no independent formula for effect {name}: add one here")
 
 
@@ -88,9 +93,19 @@ def _params(model):
     return p
 
 
+def _simulation_only(name):
+    return "start_anomaly" in EFFECTS[name].needs
+
+
 @pytest.mark.parametrize("name", sorted(EFFECTS))
 def test_pinn_residual_of_each_effect_matches_its_equation(name):
     model = _model([name])
+    if _simulation_only(name):  # the PINN has no start state: refused in one sentence
+        X = torch.tensor(np.random.default_rng(1).uniform([1, 1, 0], [19, 9, 3], (5, 3)))
+        u, du, lap = pde_jet(manufactured_field, X, model.needs("lap_v"))
+        with pytest.raises(ConfigError, match=f"{name} reads the start state.*the PINN cannot fit it"):
+            model.residuals(u, du, X[:, 0], X[:, 1], _params(model), lap)
+        return
     base = CrowdModel(V_MAX, V0)
     rng = np.random.default_rng(1)
     P = rng.uniform([1, 1, 0], [19, 9, 3], (40, 3))
@@ -115,6 +130,8 @@ def test_solver_sees_the_same_term_on_its_grid_second_order(name):
         g = Grid((0, 20), (0, 10), 2 * n, n)
         s = FiniteVolumeSolver(model, g, params, _sides(name))
         X, Y = g.centres()
+        start = manufactured_field(torch.tensor(np.stack([X.ravel(), Y.ravel(), np.full(X.size, T_START)], 1)))
+        s.remember_start(start.T.reshape(3, *X.shape))
         W = manufactured_field(torch.tensor(np.stack([X.ravel(), Y.ravel(), np.full(X.size, 1.0)], 1))).T.reshape(3, *X.shape)
         sx, sy = model.source(s.fields(W, s.pad(W)), s.params)
         base = CrowdModel(V_MAX, V0).source(CrowdModel(V_MAX, V0).fields(W[0], W[1], W[2], s.X, s.Y, s.params), s.params)
@@ -164,6 +181,27 @@ def test_viscosity_decays_a_shear_mode_at_the_exact_rate():
         exact = A * np.cos(np.pi * Y / Ly) * math.exp(-mu * (math.pi / Ly) ** 2 * T)
         errs.append(np.abs(sol.states[-1, 1] - exact).max() / A)
     assert errs[1] < 2e-3 and errs[0] / errs[1] > 3.0
+
+
+@pytest.mark.parametrize("memory", [1.0, 0.4])
+def test_speed_memory_relaxes_to_the_diagram_plus_the_kept_share_of_the_start_departure(memory):
+    """A uniform crowd (no gradients: the ODE v_t = alpha (v_e + m A - v), A = v(0) - v_e):
+    v(t) = v_e + m A + (1 - m) A exp(-alpha t) exactly. With m = 1 the start speed stays put, the
+    diagram notwithstanding; the density stays uniform."""
+    rho0, v_start, alpha, T = 0.3, 0.5, 2.0, 1.5
+    model = CrowdModel(V_MAX, (1.0, 0.0), ["speed_memory"])
+    g = Grid((0, 4), (0, 1), 8, 2)
+    s = FiniteVolumeSolver(model, g, {"alpha": alpha, "c": C, "memory": memory},
+                           dict(x_min="open", x_max="open", y_min="wall", y_max="wall"), cfl=0.1)
+    shape = (g.ny, g.nx)  # cfl 0.1: steps of 0.0125 s, RK3's error (alpha dt)^4 / 24 per step is below 1e-7
+    times = [0.0, 0.5, 1.0, T]
+    sol = s.run(np.full(shape, rho0), np.full(shape, v_start), np.zeros(shape), times)
+    ve = _ve(rho0)
+    A = v_start - ve
+    exact = ve + memory * A + (1 - memory) * A * np.exp(-alpha * np.array(times))
+    np.testing.assert_allclose(sol.states[:, 1].reshape(len(times), -1), np.repeat(exact[:, None], g.nx * g.ny, 1),
+                               rtol=0, atol=2e-6)
+    np.testing.assert_allclose(sol.states[:, 0], rho0, rtol=0, atol=1e-12)
 
 
 def test_pressure_conserves_mass_with_walls():

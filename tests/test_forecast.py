@@ -257,7 +257,8 @@ def derivative_cases():
 # the relaxation bound 0.1/alpha puts exactly three steps in a 0.25 s slice, and a central
 # difference there straddles the change from three steps to four (a kink of the step count)
 AWAY = {"alpha": 1.37, "c": 0.63, "v_max": 1.31, "rho_jam": 0.93, "kappa": 0.21, "exit_capacity": 0.25,
-        "wall_drop": 0.22, "wall_width": 0.41, "beta": 0.37, "mu": 0.012, "eta": 0.31, "ell": 0.23, "drag": 0.3}
+        "wall_drop": 0.22, "wall_width": 0.41, "beta": 0.37, "mu": 0.012, "eta": 0.31, "ell": 0.23, "drag": 0.3,
+        "memory": 0.43}
 
 
 @pytest.mark.parametrize("case", derivative_cases(), ids=lambda c: c[0])

@@ -22,7 +22,8 @@ class Effect:
 
     ``source(f, p, c)`` returns (S_x, S_y) from a :class:`Fields` f, the parameter dict p and the
     model's v_e function c(rho) (for effects that re-evaluate v_e). ``needs`` lists the derivatives
-    it reads ("grad_rho", "lap_v", "wall_distance"). ``constants`` are parameters held fixed unless declared
+    it reads ("grad_rho", "lap_v", "wall_distance", "start_anomaly": the last only a simulation
+    supplies, from the state it starts from). ``constants`` are parameters held fixed unless declared
     trainable (identify.train_constants). ``pressure(rho, p)`` -> (p(rho), p'(rho)) marks a pressure
     law: the solver puts p in its flux and S in none of its sources. ``diffusivity(p)`` bounds the
     solver's explicit time step for a diffusive term. ``units`` names each parameter's unit,
@@ -112,6 +113,14 @@ def _wall_slowdown(f: Fields, p, ve_fn):
     return k * f.dx, k * f.dy
 
 
+def _speed_memory(f: Fields, p, ve_fn):
+    # target v_e(rho) v0 + memory A, A = v(t0) - v_e(rho(t0)) v0 the start state's departure from
+    # the diagram at each place: S = alpha memory A (memory 1: the departure persists)
+    ax, ay = f.start_anomaly
+    k = p["alpha"] * p["memory"]
+    return k * ax, k * ay
+
+
 register_effect(Effect("pressure", ("kappa", "gamma"), _pressure, ("grad_rho",), {"gamma": 2.0},
                        pressure=_pressure_law, units={"kappa": "m^2/s^2", "gamma": "1"}, init={"kappa": 0.05},
                        plausible={"kappa": (1e-3, 1.0), "gamma": (0.5, 4.0)},
@@ -131,6 +140,11 @@ register_effect(Effect("wall_slowdown", ("wall_drop", "wall_width"), _wall_slowd
                        units={"wall_drop": "1", "wall_width": "m"}, init={"wall_drop": 0.1, "wall_width": 0.3},
                        plausible={"wall_drop": (0.01, 0.9), "wall_width": (0.05, 1.0)},
                        doc="target speed v_e (1 - wall_drop exp(-d / wall_width)), d the distance to the nearest wall"))
+register_effect(Effect("speed_memory", ("memory",), _speed_memory, ("start_anomaly",), units={"memory": "1"},
+                       init={"memory": 0.3}, plausible={"memory": (0.01, 1.0)},
+                       doc="target speed v_e(rho) v0 + memory (v(t0) - v_e(rho(t0)) v0): the start state's departure "
+                           "from the diagram persists at each place (a slow drift of the walkers' speed that the "
+                           "diagram does not follow; simulation only)"))
 register_effect(Effect("linear_drag", ("drag",), _linear_drag, units={"drag": "1/s"}, init={"drag": 0.1}, plausible={"drag": (0.01, 3.0)},
                        doc="S = -drag v"))
 

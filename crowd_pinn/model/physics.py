@@ -86,12 +86,17 @@ class CrowdModel:
         return (torch.full_like(x, float(self.v0[0])), torch.full_like(x, float(self.v0[1])))
 
     def fields(self, rho, vx, vy, x, y, params, rho_x=None, rho_y=None, lap_vx=None, lap_vy=None,
-               wall_distance=None) -> Fields:
+               wall_distance=None, start_anomaly=None) -> Fields:
         dx, dy = self.direction(x, y)
         ve = equilibrium_speed(rho, params["c"], self.v_max, self.rho_jam)
         if wall_distance is None and self.needs("wall_distance"):
             wall_distance = self.distance_to_walls(x, y)
-        return Fields(rho, vx, vy, dx, dy, ve, rho_x, rho_y, lap_vx, lap_vy, self.v_max, wall_distance)
+        if start_anomaly is None and self.needs("start_anomaly"):
+            named = ", ".join(e for e in self.effects if "start_anomaly" in get_effect(e).needs)
+            raise ConfigError(f"effect {named} reads the start state's departure from the diagram, which only "
+                              f"a simulation has (crowd-pinn-forecast, the loop on measured data, crowd-pinn-simulate); "
+                              f"the PINN cannot fit it: leave it out of the PINN's effects and candidates")
+        return Fields(rho, vx, vy, dx, dy, ve, rho_x, rho_y, lap_vx, lap_vy, self.v_max, wall_distance, start_anomaly)
 
     def distance_to_walls(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         if self.wall_distance is None:

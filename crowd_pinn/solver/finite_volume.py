@@ -4,7 +4,8 @@
 
 with S the velocity source of :class:`crowd_pinn.model.physics.CrowdModel` (relaxation and effects, the
 same code the PINN residual uses; the effects read grad rho and lap v from central differences
-over the ghost-padded grid). A declared pressure law p(rho) enters the momentum fluxes instead,
+over the ghost-padded grid, and an effect of the start state its departure from the diagram,
+taken when a run starts). A declared pressure law p(rho) enters the momentum fluxes instead,
 F = (rho vx, rho vx^2 + p, rho vx vy). Space: MUSCL reconstruction of the primitive variables
 (rho, vx, vy) with a slope limiter, Rusanov (local Lax–Friedrichs) fluxes with the wave speed
 |v_n| + sqrt(p'(rho)) (|v_n| without pressure).
@@ -207,6 +208,16 @@ class FiniteVolumeSolver:
             if model.needs("wall_distance") else None
         d = model.direction(self.X, self.Y)
         self.direction_padded = torch.nn.functional.pad(torch.stack(d)[None], (2, 2, 2, 2), mode="replicate")[0]
+        self.start_anomaly = None  # (A_x, A_y) of the state a run starts from (remember_start)
+
+    def remember_start(self, W: torch.Tensor) -> None:
+        """Keep the start state's departure from the diagram, A = v - v_e(rho) v0 (zero in solid
+        cells), for the effects that read it (speed_memory); nothing when none does."""
+        if not self.model.needs("start_anomaly"):
+            return
+        A = W[1:] - self.equilibrium(W, self.direction_padded[:, 2:-2, 2:-2])[1:]
+        A = torch.where(self.solid[None], torch.zeros_like(A), A)
+        self.start_anomaly = (A[0], A[1])
 
     # ------------------------------------------------------------ ghost cells
     def side_series(self, series: dict) -> dict:
@@ -465,6 +476,8 @@ class FiniteVolumeSolver:
             kw["lap_vx"], kw["lap_vy"] = lap[0], lap[1]
         if self.wall_distance is not None:
             kw["wall_distance"] = self.wall_distance
+        if self.start_anomaly is not None:
+            kw["start_anomaly"] = self.start_anomaly
         return m.fields(W[0], W[1], W[2], self.X, self.Y, self.params, **kw)
 
     def stable_dt(self, U) -> torch.Tensor:
@@ -521,6 +534,7 @@ class FiniteVolumeSolver:
         W = torch.stack([a if isinstance(a, Dual) else torch.as_tensor(a, dtype=torch.float64, device=device)
                          for a in (rho0, v0x, v0y)])
         W = torch.where(self.solid[None], torch.zeros_like(W), W)
+        self.remember_start(W)
         U = self.conservative(W)
         t, steps = torch.tensor(float(times[0]), dtype=torch.float64, device=device), 0
         self.time = t
