@@ -78,8 +78,9 @@ def share(step: dict) -> str:
 def report() -> str:
     """table.md: per run, the kept effects, the steps with their reasons, and before → after."""
     lines = ["| run | kept | tried (score-test share; calibration cost fall; verdict) | unexplained | "
-             "rho / best: before → after | vx / best: before → after | far rho: before → after | wall |",
-             "|---|---|---|---|---|---|---|---|"]
+             "rho / best: before → after | vx / best: before → after | far rho: before → after | "
+             "far vx: before → after | wall |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for path in measured_records():
         rec = json.loads(path.read_text())
         loop, ba = rec["loop"], rec["before_after"]
@@ -89,7 +90,8 @@ def report() -> str:
         lines.append(f"| {rec['dataset']} | {', '.join(loop['kept']) or 'nothing'} | {tried or '-'} | "
                      f"{loop['unexplained_share']:.1%} | {ratio(b, 'ratio_rho')} → {ratio(a, 'ratio_rho')} | "
                      f"{ratio(b, 'ratio_vx')} → {ratio(a, 'ratio_vx')} | {ratio(b, 'ratio_far_rho')} → "
-                     f"{ratio(a, 'ratio_far_rho')} | {rec['wall_s'] / 60:.0f} min |")
+                     f"{ratio(a, 'ratio_far_rho')} | {ratio(b, 'ratio_far_vx')} → {ratio(a, 'ratio_far_vx')} | "
+                     f"{rec['wall_s'] / 60:.0f} min |")
     reasons = []
     for path in measured_records():
         rec = json.loads(path.read_text())
