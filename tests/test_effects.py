@@ -79,10 +79,10 @@ def _expected_source(name, x, y, t, h=1e-4):
     if name == "wall_slowdown":  # target v_e (1 - drop exp(-d / width)) v0, d = min(y, 10 - y)
         k = -ALPHA * P["wall_drop"] * np.exp(-np.minimum(y, Y_WALLS - y) / P["wall_width"]) * ve
         return k * V0[0], k * V0[1]
-    if name == "speed_memory":  # alpha memory (v(t0) - v_e(rho(t0)) v0), the start state at T_START
+    if name == "speed_memory":  # alpha memory (v(t0).v0 - v_e(rho(t0))) v0, the start state at T_START
         U0 = manufactured_field(torch.tensor(np.stack([x, y, np.full_like(x, T_START)], 1))).numpy()
-        k = ALPHA * P["memory"]
-        return k * (U0[:, 1] - _ve(U0[:, 0]) * V0[0]), k * (U0[:, 2] - _ve(U0[:, 0]) * V0[1])
+        k = ALPHA * P["memory"] * (U0[:, 1] * V0[0] + U0[:, 2] * V0[1] - _ve(U0[:, 0]))
+        return k * V0[0], k * V0[1]
     raise AssertionError(f"no independent formula for effect {name}: add one here")
 
 
@@ -185,21 +185,25 @@ def test_viscosity_decays_a_shear_mode_at_the_exact_rate():
 
 @pytest.mark.parametrize("memory", [1.0, 0.4])
 def test_speed_memory_relaxes_to_the_diagram_plus_the_kept_share_of_the_start_departure(memory):
-    """A uniform crowd (no gradients: the ODE v_t = alpha (v_e + m A - v), A = v(0) - v_e):
-    v(t) = v_e + m A + (1 - m) A exp(-alpha t) exactly. With m = 1 the start speed stays put, the
-    diagram notwithstanding; the density stays uniform."""
-    rho0, v_start, alpha, T = 0.3, 0.5, 2.0, 1.5
+    """A uniform crowd walking along v0 = (1, 0) (no gradients: the ODE v_t = alpha (v_e + m A - v),
+    A = v(0) - v_e): v(t) = v_e + m A + (1 - m) A exp(-alpha t) exactly. With m = 1 the start speed
+    stays put, the diagram notwithstanding; a start speed across v0 is not kept (it relaxes to 0
+    as exp(-alpha t)); the density stays uniform."""
+    rho0, v_start, v_across, alpha, T = 0.3, 0.5, 0.2, 2.0, 1.5
     model = CrowdModel(V_MAX, (1.0, 0.0), ["speed_memory"])
     g = Grid((0, 4), (0, 1), 8, 2)
     s = FiniteVolumeSolver(model, g, {"alpha": alpha, "c": C, "memory": memory},
-                           dict(x_min="open", x_max="open", y_min="wall", y_max="wall"), cfl=0.1)
+                           dict.fromkeys(("x_min", "x_max", "y_min", "y_max"), "open"), cfl=0.1)
     shape = (g.ny, g.nx)  # cfl 0.1: steps of 0.0125 s, RK3's error (alpha dt)^4 / 24 per step is below 1e-7
     times = [0.0, 0.5, 1.0, T]
-    sol = s.run(np.full(shape, rho0), np.full(shape, v_start), np.zeros(shape), times)
+    sol = s.run(np.full(shape, rho0), np.full(shape, v_start), np.full(shape, v_across), times)
     ve = _ve(rho0)
     A = v_start - ve
     exact = ve + memory * A + (1 - memory) * A * np.exp(-alpha * np.array(times))
     np.testing.assert_allclose(sol.states[:, 1].reshape(len(times), -1), np.repeat(exact[:, None], g.nx * g.ny, 1),
+                               rtol=0, atol=2e-6)
+    across = v_across * np.exp(-alpha * np.array(times))
+    np.testing.assert_allclose(sol.states[:, 2].reshape(len(times), -1), np.repeat(across[:, None], g.nx * g.ny, 1),
                                rtol=0, atol=2e-6)
     np.testing.assert_allclose(sol.states[:, 0], rho0, rtol=0, atol=1e-12)
 

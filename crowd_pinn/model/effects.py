@@ -114,8 +114,9 @@ def _wall_slowdown(f: Fields, p, ve_fn):
 
 
 def _speed_memory(f: Fields, p, ve_fn):
-    # target v_e(rho) v0 + memory A, A = v(t0) - v_e(rho(t0)) v0 the start state's departure from
-    # the diagram at each place: S = alpha memory A (memory 1: the departure persists)
+    # target v_e(rho) v0 + memory A, A = (v(t0).v0 - v_e(rho(t0))) v0 the start state's departure
+    # from the diagram along the walking direction at each place: S = alpha memory A (memory 1: the
+    # departure persists). Across v0 nothing is kept: a sideways step is no drift of the free speed
     ax, ay = f.start_anomaly
     k = p["alpha"] * p["memory"]
     return k * ax, k * ay
@@ -142,8 +143,8 @@ register_effect(Effect("wall_slowdown", ("wall_drop", "wall_width"), _wall_slowd
                        doc="target speed v_e (1 - wall_drop exp(-d / wall_width)), d the distance to the nearest wall"))
 register_effect(Effect("speed_memory", ("memory",), _speed_memory, ("start_anomaly",), units={"memory": "1"},
                        init={"memory": 0.3}, plausible={"memory": (0.01, 1.0)},
-                       doc="target speed v_e(rho) v0 + memory (v(t0) - v_e(rho(t0)) v0): the start state's departure "
-                           "from the diagram persists at each place (a slow drift of the walkers' speed that the "
+                       doc="target speed v_e(rho) v0 + memory (v(t0).v0 - v_e(rho(t0))) v0: the start state's departure "
+                           "from the diagram along the walking direction persists at each place (a slow drift of the walkers' speed that the "
                            "diagram does not follow; simulation only)"))
 register_effect(Effect("linear_drag", ("drag",), _linear_drag, units={"drag": "1/s"}, init={"drag": 0.1}, plausible={"drag": (0.01, 3.0)},
                        doc="S = -drag v"))

@@ -46,8 +46,9 @@ class Fields:
     lap_vy: torch.Tensor | None = None
     v_max: float = 1.0
     wall_distance: torch.Tensor | None = None  # to the nearest wall or obstacle, m (effects that need it)
-    # (A_x, A_y) = v(t0) - v_e(rho(t0)) v0: the start state's departure from the diagram at each
-    # point (effects that need "start_anomaly"); the solver takes it from the state it starts from
+    # (A_x, A_y) = (v(t0).v0 - v_e(rho(t0))) v0: the start state's departure from the diagram along
+    # the walking direction at each point (effects that need "start_anomaly"); the solver takes it
+    # from the state it starts from
     start_anomaly: tuple | None = None
 
 

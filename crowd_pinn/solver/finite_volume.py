@@ -211,11 +211,15 @@ class FiniteVolumeSolver:
         self.start_anomaly = None  # (A_x, A_y) of the state a run starts from (remember_start)
 
     def remember_start(self, W: torch.Tensor) -> None:
-        """Keep the start state's departure from the diagram, A = v - v_e(rho) v0 (zero in solid
-        cells), for the effects that read it (speed_memory); nothing when none does."""
+        """Keep the start state's departure from the diagram along the walking direction,
+        A = (v.v0 - v_e(rho)) v0 (zero in solid cells), for the effects that read it
+        (speed_memory); nothing when none does."""
         if not self.model.needs("start_anomaly"):
             return
-        A = W[1:] - self.equilibrium(W, self.direction_padded[:, 2:-2, 2:-2])[1:]
+        direction = self.direction_padded[:, 2:-2, 2:-2]
+        speed = equilibrium_speed(W[0], self.params["c"], self.model.v_max, self.model.rho_jam)
+        along = W[1] * direction[0] + W[2] * direction[1] - speed  # v0 is a unit vector
+        A = torch.stack([along * direction[0], along * direction[1]])
         A = torch.where(self.solid[None], torch.zeros_like(A), A)
         self.start_anomaly = (A[0], A[1])
 
