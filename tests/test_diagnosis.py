@@ -424,6 +424,8 @@ def test_the_diagnosis_fit_settings_apply_to_the_optimizer_they_name_only():
 
 BAD_INPUTS = [
     ("diagnosis.candidates=[pressure,telepathy]", "diagnosis.candidates: unknown effect 'telepathy'; valid names:"),
+    ("diagnosis.candidates=[pressure,speed_memory]",
+     "diagnosis.candidates: speed_memory reads the start state of a simulation, which a PINN fit has not"),
     ("diagnosis.selector.name=lasso", "unknown diagnosis.selector 'lasso'; valid names: stepwise"),
     ("data=dataset", "data=dataset needs data.path"),
     ("diagnosis.fit.augmented=0", "diagnosis.fit.augmented must be a positive integer, got 0"),

@@ -208,6 +208,16 @@ def test_speed_memory_relaxes_to_the_diagram_plus_the_kept_share_of_the_start_de
     np.testing.assert_allclose(sol.states[:, 0], rho0, rtol=0, atol=1e-12)
 
 
+def test_a_pinn_fit_refuses_an_effect_of_the_start_state_before_it_builds_anything():
+    from types import SimpleNamespace
+
+    from crowd_pinn.training import declared_model
+    scenario = SimpleNamespace(v_max=V_MAX, v0=V0, domain=None, boundaries={}, obstacles=[])
+    with pytest.raises(ConfigError, match="identify.effects: speed_memory reads the start state of a simulation, "
+                                          "which a PINN fit has not; use it in crowd-pinn-forecast's models"):
+        declared_model({"effects": ["pressure", "speed_memory"]}, scenario)
+
+
 def test_pressure_conserves_mass_with_walls():
     model = CrowdModel(V_MAX, (1.0, 0.0), ["pressure", "gradient_avoidance"])
     g = Grid((0, 10), (0, 5), 40, 20)

@@ -75,7 +75,7 @@ def test_boundary_operators():
 
 def test_effects_registry_lists_valid_names():
     with pytest.raises(ConfigError, match="unknown effect 'nope'; valid names: anticipation, density_relaxation, gradient_avoidance, "
-                                       "linear_drag, pressure, viscosity"):
+                                       "linear_drag, pressure, speed_memory, viscosity"):
         get_effect("nope")
     model = CrowdModel(1.4, (1.0, 0.0), ["linear_drag"])
     assert model.parameter_names == ("alpha", "c", "drag")

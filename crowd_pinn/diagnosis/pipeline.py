@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import qmc
 
-from crowd_pinn.training.build import RunData, declared_model, load_data
+from crowd_pinn.training.build import RunData, declared_model, load_data, refuse_simulation_only
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.diagnosis import attribution as A
 from crowd_pinn.diagnosis import plots as dplots
@@ -178,6 +178,7 @@ def check_candidates(candidates):
     if unknown:
         raise ConfigError(f"diagnosis.candidates: unknown effect '{unknown[0]}'; valid names: "
                           f"{', '.join(EFFECTS.names())}")
+    refuse_simulation_only(candidates, "diagnosis.candidates")
 
 
 @dataclass

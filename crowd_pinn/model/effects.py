@@ -13,7 +13,7 @@ import torch
 from crowd_pinn.core.registry import Registry
 from crowd_pinn.model.fields import RHO_FLOOR, Fields
 
-__all__ = ["EFFECTS", "Effect", "get_effect", "register_effect"]
+__all__ = ["EFFECTS", "Effect", "get_effect", "register_effect", "simulation_only"]
 
 
 @dataclass(frozen=True)
@@ -58,6 +58,12 @@ def register_effect(effect: Effect) -> Effect:
 def get_effect(name: str) -> Effect:
     """The registered effect ``name``; an unknown name fails with the valid ones (ConfigError)."""
     return EFFECTS.get(name)
+
+
+def simulation_only(name: str) -> bool:
+    """Whether effect ``name`` reads what only a simulation has (the state it starts from): the
+    PINN cannot fit it."""
+    return "start_anomaly" in get_effect(name).needs
 
 
 def _pressure_law(rho, p):

@@ -16,13 +16,14 @@ from crowd_pinn.data.noise import NOISE
 from crowd_pinn.data.observe import OBSERVATIONS, observed_share
 from crowd_pinn.optim.weighting import WEIGHTINGS
 from crowd_pinn.optim.base import build_optimizer
-from crowd_pinn.model import CrowdModel, get_effect, wall_distance_function
+from crowd_pinn.model import EFFECTS, CrowdModel, get_effect, simulation_only, wall_distance_function
 from crowd_pinn.pinn.problem import PinnProblem
 from crowd_pinn.core.runtime import resolve_device
 from crowd_pinn.pinn.samplers import SAMPLERS
 from crowd_pinn.data.sources import open_source
 
-__all__ = ["MIN_HELDOUT_ROWS", "MIN_TRAINING_ROWS", "RunData", "build_problem", "build_stages", "check_trainer", "declared_model", "iteration_budget", "load_data", "thin_data_warnings"]
+__all__ = ["MIN_HELDOUT_ROWS", "MIN_TRAINING_ROWS", "RunData", "build_problem", "build_stages", "check_trainer", "declared_model", "iteration_budget", "load_data", "refuse_simulation_only",
+           "thin_data_warnings"]
 
 log = logging.getLogger(__name__)
 
@@ -133,10 +134,19 @@ def thin_data_warnings(n_train: int, n_heldout: int, source: str) -> list[str]:
     return out
 
 
+def refuse_simulation_only(effects, key: str) -> None:
+    """One sentence for an effect the PINN cannot fit (it reads a simulation's start state)."""
+    named = [e for e in effects if e in EFFECTS.names() and simulation_only(e)]
+    if named:
+        raise ConfigError(f"{key}: {named[0]} reads the start state of a simulation, which a PINN fit has not; use it in "
+                          f"crowd-pinn-forecast's models or the loop on measured data (diagnosis.fitter=simulation)")
+
+
 def declared_model(ident: dict, sc, effects=None) -> CrowdModel:
     """The model to fit: identify.effects (or ``effects``), identify.constants (values for the
     effects' constants, e.g. gamma) and identify.train_constants (constants to train)."""
     effects = list(ident.get("effects") or []) if effects is None else list(effects)
+    refuse_simulation_only(effects, "identify.effects")
     try:
         return CrowdModel(sc.v_max, sc.v0, effects, dict(ident.get("constants") or {}),
                           tuple(ident.get("train_constants") or ()),
