@@ -142,11 +142,27 @@ def regime(run: str) -> str:
     return "exit-limited" if exit < corridor else "entrance-limited" if entrance < corridor else "unconstricted"
 
 
+def transfer_name(run: str, window: str, within: bool, effects: tuple = ()) -> str:
+    """The record of one leave-one-run-out forecast: the ladder model's, or with ``effects`` added."""
+    return f"{run}_{window}_{'regime_' if within else ''}transfer{''.join('+' + e for e in effects)}.json"
+
+
+def with_effects(spec, effects: tuple):
+    """``spec`` with library ``effects`` added, their strength parameters free from their initial values."""
+    from crowd_pinn.forecast.calibrate import ModelSpec, get_effect_init
+    from crowd_pinn.model import get_effect
+    if not effects:
+        return spec
+    free = [k for e in effects for k in get_effect(e).parameters if k not in get_effect(e).constants]
+    return ModelSpec(f"{spec.name}+{'+'.join(effects)}", spec.first_order, spec.effects + tuple(effects),
+                     spec.free + tuple(free), {**spec.values, **{k: get_effect_init(k) for k in free}})
+
+
 def transfer(job):
-    """Leave-one-run-out: calibrate the named model on the other runs (``within``: only those of
-    the run's regime), forecast ``run``."""
+    """Leave-one-run-out: calibrate the named model (with ``effects`` added) on the other runs
+    (``within``: only those of the run's regime), forecast ``run``."""
     from crowd_pinn.forecast.study import best_baseline, ladder_specs, run_table
-    run, window, data_root, out, model, within = job
+    run, window, data_root, out, model, within, effects = job
     names = [r for r in RUNS if r != run and (not within or regime(r) == regime(run))]
     if not names:
         print(f"{run}: no other run of its regime ({regime(run)}), no transfer within it", flush=True)
@@ -155,16 +171,16 @@ def transfer(job):
     others = [fields_of(r, "steady" if window == "steady" else None, data_root) for r in names]
     ends = [o.split_index(s["heldout_share"]) for o in others]
     start_values = {**s["start"], **others_median(out, names, window, model)}
-    spec = [sp for sp in ladder_specs(s["models"], start_values) if sp.name == model]
+    spec = [with_effects(sp, tuple(effects)) for sp in ladder_specs(s["models"], start_values) if sp.name == model]
     calibration = {**s["calibration"], "every": s["calibration"]["every"] * TRANSFER_SPACING}
     rows, _ = run_table(target, split, spec, s["exit"], calibration, 0.0, runs=others, ends=ends,
                         far_from_ends=s.get("far_from_ends_m"))
     best, best_far = best_baseline(rows), best_baseline(rows, far=True)
-    rec = {"run": run, "window": window, "model": model, "calibrated_on": names, "start": start_values,
+    rec = {"run": run, "window": window, "model": spec[0].name, "calibrated_on": names, "start": start_values,
            "calibration": calibration, "best_baseline": best, "best_baseline_far": best_far,
            "rows": [r.record(best, best_far) for r in rows],
            "within": regime(run) if within else None}
-    return save(out, f"{run}_{window}_{'regime_' if within else ''}transfer.json", rec, t0, "transfer")
+    return save(out, transfer_name(run, window, within, tuple(effects)), rec, t0, "transfer")
 
 
 def intervals(job):
@@ -306,22 +322,32 @@ def report(out: Path, window: str) -> str:
                         for k, v in row["parameters"].items())
         bad = ", ".join(f"{k} ({v['why']})" for k, v in spans.items() if not v["identified"]) or ("-" if spans else "not run")
         lines.append(f"| {rec['run']} | {rec['chosen']} | {par} | {bad} | {fit_phrase(row)} |")
+    variants = sorted({p.name.split("transfer", 1)[1][:-len(".json")] for p in out.glob(f"*_{window}_*transfer*.json")})
     for kind, title in (("", "calibrated on the six other runs"), ("regime_", "calibrated on the other runs of its regime")):
-        transfers = [json.loads((out / f"{r}_{window}_{kind}transfer.json").read_text()) for r in RUNS
-                     if (out / f"{r}_{window}_{kind}transfer.json").exists()]
-        if not transfers:
-            continue
-        lines += ["", f"### Leave-one-run-out: {title}, forecasting this one", "",
-                  "| run | calibrated on | best baseline rho / vx | transferred model rho (ratio) / vx (ratio) "
-                  "| far cells: rho / vx ratio | fit | parameters |",
-                  "|---|---|---|---|---|---|---|"]
-        for rec in transfers:
-            row = next(r for r in rec["rows"] if r["kind"] == "calibrated")
-            par = ", ".join(f"{k} {v:.3g}" for k, v in row["parameters"].items())
-            on = "the six others" if not kind else ", ".join(rec["calibrated_on"])
-            lines.append(f"| {rec['run']} | {on} | {rec['best_baseline']['rho']:.4f} / {rec['best_baseline']['vx']:.3f} | "
-                         f"{fmt_ratio(row, 'rho')} / {fmt_ratio(row, 'vx')} | {far_cell(row)} | {fit_phrase(row)} | {par} |")
+        for added in variants:
+            lines += transfer_lines(out, window, kind, added, title)
     return "\n".join(lines) + "\n"
+
+
+def transfer_lines(out: Path, window: str, kind: str, added: str, title: str) -> list[str]:
+    """The leave-one-run-out table of one variant (``kind``: "" or "regime_"; ``added``: "" or
+    "+effect..."), or nothing when no run has it."""
+    from crowd_pinn.forecast.report import fit_phrase
+    paths = [out / f"{r}_{window}_{kind}transfer{added}.json" for r in RUNS]
+    transfers = [json.loads(p.read_text()) for p in paths if p.exists()]
+    if not transfers:
+        return []
+    lines = ["", f"### Leave-one-run-out ({transfers[0].get('model', 'pressure')}): {title}, forecasting this one", "",
+             "| run | calibrated on | best baseline rho / vx | transferred model rho (ratio) / vx (ratio) "
+             "| far cells: rho / vx ratio | fit | parameters |",
+             "|---|---|---|---|---|---|---|"]
+    for rec in transfers:
+        row = next(r for r in rec["rows"] if r["kind"] == "calibrated")
+        par = ", ".join(f"{k} {v:.3g}" for k, v in row["parameters"].items())
+        on = "the six others" if not kind else ", ".join(rec["calibrated_on"])
+        lines.append(f"| {rec['run']} | {on} | {rec['best_baseline']['rho']:.4f} / {rec['best_baseline']['vx']:.3f} | "
+                     f"{fmt_ratio(row, 'rho')} / {fmt_ratio(row, 'vx')} | {far_cell(row)} | {fit_phrase(row)} | {par} |")
+    return lines
 
 
 def committed_report() -> str:
@@ -347,6 +373,8 @@ def main():
     ap.add_argument("--models", default=None, help="comma-separated ladder steps to run (conf: all of forecast.models)")
     ap.add_argument("--replicates", type=int, default=8, help="bootstrap replicates (intervals)")
     ap.add_argument("--transfer", default="pressure", help="the ladder model for leave-one-run-out ('' skips it)")
+    ap.add_argument("--transfer-effects", nargs="*", default=[],
+                    help="library effects added to the --transfer model, their strength free (records of their own)")
     ap.add_argument("--within-regime", action="store_true",
                     help="leave-one-run-out within the run's regime (entrance- or exit-limited) instead of all others")
     ap.add_argument("--data-root", default=os.environ.get("CROWD_PINN_REAL_DATA", str(
@@ -374,7 +402,8 @@ def main():
         if "intervals" in a.phases:
             later += [(intervals, (*j, a.replicates)) for j in jobs]
         if "transfer" in a.phases and a.transfer:
-            later += [(transfer, (r, w, a.data_root, a.out, a.transfer, a.within_regime)) for w in a.windows[:1]
+            later += [(transfer, (r, w, a.data_root, a.out, a.transfer, a.within_regime, tuple(a.transfer_effects)))
+                      for w in a.windows[:1]
                       for r in a.runs]
         pool.map(call, later, chunksize=1)
         if "figures" in a.phases:
