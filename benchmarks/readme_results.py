@@ -8,7 +8,9 @@ Each row names the command that wrote its file:
   ``crowd-pinn-train trainer.threads=1 hydra.run.dir=DIR`` (and ``optimizer=natgrad``), each at one
   thread beside another one-thread job on this 2-core machine (their wall times are for that);
 - ``diagnosis_today/pressure.json``: diagnosis.json of ``benchmarks/diagnosis_study.py`` (docs/diagnosis.md);
-- ``forecast/uo-180-180-095_steady.json``: ``python benchmarks/forecast_study.py`` (docs/real-data.md).
+- ``forecast/uo-180-180-095_steady.json``: ``python benchmarks/forecast_study.py`` (docs/real-data.md);
+- ``loop/uo-145-180-180/diagnosis.json``: ``python benchmarks/loop_study.py`` (docs/real-data.md), one run's
+  ``crowd-pinn-diagnose data=hermes_corridor``.
 """
 from __future__ import annotations
 
@@ -30,6 +32,7 @@ TRAINING = [("reference/adam.json", "crowd-pinn-train trainer.threads=1", "Adam,
              "natgrad, 1,000 iterations, float64")]
 FORECAST = ("forecast/uo-180-180-095_steady.json", "python benchmarks/forecast_study.py")
 DIAGNOSIS = ("diagnosis_today/pressure.json", "crowd-pinn-diagnose data=hidden_pressure trainer.threads=1")
+LOOP = ("loop/uo-145-180-180/diagnosis.json", "crowd-pinn-diagnose data=hermes_corridor data.run=uo-145-180-180.txt")
 
 
 def _link(name: str) -> str:
@@ -63,6 +66,15 @@ def _diagnosis_row(name: str, command: str) -> str:
             f"{shown} | {r['wall_s'] / 60:.0f} min | {_link(name)} |")
 
 
+def _loop_row(name: str, command: str) -> str:
+    r = json.loads((RESULTS / name).read_text())
+    before, after = r["before_after"]["before"], r["before_after"]["after"]
+    kept = ", ".join(r["loop"]["kept"]) or "nothing"
+    return (f"| `{command}`: the loop on a measured run | kept {kept}; last quarter forecast rho "
+            f"{before['ratio_rho']:.2f} → {after['ratio_rho']:.2f}, vx {before['ratio_vx']:.2f} → {after['ratio_vx']:.2f} "
+            f"of the best baseline | {r['wall_s'] / 60:.0f} min | {_link(name)} |")
+
+
 def results_block() -> str:
     """The README's RESULTS block, from the result files."""
     rows = ["| run | result | wall | result file |", "|---|---|---|---|"]
@@ -70,6 +82,7 @@ def results_block() -> str:
     rows.append(f"| the published PINN identification, to beat | alpha {100 * PAPER['alpha']:.2f} %, c {100 * PAPER['c']:.2f} % | | |")
     rows.append(_diagnosis_row(*DIAGNOSIS))
     rows.append(_forecast_row(*FORECAST))
+    rows.append(_loop_row(*LOOP))
     return "\n".join(rows) + "\n"
 
 
