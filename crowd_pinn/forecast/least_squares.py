@@ -147,7 +147,7 @@ def solve_bounded(residual_jacobian: Callable[[np.ndarray], tuple[np.ndarray, np
         if optimality < gtol or passes >= max_passes:
             return LsqResult(x, r, J, f, 1 if optimality < gtol else 0, passes, iterations, optimality)
         free, JtJ = pg != 0.0, J.T @ J
-        D = np.maximum(np.diag(JtJ), 1e-12 * max(np.max(np.diag(JtJ), initial=0.0), 1.0))
+        D = marquardt_scale(JtJ)
         H = JtJ + S if use_s and model_step(JtJ + S, D, g, free, 0.0) is not None else JtJ
         step = box_step(H, D, g, x, lo, hi, free, damping)
         if np.linalg.norm(step) <= xtol * (xtol + np.linalg.norm(x)):
@@ -178,6 +178,11 @@ def solve_bounded(residual_jacobian: Callable[[np.ndarray], tuple[np.ndarray, np
             return LsqResult(x, r, J, f_new, 2, passes, iterations, optimality)
 
 
+def marquardt_scale(JtJ: np.ndarray) -> np.ndarray:
+    """D = diag(J^T J), floored so that a parameter the residual does not see still gets a step scale."""
+    return np.maximum(np.diag(JtJ), 1e-12 * max(np.max(np.diag(JtJ), initial=0.0), 1.0))
+
+
 def predicted_fall(J: np.ndarray, r: np.ndarray, x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
     """The fall of 1/2 ||r||^2 that a full, undamped Gauss–Newton step from x, kept in the box,
     predicts: 0 at a minimum. A small actual fall alone is no minimum: along a flat valley
@@ -186,7 +191,7 @@ def predicted_fall(J: np.ndarray, r: np.ndarray, x: np.ndarray, lo: np.ndarray, 
     g = J.T @ r
     free = projected_gradient(g, x, lo, hi) != 0.0
     JtJ = J.T @ J
-    D = np.maximum(np.diag(JtJ), 1e-12 * max(np.max(np.diag(JtJ), initial=0.0), 1.0))
+    D = marquardt_scale(JtJ)
     step = box_step(JtJ, D, g, x, lo, hi, free, 0.0)
     return max(-(float(g @ step) + 0.5 * float(step @ JtJ @ step)), 0.0)
 
