@@ -16,7 +16,9 @@ in (sources) and a side exit taking them out (a sink); ``forced``, the slow_zone
 with a selection that lets the best candidate through, so the refit test alone decides; ``unseen``,
 one set per library effect and a null on corridors unlike the study's (horizons of 4 to 6 s, other
 initial states, alpha, c and magnitudes), a hall of another size and speed, and two effects outside
-the library on these scenes.
+the library on these scenes; ``nulls``, the score test's false-alarm check: 20 sets with no effect on
+four scenes at 0-3 % noise (``--results`` with ``--sets nulls`` alone writes its own table,
+false_alarms.md and .json, and docs/diagnosis.md's FALSE_ALARMS block).
 
 Runs the diagnoses (--jobs at a time, one torch thread each), then reads every diagnosis.json
 under --out and prints / writes the tables (``--table-only`` skips the runs).
@@ -96,8 +98,7 @@ GROUPS = {
 }
 # The refit test under stress: the out-of-library sets with a selection that lets the best
 # candidate through whatever it explains, so that the refit test alone decides what is kept.
-FORCED = ["diagnosis.selector.significance=0", "diagnosis.selector.min_explained=0",
-          "diagnosis.selector.null_factor=0", "diagnosis.selector.max_effects=1"]
+FORCED = ["~diagnosis.selector", "+diagnosis.selector={name:stepwise,significance:0,min_explained:0,null_factor:0,max_effects:1}"]
 GROUPS["forced"] = {f"{name}_forced": [*ov, *FORCED]
                     for name, ov in {"slow_zone": SETS["slow_zone"], **GROUPS["outside"]}.items()}
 
@@ -147,6 +148,23 @@ GROUPS["unseen"].update({
     "source@hall": [*unseen(None, 3.5, {"alpha": 1.7, "c": 1.1}, HALL_RIDGES, 0.6, 0.2), *HALL,
                     unmodelled("source", (6, 8, 7, 8), rate=0.25)],
 })
+# The false-alarm check of the score test: sets with no effect on four scenes (the study's corridor
+# and three unseen ones: other horizons, initial states, alpha and c), each at five noise draws
+# (0-3 % noise, own data and fit seeds). The detection limits do not enter the selection, so they
+# are off here (they would add five fits a set).
+NULL_SCENES = {
+    "corridor": ["data=hidden_none"],
+    "corridor5": unseen(None, 5.0, {"alpha": 1.5, "c": 1.2}, FIVE_S_RIDGES, 0.6, 0.2),
+    "corridor4": unseen(None, 4.0, {"alpha": 2.5, "c": 1.8}, [(0.50, 4.0, 2.0, 8.0, 2.0)], 0.4, 0.25),
+    "corridor6": unseen(None, 6.0, {"alpha": 1.2, "c": 1.5}, [(0.45, 2.0, 1.5, 5.0, 2.5), (0.30, 6.5, 2.0, 9.0, 2.0)],
+                        0.5, 0.3),
+}
+NULL_DRAWS = [("none", 0.0, 11), ("gaussian", 0.01, 12), ("gaussian", 0.02, 13), ("gaussian", 0.03, 14),
+              ("gaussian", 0.02, 15)]
+GROUPS["nulls"] = {f"null@{scene}-{name}{level:g}-s{seed}": [*ov, f"noise={name}", f"noise.level={level}",
+                                                             f"data.seed={seed}", f"trainer.seed={seed}",
+                                                             "diagnosis.detection=null"]
+                   for scene, ov in NULL_SCENES.items() for name, level, seed in NULL_DRAWS}
 ALL_SETS = {name: ov for group in GROUPS.values() for name, ov in group.items()}
 
 
@@ -254,6 +272,38 @@ def bias_table(out: Path, names) -> str:
     return head + "\n".join(rows) + "\n"
 
 
+def false_alarm_table(out: Path, names) -> tuple[str, dict]:
+    """The null sets' score tests: per set the best candidate's ratio t, its family p-value against
+    the rule's false-alarm rate, what was selected and kept; and the measured rate with its 95 %
+    Clopper-Pearson interval. Returns (markdown, summary)."""
+    from scipy import stats
+    head = ("| null set | noise | best candidate | t | twins | p (family) | selected | kept |\n"
+            "|---|---|---|---|---|---|---|---|\n")
+    rows, alarms, kept, rates = [], 0, 0, set()
+    sets = [n for n in names if n in GROUPS["nulls"] and (out / n / "diagnosis.json").exists()]
+    for name in sets:
+        r = json.loads((out / name / "diagnosis.json").read_text())
+        rates.add(r["rule"].get("false_alarm"))
+        tests = [c["score"][0] for c in r["candidates"] if c.get("score")]
+        best = max(tests, key=lambda t: t["t"]) if tests else None
+        effect = next(c["effect"] for c in r["candidates"] if c.get("score") and c["score"][0] is best) if best else "-"
+        noise = next((o.split("=")[1] for o in GROUPS["nulls"][name] if o.startswith("noise.level=")), "?")
+        alarms += bool(r["selected"])
+        kept += bool(r.get("kept"))
+        rows.append(f"| {name} | {float(noise):.0%} | {effect} | {best['t']:.2f} | {len(best['null_z'])} | "
+                    f"{best['p_family']:.3g} | {', '.join(r['selected']) or 'nothing'} | "
+                    f"{', '.join(r.get('kept') or []) or '-'} |" if best else f"| {name} | - | - | - | - | - | - | - |")
+    n = len(sets)
+    lo = float(stats.beta.ppf(0.025, alarms, n - alarms + 1)) if alarms else 0.0
+    hi = float(stats.beta.ppf(0.975, alarms + 1, n - alarms)) if n else 1.0
+    summary = {"sets": n, "selected": alarms, "kept": kept, "rate": alarms / n if n else None,
+               "interval_95": [lo, hi], "stated_rate": sorted(x for x in rates if x is not None)}
+    foot = (f"\n{alarms} of {n} null diagnoses selected an effect ({kept} kept after the refit test): a false-alarm "
+            f"rate of {alarms / max(n, 1):.2f} (95 % interval {lo:.2f}-{hi:.2f}) against the stated "
+            f"{', '.join(f'{x:g}' for x in summary['stated_rate']) or '-'}.\n")
+    return head + "\n".join(rows) + "\n" + foot, summary
+
+
 def detection_points(out: Path) -> dict:
     """{effect: [(magnitude / the main study's, explained fraction on data, on the twin, verdict)]}
     from the main and detection sets present under ``out``; the verdict is "kept" (selected, and
@@ -327,6 +377,8 @@ def main():
     unknown = [g for g in a.sets.split(",") if g not in GROUPS]
     if unknown:
         ap.error(f"unknown set group '{unknown[0]}'; valid: {', '.join(GROUPS)}")
+    if a.results and "nulls" in a.sets.split(",") and a.sets != "nulls":
+        ap.error("--results with the nulls group: run it on its own (--sets nulls); its table has its own block")
     group_names = [n for g in a.sets.split(",") for n in GROUPS[g]]
     names = [n for n in group_names if not a.only or n in a.only.split(",")]
     a.out.mkdir(parents=True, exist_ok=True)
@@ -351,8 +403,29 @@ def main():
     plot = detection_plot(a.out)
     if plot:
         print(f"detection limit: {plot}")
-    if a.results:
+    nulls = [n for n in done if n in GROUPS["nulls"]]
+    if nulls:
+        alarms, summary = false_alarm_table(a.out, nulls)
+        print(alarms)
+        (a.out / "false_alarms.md").write_text(alarms)
+        (a.out / "false_alarms.json").write_text(json.dumps(summary, indent=1))
+    if a.results and a.sets == "nulls":
+        commit_false_alarms(a.out, nulls, a.results)
+    elif a.results:
         commit_results(a.out, done, a.results)
+
+
+def commit_false_alarms(out: Path, done: list[str], results: Path) -> None:
+    """Copies each null set's diagnosis.json and the false-alarm table and summary to ``results``
+    and writes docs/diagnosis.md's FALSE_ALARMS block from them."""
+    results.mkdir(parents=True, exist_ok=True)
+    for name in done:
+        shutil.copyfile(out / name / "diagnosis.json", results / f"{name}.json")
+    for result_file in ("false_alarms.md", "false_alarms.json"):
+        shutil.copyfile(out / result_file, results / result_file)
+    page = Path(__file__).resolve().parents[1] / "docs" / "diagnosis.md"
+    written = replace_blocks(page, {"FALSE_ALARMS": (results / "false_alarms.md").read_text()})
+    print(f"{results}: {len(done)} null diagnoses and their table; {page}: {', '.join(written) or 'no block'}")
 
 
 def commit_results(out: Path, done: list[str], results: Path) -> None:

@@ -58,7 +58,7 @@ def test_every_option_composes_builds_and_steps(group, option):
 
 def test_each_command_has_its_own_config():
     train, diagnose = _compose([]), _compose([], "diagnose")
-    assert "diagnosis" not in train and diagnose.diagnosis.selector.name == "stepwise"
+    assert "diagnosis" not in train and diagnose.diagnosis.selector.name == "score"
     assert OmegaConf.to_container(diagnose.identify) == OmegaConf.to_container(train.identify)  # diagnose = train + diagnosis
     for command in ("simulate", "convert"):
         cfg = _compose([], command)

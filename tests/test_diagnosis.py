@@ -257,7 +257,10 @@ def test_diagnose_command_writes_the_report_and_the_runs(tmp_path, store_templat
     # base fit that no refit needed, listed as unused
     unused = set(rep.get("unused_fits", {}))
     assert unused <= {"base_seed1"} and not (unused and seeded)
-    assert kids == 2 + 2 * bool(rep["selected"]) + seeded + corrected + len(unused)
+    # the base fit, the null twins and one injected twin per candidate (the detection limits)
+    fits_before = 1 + rep["twins"]["count"] + len(rep["detection"]["limits"])
+    assert rep["twins"]["count"] == 3 and len(rep["detection"]["limits"]) == len(CANDIDATES)
+    assert kids == fits_before + 2 * bool(rep["selected"]) + seeded + corrected + len(unused)
     if rep["selected"]:  # the refit ran; it is the "after" only if it passed its test
         assert (rep["augmented"] is not None) == rep["refit_test"]["kept"] == bool(rep["kept"])
         assert runs["control"] == "FINISHED" and (out / "control" / "result.json").exists()
@@ -266,6 +269,17 @@ def test_diagnose_command_writes_the_report_and_the_runs(tmp_path, store_templat
     manifest = json.loads((out / ".crowd_pinn-manifest.json").read_text())["files"]
     assert {p.name for p in out.iterdir() if p.is_dir() and p.name != ".hydra"} <= set(manifest)
     assert "base_seed1" in manifest and "bias_twin" in manifest
+    assert {"twin2", "twin3"} | {f"inject_{k}" for k in CANDIDATES} <= set(manifest)
+    # the score test on record, the detection limits in the report, the table, a figure and MLflow
+    assert top["score"][0]["p_family"] <= 0.05 and len(top["score"][0]["null_z"]) == 3
+    for lim in rep["detection"]["limits"]:
+        assert lim["limit"] > 0 and 0 <= lim["power_at_injected"] <= 1
+        assert lim["limit_range"][0] <= lim["limit"] <= lim["limit_range"][1]
+    assert r.stdout.count("  detect      ") == len(CANDIDATES) and (out / "detection.png").stat().st_size > 1000
+    limits = dict(db.execute("select key, value from metrics where run_uuid=? and key like 'detection_limit_%'",
+                             (parent,)).fetchall())
+    assert {f"detection_limit_{lim['effect']}" for lim in rep["detection"]["limits"] if math.isfinite(lim["limit"])} \
+        == set(limits)
 
 
 # a tiny diagnosis that always selects one effect and keeps its refit (every selection test and the
@@ -273,9 +287,9 @@ def test_diagnose_command_writes_the_report_and_the_runs(tmp_path, store_templat
 EVERY_FIT = ["data=hidden_pressure", *SMALL_DATA, "data.refinement_check=false", "diagnosis.fit.base=12",
              "diagnosis.fit.twin=6", "diagnosis.fit.augmented=6", "diagnosis.fit.bias_twin=4",
              "diagnosis.fit.settings.rows=256", "trainer.progress=false", "diagnosis.n_eval=512",
-             "diagnosis.twin.cell=0.5", "sampler.n_collocation=256", "diagnosis.selector.significance=0",
-             "diagnosis.selector.min_explained=0", "diagnosis.selector.null_factor=0",
-             "diagnosis.selector.max_effects=1", "diagnosis.refit_max_unexplained=1"]
+             "diagnosis.twin.cell=0.5", "sampler.n_collocation=256", "diagnosis.twins=1", "diagnosis.detection=null",
+             "~diagnosis.selector", "+diagnosis.selector={name:stepwise,significance:0,min_explained:0,null_factor:0,max_effects:1}",
+             "diagnosis.refit_max_unexplained=1"]
 
 
 def fit_values(out: Path) -> dict:
@@ -339,6 +353,34 @@ def test_fits_in_a_second_process_come_out_as_one_after_another(tmp_path, store_
                               "join tags p on p.run_uuid = r.run_uuid where t.key = 'torch.threads' "
                               "and p.key = 'mlflow.parentRunId' and p.value = ?", (parent,)).fetchall())
     assert threads == {**{n: "1" for n in one_thread(par)}, "bias_twin": "2"}
+
+
+def test_after_a_kept_refit_the_loop_tests_the_next_effect_on_the_refits_own_residual(tmp_path, store_template):
+    """One effect a round (per_round 1), the tests forced open: round 1 keeps one effect, round 2
+    fits the twin of the augmented model, selects a second effect against it, refits with both
+    and keeps that; the bias twin is the final model's, and every round's folder is in the manifest."""
+    out = tmp_path / "run"
+    uri = seed_store(store_template, tmp_path)
+    forced = [o for o in EVERY_FIT if "diagnosis.selector" not in o]
+    # two candidates whose refits start inside their plausible ranges (a 6-iteration refit barely moves them)
+    r = run_cli(["crowd-pinn-diagnose", *forced, "diagnosis.refit_z=-100", "diagnosis.refit_seeds=0",
+                 "diagnosis.candidates=[pressure,viscosity]",
+                 "~diagnosis.selector", "+diagnosis.selector={name:stepwise,significance:0,min_explained:0,"
+                 "null_factor:0,max_effects:2,per_round:1}", f"hydra.run.dir={out}", f"tracking.uri={uri}"], tmp_path, tmp_path / "cache")
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-3000:]
+    rep = json.loads((out / "diagnosis.json").read_text())
+    first, (second,) = rep["selected"], rep["rounds"]
+    assert len(first) == 1 and second["round"] == 2 and second["model"] == first
+    assert second["selected"] and second["selected"][0] not in first and second["kept"] == second["selected"]
+    assert rep["kept"] == first + second["selected"]
+    fits = fit_values(out)
+    assert {"twin_r2", "augmented_r2", "control_r2", "bias_twin"} <= set(fits)
+    magnitudes = {e: A.magnitude(e) for e in rep["kept"]}
+    assert set(magnitudes.values()) <= set(rep["augmented"]["params"]) <= set(fits["bias_twin"])
+    assert set(magnitudes.values()) <= set(fits["twin_r2"]) | {A.magnitude(second["selected"][0])}
+    assert A.magnitude(first[0]) in fits["twin_r2"] and A.magnitude(first[0]) in fits["control_r2"]
+    manifest = json.loads((out / ".crowd_pinn-manifest.json").read_text())["files"]
+    assert {"twin_r2", "augmented_r2", "control_r2"} <= set(manifest)
 
 
 @pytest.mark.slow  # a system test: CI runs it (pytest -m slow)
@@ -426,7 +468,7 @@ BAD_INPUTS = [
     ("diagnosis.candidates=[pressure,telepathy]", "diagnosis.candidates: unknown effect 'telepathy'; valid names:"),
     ("diagnosis.candidates=[pressure,speed_memory]",
      "diagnosis.candidates: speed_memory reads the start state of a simulation, which a PINN fit has not"),
-    ("diagnosis.selector.name=lasso", "unknown diagnosis.selector 'lasso'; valid names: stepwise"),
+    ("diagnosis.selector.name=lasso", "unknown diagnosis.selector 'lasso'; valid names: score, stepwise"),
     ("data=dataset", "data=dataset needs data.path"),
     ("diagnosis.fit.augmented=0", "diagnosis.fit.augmented must be a positive integer, got 0"),
     ("diagnosis.refit_seeds=-1", "diagnosis.refit_seeds must be a whole number of base fits from other seeds"),
@@ -434,6 +476,14 @@ BAD_INPUTS = [
     ("diagnosis.fit.bias_twin=0", "diagnosis.fit.bias_twin must be a positive integer, got 0"),
     ("diagnosis.bias_correction=maybe", "diagnosis.bias_correction must be true or false, got 'maybe'"),
     ("diagnosis.workers=0", "diagnosis.workers must be a whole number of processes running fits at once"),
+    ("diagnosis.selector.false_alarm=1.5", "diagnosis.selector.false_alarm must be a probability between 0 and 1"),
+    ("diagnosis.twins=0", "diagnosis.twins must be a whole number of null twins (1 or more"),
+    ("+diagnosis.detection.inject.telepathy=1", "diagnosis.detection.inject.telepathy: 'telepathy' is not one of "
+                                               "diagnosis.candidates"),
+    ("diagnosis.detection.inject.viscosity=-0.1", "diagnosis.detection.inject.viscosity must be a positive magnitude "
+                                                 "of mu"),
+    ("diagnosis.selector.per_round=0", "diagnosis.selector.per_round must be a whole number of effects (1 or more)"),
+    ("diagnosis.detection.power=2", "diagnosis.detection.power must be a probability between 0 and 1"),
 ]
 
 

@@ -35,11 +35,26 @@ pde_weight: 0.1         # every fit of a diagnosis weights the PDE term by this 
                         # the state follows the data, and the residual shows what the model lacks
 n_eval: 8192            # scrambled-Sobol points where the residuals are evaluated
 selector:               # picks effects from the candidates (crowd_pinn/diagnosis/selection.py: SELECTORS)
-  name: stepwise        # forward stepwise: add the best candidate while it passes all three tests
-  significance: 0.1     # a candidate must remove at least this many noise floors of residual energy
-  min_explained: 0.1    # ... and explain at least this fraction of the base residual
-  null_factor: 5.0      # ... and at least this multiple of the fraction it explains on the null twin
-  max_effects: 2        # stop after this many effects
+  name: score           # the score test against the null twins: a candidate's score on the data over its scores'
+                        # root mean square on the twins is Student-t with diagnosis.twins degrees of freedom under
+                        # the null; stepwise ({name: stepwise, significance, min_explained, null_factor,
+                        # max_effects}) is the earlier rule of fixed floor multiples, with no stated rate
+  false_alarm: 0.05     # the probability that a diagnosis of data without an effect selects one (Bonferroni over
+                        # the candidates of a round)
+  max_effects: 2        # stop after this many effects; each further one is tested against the model with the
+                        # effects kept so far
+  per_round: 1          # effects selected from one fitted state: 1 refits each and tests the next on the refit's
+                        # own residual against its own twins (pipeline.py further_rounds)
+twins: 3                # null twins: independent noise draws of the declared model's simulation, each fitted like
+                        # the twin (own seed); the first sets the noise floor, all are the score test's null draws
+detection:              # detection limits in every report (crowd_pinn/diagnosis/detection.py); null: none
+  power: 0.8            # the limit is the magnitude the score test selects with this probability
+  inject:               # the magnitude injected into a twin to measure each effect's score gain: a third of the
+    pressure: 0.1       # magnitudes of docs/diagnosis.md's study (kappa 0.3, beta 1, mu 0.5, eta 1, ell 1)
+    gradient_avoidance: 0.33
+    viscosity: 0.17
+    density_relaxation: 0.33
+    anticipation: 0.33
 warm_start: true        # the augmented fit starts from the base fit's network
 reuse: true             # a fit whose run directory holds net.pt and result.json of the same data and
                         # fit config (a hash of both, in net.pt) is loaded, not redone

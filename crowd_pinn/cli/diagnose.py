@@ -12,6 +12,7 @@ import sys
 import time
 
 import hydra
+import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from crowd_pinn.cli.entry import (CONFIG_PATH, check_paths, hydra_context, hydra_log, run_command,
@@ -20,7 +21,7 @@ from crowd_pinn.core.errors import ConfigError, DataError
 from crowd_pinn.core.owned_dir import claim_run_dir
 from crowd_pinn.core.runtime import configure, on_device
 from crowd_pinn.diagnosis.fits import seed_fit_names, split_threads
-from crowd_pinn.diagnosis.pipeline import diagnose, prepare
+from crowd_pinn.diagnosis.pipeline import diagnose, prepare, round_folders, twin_names
 from crowd_pinn.reporting.outputs import write_json
 from crowd_pinn.tracking.run import tracked_run
 from crowd_pinn.tracking.store import job_experiment
@@ -33,7 +34,7 @@ log = logging.getLogger("crowd_pinn")
 
 # what a diagnosis writes into its run directory: one folder per fit, the figures, the report
 DIAGNOSIS_FILES = ["base", "twin", "augmented", "control", "bias_twin", "residual_base.png", "candidates.png",
-                   "parameters.png", "residual_augmented.png", "diagnosis.json", "config.yaml"]
+                   "parameters.png", "residual_augmented.png", "detection.png", "diagnosis.json", "config.yaml"]
 
 
 def print_table(r: dict, stream=sys.stdout):
@@ -48,10 +49,22 @@ def print_table(r: dict, stream=sys.stdout):
     for key in ("data_rmse", "heldout_rmse", "residual_rms"):
         w(f"{key:14s}{fmt(r['base'][key]):>34s}{(fmt(a[key]) if a else '-'):>34s}\n")
     w(f"noise floor   {fmt(r['noise_floor'])}\n")
-    w("candidates    explained  (on twin)  removed/floor  significant\n")
+    w("candidates    explained  (on twin)  removed/floor  score t  p (family)  significant\n")
     for row in r["candidates"]:
+        test = (row.get("score") or [None])[0]
+        t = f"{test['t']:9.2f}{test['p_family']:11.3g}" if test else f"{'-':>9s}{'-':>11s}"
         w(f"  {row['effect']:20s}{row['explained_fraction']:8.3f}{row['null_explained_fraction']:10.3f}"
-          f"{row['removed_floor_units']:14.3g}  {row['significant']}\n")
+          f"{row['removed_floor_units']:14.3g}{t}  {row['significant']}\n")
+    if r.get("twins"):
+        w(f"null twins    {r['twins']['count']} ({r['rule']['name']} selector: {rule_words(r['rule'])})\n")
+    detection = r.get("detection") or {}
+    for lim in detection.get("limits", []):
+        lo, hi = lim["limit_range"]
+        w(f"  detect      {lim['effect']:20s}{lim['parameter']} >= {lim['limit']:.3g} {lim['unit']} "
+          f"(range {lo:.3g}-{hi:.3g}; power {lim['power_goal']:g}; injected {lim['injected']:g}: "
+          f"power {lim['power_at_injected']:.2f})\n")
+    if detection.get("note"):
+        w(f"  detect      {detection['note']}\n")
     w(f"selected      {r['selected'] or 'nothing'}\n")
     if r.get("refit_test"):
         w(f"refit test    {r['refit_test']['why']}\n")
@@ -68,6 +81,12 @@ def print_table(r: dict, stream=sys.stdout):
     w(f"wall          {r['wall_s']:.0f} s\n")
 
 
+def rule_words(rule: dict) -> str:
+    if rule.get("name") == "score":
+        return f"false-alarm rate {rule['false_alarm']:g} per diagnosis, at most {rule['max_effects']} effects"
+    return ", ".join(f"{k} {v}" for k, v in rule.items() if k != "name")
+
+
 def parent_metrics(report: dict) -> dict:
     metrics = {"unexplained_fraction": report["unexplained_fraction"], "n_selected": len(report["selected"]),
                "wall_s": report["wall_s"]}
@@ -77,16 +96,32 @@ def parent_metrics(report: dict) -> dict:
                 metrics.update({f"{role}_{key}_{k}": v for k, v in report[role][key].items()})
     if report.get("bias_correction"):
         metrics.update({f"corrected_{k}": v for k, v in report["bias_correction"]["corrected"].items()})
+    for lim in (report.get("detection") or {}).get("limits", []):  # inf (never seen) is no metric
+        if np.isfinite(lim["limit"]):
+            metrics[f"detection_limit_{lim['effect']}"] = lim["limit"]
     return metrics
 
 
 def seed_fit_folders(config: dict) -> list[str]:
-    """The folders of the refit test's base fits from other seeds (base_seed<K>), which the run
-    directory's manifest lists too (a bad diagnosis.refit_seeds lists none: prepare() refuses it)."""
-    seeds, first = config["diagnosis"].get("refit_seeds", 0), config["trainer"]["seed"]
-    if isinstance(seeds, bool) or not isinstance(seeds, int) or not isinstance(first, int):
-        return []
-    return seed_fit_names(first, seeds)
+    """The folders of the fits whose number the config sets, which the run directory's manifest lists
+    too: the refit test's base fits from other seeds (base_seed<K>), the null twins after the first
+    (twin2, ...), the injected twins of the detection limits (inject_<effect>) and each further
+    round's twins, refit and control (twin_r2, augmented_r2, control_r2, ...). A bad count lists
+    none: prepare() refuses it."""
+    dg = config["diagnosis"]
+    seeds, first, twins = dg.get("refit_seeds", 0), config["trainer"]["seed"], dg.get("twins", 1)
+    folders = []
+    if not isinstance(seeds, bool) and isinstance(seeds, int) and isinstance(first, int):
+        folders += seed_fit_names(first, seeds)
+    if not isinstance(twins, bool) and isinstance(twins, int) and twins >= 1:
+        folders += twin_names(twins)[1:]
+        rounds = (dg.get("selector") or {}).get("max_effects", 2)
+        if not isinstance(rounds, bool) and isinstance(rounds, int):  # the rounds after a kept refit
+            folders += round_folders(twins, rounds)
+    inject = (dg.get("detection") or {}).get("inject") if isinstance(dg.get("detection"), dict) else None
+    if isinstance(inject, dict):
+        folders += [f"inject_{k}" for k in inject]
+    return folders
 
 
 FITTERS = ("auto", "pinn", "simulation")

@@ -29,7 +29,8 @@ from scipy.optimize import least_squares
 from crowd_pinn.model import CrowdModel, get_effect
 from crowd_pinn.pinn.problem import pde_jet
 
-__all__ = ["COMPONENTS", "State", "chi2", "effect_init", "energy", "evaluate_state", "fit_parameters", "rank", "region", "residual", "rms", "state_from_solution", "with_effects"]
+__all__ = ["COMPONENTS", "State", "chi2", "effect_init", "energy", "evaluate_state", "fit_parameters", "magnitude", "rank",
+           "region", "residual", "rms", "score", "state_from_solution", "with_effects"]
 
 COMPONENTS = ("f1", "f2x", "f2y")
 
@@ -106,6 +107,52 @@ def with_effects(base: CrowdModel, effects) -> CrowdModel:
 def effect_init(name: str) -> dict:
     e = get_effect(name)
     return {k: float(e.init.get(k, e.constants.get(k, 0.1))) for k in e.parameters}
+
+
+def magnitude(name: str) -> str:
+    """The parameter that sets an effect's strength: its first (the term vanishes at 0)."""
+    return get_effect(name).parameters[0]
+
+
+def score(model0: CrowdModel, s: State, params0: dict, effect: str, floor: dict, max_points: int = 8192) -> float:
+    """The signed score of ``effect`` against ``model0`` at its fitted ``params0``.
+
+    With r(theta) the whitened residual vector (chi2 = |r|^2) of model0 + effect, J_0 its Jacobian
+    in model0's parameters and j its derivative in the effect's magnitude m at m = 0, both at
+    params0, let h = (1 - P_0) j be the part of j that model0's parameters cannot take up (P_0 the
+    projection onto J_0's columns). Then
+
+        z = -h.r / |h|
+
+    is the first-order change of chi2's square root along the effect: z^2 is the chi2 the effect
+    removes to first order, and z > 0 says a positive m lowers the residual. Under the null (no
+    effect) z is a linear functional of the residual, so near-Gaussian with mean 0 whatever the
+    residual's correlation; its spread is measured on twins (selection.py), never assumed. The
+    effect's other parameters sit at their starting values. Derivatives are exact (forward-mode
+    autograd through the residual)."""
+    model = with_effects(model0, [effect])
+    mag = magnitude(effect)
+    free = list(model0.parameter_names) + [mag]
+    fixed = {**effect_init(effect), **{k: float(v) for k, v in params0.items()}, mag: 0.0}
+    idx = slice(None) if len(s.X) <= max_points else slice(0, max_points)
+    sub = State(s.X[idx], s.u[idx], s.du[idx], s.lap[idx])
+    n = len(sub.X)
+    scale = {k: float(floor[k]) * np.sqrt(n) for k in COMPONENTS}
+
+    def vec(theta: torch.Tensor) -> torch.Tensor:
+        p = {k: torch.as_tensor(v, dtype=torch.float64) for k, v in fixed.items() if k in model.parameter_names}
+        p.update({k: theta[i] for i, k in enumerate(free)})
+        f = model.residuals(sub.u, sub.du, sub.X[:, 0], sub.X[:, 1], p, sub.lap)
+        return torch.cat([f[k] / scale[k] for k in COMPONENTS])
+
+    theta = torch.tensor([fixed[k] for k in free], dtype=torch.float64)
+    with torch.no_grad():
+        r = vec(theta)
+    J = torch.autograd.functional.jacobian(vec, theta, vectorize=True, strategy="forward-mode")
+    J0, j = J[:, :-1], J[:, -1]
+    h = j - J0 @ torch.linalg.lstsq(J0, j.unsqueeze(1)).solution.squeeze(1)
+    size = float(h.norm())
+    return float(-(h @ r) / size) if size > 0 else 0.0
 
 
 def rank(base: CrowdModel, s: State, base_params: dict, candidates, floor: dict, current=()):

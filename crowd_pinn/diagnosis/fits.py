@@ -39,10 +39,11 @@ __all__ = ["ChildFits", "Pending", "ThreadSplit", "VERDICT_KEYS", "check_finite"
 log = logging.getLogger("crowd_pinn")
 
 # diagnosis keys that cannot change a fit (the refit's verdict, the report, whether the bias twin
-# runs after the rest, how many processes run the fits): a rerun that changes one of them, e.g.
-# diagnosis.refit_z, reuses the fits
+# runs after the rest, how many processes run the fits, the selector, how many twins and injected
+# twins there are: each adds or chooses fits, none changes one): a rerun that changes one of them,
+# e.g. diagnosis.refit_z, reuses the fits
 VERDICT_KEYS = ("reuse", "refit_z", "refit_seeds", "refit_max_unexplained", "floor_excess", "unexplained_warn",
-                "region_share", "map_times", "bias_correction", "workers")
+                "region_share", "map_times", "bias_correction", "workers", "twins", "detection", "selector")
 MESSAGE_CHARS = 20_000  # a failed fit's traceback, cut to what a pipe takes without blocking the child
 
 

@@ -44,14 +44,16 @@ from crowd_pinn.training.build import RunData, declared_model, load_data, refuse
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.diagnosis import attribution as A
 from crowd_pinn.diagnosis import plots as dplots
+from crowd_pinn.diagnosis.detection import check_detection, injected_values, limit_record
 from crowd_pinn.diagnosis.fits import ChildFits, Pending, ThreadSplit, check_workers, fit_config, seed_fit_names
 from crowd_pinn.diagnosis.refit_verdict import RefitVerdict, implausible, judge_refit
 from crowd_pinn.diagnosis.selection import SELECTORS
-from crowd_pinn.diagnosis.twin import scatter_noise, twin_dataset
+from crowd_pinn.diagnosis.twin import scatter_noise, twin_datasets
 from crowd_pinn.model import EFFECTS, get_effect, inside_boxes
 from crowd_pinn.training.metrics import FIELDS, field_rmse, relative_errors
 
-__all__ = ["Fitted", "Prepared", "diagnose", "eval_points", "prepare", "problem_train"]
+__all__ = ["Fitted", "Prepared", "detection_limits", "diagnose", "eval_points", "fit_beside", "fit_twins", "further_rounds", "prepare",
+           "problem_train", "round_folders", "twin_names", "unseen"]
 
 log = logging.getLogger("crowd_pinn")
 
@@ -97,35 +99,95 @@ def noise_floor(residual: dict) -> dict:
     return {k: max(v, 1e-3 * top, 1e-12) for k, v in r.items()}
 
 
-def twin_data_of(data: RunData, fitted: Fitted, sigma: dict, dg: dict, seed: int, label: str) -> tuple[RunData, dict]:
-    """A twin of the data made by the model ``fitted`` declares: simulated by the solver at its
-    fitted values from its fitted state at t0, observed at the data's points (training and
-    held-out) with noise ``sigma``. Returns (its RunData, the twin's description)."""
+def twin_data_of(data: RunData, fitted: Fitted, sigma: dict, dg: dict, seeds, label: str, effects=(),
+                 values=None) -> tuple[list[RunData], dict]:
+    """Twins of the data made by the model ``fitted`` declares (with ``effects`` added at ``values``,
+    an injected effect): simulated by the solver at its fitted values from its fitted state at t0,
+    observed at the data's points (training and held-out) with noise ``sigma``, one noise draw per
+    seed. Returns (their RunData, the twin's description)."""
     sc = data.dataset.scenario
 
     def at_t0(x, y):
         u = fitted.problem.predict(np.c_[np.full(len(x), sc.domain["t"][0]), x, y])
         return u[:, 0], u[:, 1], u[:, 2]
 
-    twin_ds, info = twin_dataset(sc, at_t0, fitted.problem.values(), fitted.model.effects, data.train, data.heldout,
-                                 sigma, float(dg["twin"]["cell"]), float(dg["twin"]["snapshot_dt"]), seed,
-                                 fitted.model.constants)
+    sets, info = twin_datasets(sc, at_t0, {**fitted.problem.values(), **(values or {})},
+                               list(fitted.model.effects) + list(effects), data.train, data.heldout, sigma,
+                               float(dg["twin"]["cell"]), float(dg["twin"]["snapshot_dt"]), list(seeds),
+                               fitted.model.constants)
     info.pop("solution")
-    heldout = twin_ds.heldout if twin_ds.heldout is not None else np.empty((0, 6))
-    return RunData(twin_ds, twin_ds.observations, heldout, twin_ds.initial, f"{label} of {data.source}", []), info
+    runs = [RunData(d, d.observations, d.heldout if d.heldout is not None else np.empty((0, 6)), d.initial,
+                    f"{label} of {data.source}", []) for d in sets]
+    return runs, info
 
 
-def fit_twin(fits: ChildFits, data: RunData, base: Fitted, data_rmse: dict, dg: dict, seed: int, points):
-    """The null-effect twin: the declared model at the fitted parameters, simulated by the solver
-    from the fitted initial state, observed like the data, with noise at the data's scatter (at
-    most the base fit's misfit), and fitted alike. Returns (its fit, the twin's description)."""
+def twin_names(count: int, suffix: str = "") -> list[str]:
+    """The run folders of the ``count`` null twins: twin, twin2, twin3, ... (``suffix``: a later
+    round's, e.g. twin_r2)."""
+    return [f"{name}{suffix}" for name in ["twin"] + [f"twin{j}" for j in range(2, count + 1)]]
+
+
+def round_folders(count: int, rounds: int) -> list[str]:
+    """The run folders of the further rounds 2..``rounds`` (diagnosis.selector.max_effects): each
+    round's twins, refit and control."""
+    return [name for r in range(2, rounds + 1)
+            for name in [*twin_names(count, f"_r{r}"), f"augmented_r{r}", f"control_r{r}"]]
+
+
+def twin_seed(seed: int, j: int) -> int:
+    """The noise seed of twin j (0, 1, ...): the first twin keeps the run's seed."""
+    return seed + 7919 * j
+
+
+def fit_beside(fits: ChildFits, jobs) -> list:
+    """The fits ``jobs`` [(name, data, keyword arguments of a fit)], two at a time where the
+    diagnosis has a second process: every other one is started there while this process fits the
+    next. Returns their problems, in order."""
+    problems, pending = [None] * len(jobs), {}
+    for i, (name, run_data, kw) in enumerate(jobs):
+        if i % 2 == 0 and i + 1 < len(jobs):
+            pending[i] = fits.start(name, run_data, **kw)
+        else:
+            problems[i] = fits(name, run_data, **kw)[0]
+    for i, p in pending.items():
+        problems[i] = p.result()
+    return problems
+
+
+def twin_count(dg: dict) -> int:
+    count = dg.get("twins", 1)
+    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+        raise ConfigError(f"diagnosis.twins must be a whole number of null twins (1 or more; the score selector's "
+                          f"test has that many degrees of freedom), got {count!r}")
+    return count
+
+
+def twin_noise(data: RunData, data_rmse: dict) -> dict:
+    """The twins' noise: the data's scatter (twin.py), at most the base fit's misfit."""
     sigma = scatter_noise(data.train, data.dataset.scenario.domain)
-    sigma = {k: min(sigma[k], data_rmse[k]) for k in FIELDS}
-    twin_data, info = twin_data_of(data, base, sigma, dg, seed, "twin")
-    # warm: the twin is simulated from the base fit's state and values, so the base network starts
-    # near it (its parameters start from identify.init, as the base fit's did)
-    problem, _ = fits("twin", twin_data, warm=base.problem if dg["twin"].get("warm_start") else None)
-    return Fitted.of(problem, base.model, points), {**info, "noise": sigma}
+    return {k: min(sigma[k], data_rmse[k]) for k in FIELDS}
+
+
+def fit_twins(fits: ChildFits, data: RunData, fitted: Fitted, sigma: dict, dg: dict, seed: int, points,
+              suffix: str = ""):
+    """The null-effect twins of the model ``fitted`` declares: simulated by the solver once at its
+    fitted parameters from its fitted state at t0, observed like the data with diagnosis.twins
+    independent noise draws ``sigma``, each fitted alike (own seed; the round's ``suffix`` on the
+    folders). The first twin's residual RMS is the noise floor; all of them are the score test's
+    null draws. Returns (their fits, the twin's description)."""
+    count = twin_count(dg)
+    runs, info = twin_data_of(data, fitted, sigma, dg, [twin_seed(seed, j) for j in range(count)], "twin")
+    # warm: the twin is simulated from the fit's state and values, so its network starts near it
+    # (its parameters start from identify.init, as the base fit's did)
+    warm = fitted.problem if dg["twin"].get("warm_start") else None
+    config = None
+    if fitted.model.effects:  # a later round's twins are fitted with the effects kept so far, as the refit was
+        config = copy.deepcopy(fits.c)
+        config["identify"]["effects"] = list(fitted.model.effects)
+        config["identify"]["init"] = {**config["identify"]["init"], **fitted.problem.values()}
+    jobs = [(name, run, {"c": config, "warm": warm, "seed": None if j == 0 else seed + j, "budget": "twin"})
+            for j, (name, run) in enumerate(zip(twin_names(count, suffix), runs))]
+    return [Fitted.of(p, fitted.model, points) for p in fit_beside(fits, jobs)], {**info, "noise": sigma}
 
 
 def fit_bias_twin(fits: ChildFits, data: RunData, augmented: Fitted, sigma: dict, dg: dict, seed: int) -> dict:
@@ -139,7 +201,7 @@ def fit_bias_twin(fits: ChildFits, data: RunData, augmented: Fitted, sigma: dict
     truth and the fitted values). A correction that would leave a value not positive or outside its
     effect's plausible range says the bias is not that constant: it is then recorded, not applied.
     Returns {fitted_on_twin, bias, corrected, applied, why}."""
-    twin_data, _ = twin_data_of(data, augmented, sigma, dg, seed + 1, "bias twin")
+    (twin_data,), _ = twin_data_of(data, augmented, sigma, dg, [seed + 1], "bias twin")
     values = augmented.problem.values()
     cb = copy.deepcopy(fits.c)
     cb["identify"]["effects"] = list(augmented.model.effects)
@@ -156,7 +218,8 @@ def fit_bias_twin(fits: ChildFits, data: RunData, augmented: Fitted, sigma: dict
             "applied": not flaws, "why": why}
 
 
-def refit(fits: ChildFits, c: dict, data: RunData, base: Fitted, selected: list, reg_params: dict, points):
+def refit(fits: ChildFits, c: dict, data: RunData, base: Fitted, selected: list, reg_params: dict, points,
+          name: str = "augmented"):
     """The PINN again with the selected effects declared, their parameters starting from the
     regression's estimates (at least a tenth of the effect's default start)."""
     ca = copy.deepcopy(c)
@@ -169,8 +232,37 @@ def refit(fits: ChildFits, c: dict, data: RunData, base: Fitted, selected: list,
                 init[k] = max(float(reg_params.get(k, 0.0)), 0.1 * A.effect_init(e)[k])
     ca["identify"]["init"] = init
     warm = base.problem if c["diagnosis"].get("warm_start", True) else None
-    problem, _ = fits("augmented", data, ca, warm=warm)
+    problem, _ = fits(name, data, ca, warm=warm, budget="augmented")
     return Fitted.of(problem, model, points)
+
+
+def detection_limits(fits: ChildFits, data: RunData, base: Fitted, draws, floor: dict, dg: dict, selector,
+                     noise: dict, seed: int, points) -> dict:
+    """Each injectable candidate's detection limit (detection.py): the twin with the effect injected
+    at diagnosis.detection.inject, fitted as the twins were (two at a time where the diagnosis has a
+    second process), scored against the declared model. Returns {note, limits: [records]}."""
+    spec = check_detection(dg.get("detection"), dg["candidates"])
+    critical_t = getattr(selector, "critical_t", None)
+    if critical_t is None:
+        return {"note": f"the {selector.rule['name']} selector states no false-alarm rate, so no detection limit",
+                "limits": []}
+    tested = [k for k in dg["candidates"] if k not in base.model.effects]
+    names = [k for k in tested if k in spec["inject"]]
+    critical = critical_t(len(tested), len(draws))
+    warm = base.problem if dg["twin"].get("warm_start") else None
+    jobs = []
+    for i, k in enumerate(names):
+        (run,), _ = twin_data_of(data, base, noise, dg, [seed + 31 + i], f"twin with {k}", [k],
+                                 injected_values(k, spec["inject"][k]))
+        jobs.append((f"inject_{k}", run, {"warm": warm, "seed": seed + 50 + i, "budget": "twin"}))
+    limits = []
+    for k, problem in zip(names, fit_beside(fits, jobs)):
+        z = A.score(base.model, A.evaluate_state(problem.net, points), problem.values(), k, floor)
+        null_z = [A.score(base.model, s, p, k, floor) for s, p in draws]
+        limits.append(limit_record(k, spec["inject"][k], z, null_z, critical, spec["power"]))
+    skipped = [k for k in tested if k not in spec["inject"]]
+    note = f"no injection magnitude in diagnosis.detection.inject for {', '.join(skipped)}" if skipped else ""
+    return {"note": note, "limits": limits}
 
 
 def check_candidates(candidates):
@@ -199,6 +291,8 @@ def prepare(c: dict) -> Prepared:
     for name in ("base", "twin", "augmented", "bias_twin"):  # a bad iteration count is refused before any run opens
         fit_config(c, name)
     check_workers(dg.get("workers", 1))
+    twin_count(dg)
+    check_detection(dg.get("detection"), dg["candidates"])
     seeds = dg.get("refit_seeds", 0)
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 0:
         raise ConfigError(f"diagnosis.refit_seeds must be a whole number of base fits from other seeds (0 or more), "
@@ -233,22 +327,43 @@ def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, p
         base_problem, _ = fits("base", data)
         base = Fitted.of(base_problem, declared_model(c["identify"], sc), points)
         base_summary = base.summary(data)
-        twin, twin_info = fit_twin(fits, data, base, base_summary["data_rmse"], dg, seed, points)
+        sigma = twin_noise(data, base_summary["data_rmse"])
+        twins, twin_info = fit_twins(fits, data, base, sigma, dg, seed, points)
+        twin = twins[0]
         floor = noise_floor(twin.residual)
         _, _, null_rows = A.rank(base.model, twin.state, twin.problem.values(), dg["candidates"], floor)
         null = {r["effect"]: r["explained_fraction"] for r in null_rows}
+        draws = [(t.state, t.problem.values()) for t in twins]
         ranking, selected, reg_params = selector.select(base.model, base.state, base.problem.values(),
-                                                        dg["candidates"], floor, null)
-        tried, test, bias = None, None, None
+                                                        dg["candidates"], floor, null, draws)
+        limits = None
+        if dg.get("detection"):
+            limits = detection_limits(fits, data, base, draws, floor, dg, selector, twin_info["noise"], seed, points)
+        tried, test, bias, rounds, kept = None, None, None, [], []
         if selected:
-            tried, test, bias = try_refit(fits, data, base, selected, reg_params, points, floor, others,
-                                                   twin_info["noise"])
-    augmented = tried if test is not None and test.kept else None
+            tried, test = try_refit(fits, data, base, selected, reg_params, points, floor, others, base)
+        augmented = tried if test is not None and test.kept else None
+        if augmented is not None:
+            augmented, rounds, kept = further_rounds(fits, data, base, augmented, selected, selector, sigma, others,
+                                                     points)
+            if dg.get("bias_correction"):  # the final model's own bias, fitted as its refit was
+                bias = fit_bias_twin(fits, data, augmented, sigma, dg, seed)
     report = report_record(data, dg, base, base_summary, augmented, twin, twin_info, floor,
                            ranking, selected, reg_params, selector.rule, points)
+    report["twins"] = {"count": len(twins), "folders": twin_names(len(twins)),
+                       "params": [t.problem.values() for t in twins]}
+    if limits is not None:
+        report["detection"] = limits
+        if not selected and limits["limits"]:
+            report["verdict"] += "; " + unseen(limits["limits"])
+    if rounds:  # the rounds after the first kept refit
+        report["rounds"] = rounds
+        if len(kept) > len(selected):
+            report["verdict"] = verdict(kept, report["unexplained_fraction"], False, float(dg["unexplained_warn"]),
+                                        report["unexplained_region"])
     if test is not None:
         report["refit_test"] = test.record()
-        report["kept"] = list(selected) if test.kept else []
+        report["kept"] = list(kept) if test.kept else []
         if not test.kept:  # what was tried stays on record: its values and held-out error
             report["tried"] = tried.summary(data)
             report["verdict"] = (f"{', '.join(selected)} explained part of the residual but the refit was "
@@ -263,34 +378,80 @@ def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, p
     if unused:  # fits a second process ran ahead that the verdict did not need: on record, not in the result
         report["unused_fits"] = unused
     figs = report_figures(out_dir, dg, sc, base, augmented, floor, ranking, selector.rule)
+    if limits is not None and limits["limits"]:
+        figs.append(dplots.detection_curves(limits["limits"], out_dir / "detection.png"))
     report["wall_s"] = time.perf_counter() - prepared.started
     report["figures"] = [p.name for p in figs]
     return report, figs
 
 
-def try_refit(fits: ChildFits, data: RunData, base: Fitted, selected, reg_params: dict, points, floor,
-               others: list[Pending], noise: dict):
-    """The refit and its test (held_out_test), then the kept refit's bias twin. With a second
-    process the control runs there beside the refit. Returns (the refit, the test, the bias
-    correction or None)."""
-    dg, seed = fits.c["diagnosis"], fits.seed
-    control = start_control(fits, data, base)
-    tried = refit(fits, fits.c, data, base, selected, reg_params, points)
-    left = unexplained_share(dg, base, tried, floor)[1]
+def try_refit(fits: ChildFits, data: RunData, current: Fitted, selected, reg_params: dict, points, floor,
+              others: list[Pending], base: Fitted, suffix: str = ""):
+    """The refit of ``current`` + ``selected`` and its test (held_out_test) against ``current``
+    trained on; the seed spread is the base model's (``others`` against ``base``). With a second
+    process the control runs there beside the refit. Returns (the refit, the test)."""
+    dg = fits.c["diagnosis"]
+    control = start_control(fits, data, current, f"control{suffix}")
+    tried = refit(fits, fits.c, data, current, selected, reg_params, points, f"augmented{suffix}")
+    left = unexplained_share(dg, current, tried, floor)[1]
     test = held_out_test(dg, data, control.result(), tried, selected, left)
     if test.kept and others:  # the seed spread is needed only by a refit that wins
         test = held_out_test(dg, data, control.result(), tried, selected, left, [p.result() for p in others], base)
-    bias = fit_bias_twin(fits, data, tried, noise, dg, seed) if test.kept and dg.get("bias_correction") else None
-    return tried, test, bias
+    return tried, test
 
 
-def start_control(fits: ChildFits, data: RunData, base: Fitted) -> Pending:
-    """The control of the refit test: the base model trained on from the base fit for as many
-    iterations as the refit (diagnosis.fit.augmented), no effect added; started (fits.start)."""
+def further_rounds(fits: ChildFits, data: RunData, base: Fitted, current: Fitted, kept: list, selector, sigma: dict,
+                   others: list[Pending], points) -> tuple[Fitted, list, list]:
+    """After a kept refit the loop goes on: the remaining candidates are tested again, by the same
+    selector, on the refit's own residual against its own twins (the model with the effects kept so
+    far, refitted on each), and a selected one is refitted and tested against that model trained
+    on; until nothing passes or selector.max_effects are kept. Returns (the final fit, the rounds'
+    records, every kept effect)."""
+    dg, seed = fits.c["diagnosis"], fits.seed
+    rounds, kept = [], list(kept)
+    limit = int(selector.rule.get("max_effects", 2))
+    while len(kept) < limit:
+        remaining = [k for k in dg["candidates"] if k not in current.model.effects]
+        if not remaining:
+            break
+        suffix = f"_r{len(rounds) + 2}"
+        twins, _ = fit_twins(fits, data, current, sigma, dg, seed, points, suffix)
+        floor = noise_floor(twins[0].residual)
+        _, _, null_rows = A.rank(current.model, twins[0].state, twins[0].problem.values(), remaining, floor)
+        null = {r["effect"]: r["explained_fraction"] for r in null_rows}
+        draws = [(t.state, t.problem.values()) for t in twins]
+        ranking, selected, reg_params = selector.select(current.model, current.state, current.problem.values(),
+                                                        remaining, floor, null, draws)
+        selected = selected[: limit - len(kept)]
+        record = {"round": len(rounds) + 2, "model": list(current.model.effects), "noise_floor": floor,
+                  "candidates": [candidate_row(r) for r in ranking], "selected": selected, "kept": []}
+        rounds.append(record)
+        if not selected:
+            break
+        tried, test = try_refit(fits, data, current, selected, reg_params, points, floor, others, base, suffix)
+        record.update(refit_test=test.record(), params=tried.problem.values(), heldout_rmse=tried.summary(data)["heldout_rmse"])
+        if not test.kept:
+            break
+        record["kept"] = list(selected)
+        kept += selected
+        current = tried
+    return current, rounds, kept
+
+
+def candidate_row(r: dict) -> dict:
+    """A ranking row as the report keeps it."""
+    return {k: r[k] for k in ("effect", "explained_fraction", "null_explained_fraction", "removed_floor_units",
+                              "params", "significant", "score") if k in r}
+
+
+def start_control(fits: ChildFits, data: RunData, base: Fitted, name: str = "control") -> Pending:
+    """The control of the refit test: the model ``base`` declares trained on from its fit for as
+    many iterations as the refit (diagnosis.fit.augmented), no effect added; started (fits.start)."""
     c = copy.deepcopy(fits.c)
+    c["identify"]["effects"] = list(base.model.effects)
     c["identify"]["init"] = {**c["identify"]["init"], **base.problem.values()}
     warm = base.problem if c["diagnosis"].get("warm_start", True) else None  # as the refit starts
-    return fits.start("control", data, c, warm=warm, budget="augmented")
+    return fits.start(name, data, c, warm=warm, budget="augmented")
 
 
 def held_out_test(dg, data: RunData, control, tried: Fitted, selected, unexplained: float, others=(),
@@ -346,8 +507,7 @@ def report_record(data, dg, base: Fitted, base_summary: dict, augmented: Fitted 
                               "fitted parameters, same points, noise at the data's scatter)",
         "data_noise_estimate": sigma, "twin": {**twin_info, "params": twin.problem.values()},
         "chi2_base": A.chi2(base.residual, floor), "chi2_after": A.chi2(final.residual, floor),
-        "candidates": [{k: r[k] for k in ("effect", "explained_fraction", "null_explained_fraction",
-                                          "removed_floor_units", "params", "significant")} for r in ranking],
+        "candidates": [candidate_row(r) for r in ranking],
         "selected": selected,
         "regression_params": reg_params if selected else None,
         "augmented": after,
@@ -379,6 +539,15 @@ def report_figures(out_dir: Path, dg, sc, base: Fitted, augmented: Fitted | None
                                          sc, times, out_dir / "residual_augmented.png",
                                          "augmented: + " + ", ".join(added)))
     return figs
+
+
+def unseen(limits: list[dict]) -> str:
+    """The detection limits in words: 'weaker than kappa ≈ 0.041, mu ≈ 0.12 would not be seen here
+    (power 0.8 at a 5 % false-alarm rate)'."""
+    parts = [f"{r['parameter']} ≈ {r['limit']:.2g}" if np.isfinite(r["limit"]) else f"any {r['parameter']}"
+             for r in limits]
+    return (f"an effect weaker than {', '.join(parts)} would not be seen here (detected with probability "
+            f"{limits[0]['power_goal']:g}; {', '.join(r['effect'] for r in limits)})")
 
 
 def where(region: dict) -> str:

@@ -9,7 +9,7 @@ import numpy as np
 from crowd_pinn.diagnosis import attribution as A
 from crowd_pinn.reporting.plots import plt
 
-__all__ = ["ranking", "residual_maps", "trajectories"]
+__all__ = ["detection_curves", "ranking", "residual_maps", "trajectories"]
 
 
 def residual_maps(net, model, params, floor, sc, times, path: Path, title: str, nx: int = 80, ny: int = 40, nt: int = 40):
@@ -44,21 +44,62 @@ def residual_maps(net, model, params, floor, sc, times, path: Path, title: str, 
 
 
 def ranking(rows, rule, path: Path):
-    """Explained fraction of each candidate on the data and on the null twin."""
+    """Explained fraction of each candidate on the data and on the null twin; for the score
+    selector also each candidate's t against the critical t of its first round."""
     names = [r["effect"] for r in rows]
     y = np.arange(len(names))
-    fig, ax = plt.subplots(figsize=(6, 0.5 * len(names) + 1.5))
+    tests = [(r.get("score") or [None])[0] for r in rows]
+    scored = rule.get("name") == "score" and all(t is not None for t in tests)
+    fig, axes = plt.subplots(1, 2 if scored else 1, figsize=(11 if scored else 6, 0.5 * len(names) + 1.5),
+                             squeeze=False)
+    ax = axes[0, 0]
     ax.barh(y, [r["explained_fraction"] for r in rows], color=["tab:green" if r["significant"] else "tab:gray" for r in rows],
             label="on the data (green: significant)")
     ax.scatter([r["null_explained_fraction"] for r in rows], y, color="k", marker="|", s=200, label="on the null twin")
-    ax.axvline(float(rule["min_explained"]), color="tab:red", ls="--", lw=1, label="min_explained")
+    if "min_explained" in rule:
+        ax.axvline(float(rule["min_explained"]), color="tab:red", ls="--", lw=1, label="min_explained")
     ax.set_yticks(y, names)
     ax.invert_yaxis()
     ax.set_xlim(0, 1)
     ax.set_xlabel("fraction of the base residual explained")
     ax.legend(loc="lower right", fontsize=8)
+    if scored:
+        from scipy import stats
+
+        ax = axes[0, 1]
+        twins = len(tests[0]["null_z"])
+        critical = float(stats.t.isf(float(rule["false_alarm"]) / len(rows), twins))
+        ax.barh(y, [float(np.clip(t["t"], -1e6, 1e6)) for t in tests], color=["tab:green" if r["significant"] else "tab:gray" for r in rows])
+        ax.axvline(critical, color="tab:red", ls="--", lw=1,
+                   label=f"critical t ({twins} twins, false alarm {rule['false_alarm']:g})")
+        ax.set_yticks(y, names)
+        ax.invert_yaxis()
+        ax.set_xscale("symlog", linthresh=1.0)
+        ax.set_xlabel("score on the data / root mean square of the scores on the twins")
+        ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def detection_curves(limits, path: Path):
+    """Each effect's detection power against its magnitude (detection.py), the limit marked."""
+    fig, axes = plt.subplots(1, len(limits), figsize=(3.2 * len(limits), 3.0), squeeze=False)
+    for ax, lim in zip(axes[0], limits):
+        ax.plot(lim["curve"]["magnitude"], lim["curve"]["power"], color="tab:blue")
+        ax.axhline(lim["power_goal"], color="k", ls=":", lw=1)
+        if np.isfinite(lim["limit"]):
+            ax.axvline(lim["limit"], color="tab:red", ls="--", lw=1, label=f"limit {lim['limit']:.3g}")
+            ax.axvspan(*lim["limit_range"], color="tab:red", alpha=0.1)
+        ax.axvline(lim["injected"], color="tab:gray", lw=1, label=f"injected {lim['injected']:g}")
+        ax.set_ylim(0, 1)
+        ax.set_xlabel(f"{lim['parameter']} ({lim['unit']})" if lim["unit"] else lim["parameter"])
+        ax.set_title(lim["effect"], fontsize=9)
+        ax.legend(fontsize=7, loc="lower right")
+    axes[0, 0].set_ylabel("probability of detection")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
 

@@ -17,7 +17,7 @@ from crowd_pinn.data.dataset import Dataset, Scenario
 from crowd_pinn.model import CrowdModel
 from crowd_pinn.solver.finite_volume import FiniteVolumeSolver, Grid
 
-__all__ = ["MAX_CELLS", "MAX_SNAPSHOTS", "scatter_noise", "twin_dataset"]
+__all__ = ["MAX_CELLS", "MAX_SNAPSHOTS", "scatter_noise", "twin_dataset", "twin_datasets"]
 
 MAX_CELLS = 40_000      # the twin's grid is coarsened beyond this many cells
 MAX_SNAPSHOTS = 1_000   # and its snapshots spread out beyond this many (memory)
@@ -53,6 +53,16 @@ def twin_dataset(sc: Scenario, state_t0, params: dict, effects, points: np.ndarr
     """Simulate the declared model from ``state_t0(x, y) -> (rho, vx, vy)`` and observe it at
     ``points`` and ``heldout`` (rows t, x, y, ...) with noise ``sigma``. Returns (data set, info);
     info["solution"] is the solver's solution."""
+    sets, info = twin_datasets(sc, state_t0, params, effects, points, heldout, sigma, cell, snapshot_dt, [seed],
+                               constants)
+    return sets[0], info
+
+
+def twin_datasets(sc: Scenario, state_t0, params: dict, effects, points: np.ndarray, heldout: np.ndarray,
+                  sigma: dict, cell: float = 0.1, snapshot_dt: float = 0.02, seeds=(0,),
+                  constants=None) -> tuple[list[Dataset], dict]:
+    """As :func:`twin_dataset`, one simulation observed once per seed in ``seeds``: independent
+    noise draws of the same twin (the null draws of the score test, selection.py)."""
     (x0, x1), (y0, y1), (t0, t1) = sc.domain["x"], sc.domain["y"], sc.domain["t"]
     cell = max(float(cell), math.sqrt((x1 - x0) * (y1 - y0) / MAX_CELLS))  # large halls: coarser, bounded cost
     nx, ny = max(8, int(round((x1 - x0) / cell))), max(4, int(round((y1 - y0) / cell)))
@@ -65,9 +75,8 @@ def twin_dataset(sc: Scenario, state_t0, params: dict, effects, points: np.ndarr
     solver = FiniteVolumeSolver(model, grid, {**model.fixed(), **params}, sc.boundaries, sc.obstacles)
     n_snap = min(MAX_SNAPSHOTS, max(2, int(math.ceil((t1 - t0) / snapshot_dt)) + 1))
     sol = solver.run(rho, vx, vy, np.linspace(t0, t1, n_snap))
-    rng = np.random.default_rng(seed)
 
-    def observe(pts):
+    def observe(pts, rng):
         vals = sol.sample(pts[:, 0], pts[:, 1], pts[:, 2])
         for i, k in enumerate(("rho", "vx", "vy")):
             vals[:, i] += rng.normal(0.0, float(sigma[k]), len(vals))
@@ -81,4 +90,9 @@ def twin_dataset(sc: Scenario, state_t0, params: dict, effects, points: np.ndarr
     info = {"grid": [nx, ny], "rho_range": [sol.rho_min, sol.rho_max], "sigma": sigma, "warnings": sol.warnings,
             "solution": sol}
     stride = max(1, int(np.sqrt(len(init) / 2000)))
-    return Dataset(twin_sc, observe(points), observe(heldout) if len(heldout) else None, init[::stride]), info
+    sets = []
+    for seed in seeds:
+        rng = np.random.default_rng(seed)
+        sets.append(Dataset(twin_sc, observe(points, rng), observe(heldout, rng) if len(heldout) else None,
+                            init[::stride]))
+    return sets, info
