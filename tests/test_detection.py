@@ -11,7 +11,7 @@ from scipy import stats
 from crowd_pinn.data.synthetic import simulate
 from crowd_pinn.diagnosis import attribution as A
 from crowd_pinn.diagnosis.detection import detection_power, limit_record, magnitude_at_power
-from crowd_pinn.diagnosis.selection import ScoreTest, score_tests
+from crowd_pinn.diagnosis.selection import ScoreTest, null_ratio, score_tests
 from crowd_pinn.model import CrowdModel
 
 from test_diagnosis import SCENE
@@ -76,13 +76,16 @@ def test_the_score_is_minus_the_cost_slope_over_the_effects_free_direction_by_ce
 
 
 def test_on_data_without_an_effect_the_score_test_selects_at_most_its_stated_false_alarm_rate(scene):
-    """160 null diagnoses, each data draw and its 3 twins independent: the ratio is Student-t with 3
-    degrees of freedom (Kolmogorov-Smirnov), and the share of diagnoses that select something stays
-    within the binomial spread of the stated 0.05. The normal's critical value in place of the t's
-    selects beyond that spread on the same draws: the t is what holds the rate."""
-    sc, _, pts, base, s = scene
+    """160 null diagnoses, each data draw and its 4 twins independent, all sharing one more smooth
+    field (what the network's reconstruction error of one flow puts into data and twins alike): the
+    ratio is Student-t with 3 degrees of freedom (Kolmogorov-Smirnov), and the share of diagnoses
+    that select something stays within the binomial spread of the stated 0.05. The normal's
+    critical value in place of the t's selects beyond that spread on the same draws: the t is what
+    holds the rate."""
+    sc, _, pts, base, exact = scene
+    s = with_noise(exact, pts, 424242)  # the shared part
     floor = A.rms(A.residual(base, with_noise(s, pts, 0), sc.truth))
-    candidates, K, trials = ["viscosity", "anticipation"], 3, 160
+    candidates, K, trials = ["viscosity", "anticipation"], 4, 160
     critical = ScoreTest(false_alarm=0.05).critical_t(len(candidates), K)
     normal = stats.norm.isf(0.05 / len(candidates))
     ratios, best = [], []
@@ -93,18 +96,21 @@ def test_on_data_without_an_effect_the_score_test_selects_at_most_its_stated_fal
         ratios += [r["t"] for r in rows if r["effect"] == "viscosity"]
         best.append(max(r["t"] for r in rows))
     bound = stats.binom.ppf(0.999, trials, 0.05)
-    assert stats.kstest(ratios, stats.t(K).cdf).pvalue > 1e-3
+    assert stats.kstest(ratios, stats.t(K - 1).cdf).pvalue > 1e-3
     assert (np.array(best) > critical).sum() <= bound, (np.array(best) > critical).sum()
     assert (np.array(best) > normal).sum() > bound, (np.array(best) > normal).sum()
 
 
 def test_the_power_curve_is_the_noncentral_t_tail_of_a_monte_carlo_of_the_statistic():
+    """The two-sample ratio of null_ratio, simulated with an offset the data and the twins share."""
     rng = np.random.default_rng(5)
-    gain, spread, K, critical = 2.0, 0.3, 3, stats.t.isf(0.01, 3)
+    sd, offset, K = 0.3, 0.7, 4
+    gain, critical = 2.0, stats.t.isf(0.01, K - 1)
+    spread = sd * np.sqrt(1 + 1 / K)  # the yardstick's expectation: what the limit divides by
     for m in (0.1, 0.4, 0.8):
-        z = gain * m + spread * rng.normal(size=200_000)
-        null = spread * rng.normal(size=(200_000, K))
-        t = z / np.sqrt((null ** 2).mean(1))
+        z = offset + gain * m + sd * rng.normal(size=200_000)
+        null = offset + sd * rng.normal(size=(200_000, K))
+        t = (z - null.mean(1)) / (null.std(1, ddof=1) * np.sqrt(1 + 1 / K))
         assert abs((t > critical).mean() - float(detection_power(m, gain, spread, critical, K))) < 0.005
     limit = magnitude_at_power(0.8, gain, spread, critical, K)
     assert abs(float(detection_power(limit, gain, spread, critical, K)) - 0.8) < 1e-6
@@ -116,7 +122,7 @@ def test_the_limit_from_one_injection_predicts_how_often_an_effect_at_it_is_sele
     that limit with fresh noise are selected in about the stated power of draws."""
     sc, _, pts, base, s = scene
     floor = A.rms(A.residual(base, with_noise(s, pts, 0), sc.truth))
-    K, power = 3, 0.8
+    K, power = 4, 0.8
     twins = [(with_noise(s, pts, 50 + j), sc.truth) for j in range(K)]
     null_z = [A.score(base, st, p, "viscosity", floor) for st, p in twins]
 
@@ -136,8 +142,8 @@ def test_the_limit_from_one_injection_predicts_how_often_an_effect_at_it_is_sele
     for d in range(draws):
         z = A.score(base, with_noise(at_limit, pts, 3000 + d), sc.truth, "viscosity", floor)
         fresh = [A.score(base, with_noise(s, pts, 9000 + 10 * d + j), sc.truth, "viscosity", floor) for j in range(K)]
-        hits += z / np.sqrt(np.mean(np.square(fresh))) > critical
+        hits += null_ratio(z, fresh)[0] > critical
     # the limit carries the error of one injected draw: the power at it lies within its range's
-    lo, hi = (float(detection_power(m, rec["gain"], rec["null_rms"], critical, K)) for m in rec["limit_range"][::-1])
+    lo, hi = (float(detection_power(m, rec["gain"], rec["null_spread"], critical, K)) for m in rec["limit_range"][::-1])
     observed = hits / draws
     assert 0.8 * min(lo, hi) - 0.1 <= observed <= max(lo, hi) + 0.1, (observed, lo, hi, rec)

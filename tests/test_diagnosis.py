@@ -222,7 +222,7 @@ def test_diagnose_command_writes_the_report_and_the_runs(tmp_path, store_templat
     # the pressure set at a larger kappa (0.8) and 2,000 observations: fits of 40 iterations see it
     r = run_cli(["crowd-pinn-diagnose", "data=hidden_pressure", *SMALL_DATA, "data.refinement_check=false",
                  "data.n_observations=2000", "data.n_heldout=400", "data.n_initial=400", "data.truth.kappa=0.8",
-                 "diagnosis.fit.base=40", "diagnosis.fit.twin=20", "diagnosis.fit.augmented=40",
+                 "diagnosis.fit.base=40", "diagnosis.fit.twin=40", "diagnosis.fit.augmented=40",
                  "diagnosis.fit.settings.rows=256", "trainer.progress=false", "diagnosis.n_eval=512",
                  "diagnosis.twin.cell=0.5", "sampler.n_collocation=256", f"hydra.run.dir={out}", f"tracking.uri={uri}"],
                 tmp_path, tmp_path / "cache")
@@ -259,7 +259,7 @@ def test_diagnose_command_writes_the_report_and_the_runs(tmp_path, store_templat
     assert unused <= {"base_seed1"} and not (unused and seeded)
     # the base fit, the null twins and one injected twin per candidate (the detection limits)
     fits_before = 1 + rep["twins"]["count"] + len(rep["detection"]["limits"])
-    assert rep["twins"]["count"] == 3 and len(rep["detection"]["limits"]) == len(CANDIDATES)
+    assert rep["twins"]["count"] == 4 and len(rep["detection"]["limits"]) == len(CANDIDATES)
     assert kids == fits_before + 2 * bool(rep["selected"]) + seeded + corrected + len(unused)
     if rep["selected"]:  # the refit ran; it is the "after" only if it passed its test
         assert (rep["augmented"] is not None) == rep["refit_test"]["kept"] == bool(rep["kept"])
@@ -269,9 +269,9 @@ def test_diagnose_command_writes_the_report_and_the_runs(tmp_path, store_templat
     manifest = json.loads((out / ".crowd_pinn-manifest.json").read_text())["files"]
     assert {p.name for p in out.iterdir() if p.is_dir() and p.name != ".hydra"} <= set(manifest)
     assert "base_seed1" in manifest and "bias_twin" in manifest
-    assert {"twin2", "twin3"} | {f"inject_{k}" for k in CANDIDATES} <= set(manifest)
+    assert {"twin2", "twin3", "twin4"} | {f"inject_{k}" for k in CANDIDATES} <= set(manifest)
     # the score test on record, the detection limits in the report, the table, a figure and MLflow
-    assert top["score"][0]["p_family"] <= 0.05 and len(top["score"][0]["null_z"]) == 3
+    assert top["score"][0]["p_family"] <= 0.05 and len(top["score"][0]["null_z"]) == 4
     for lim in rep["detection"]["limits"]:
         assert lim["limit"] > 0 and 0 <= lim["power_at_injected"] <= 1
         assert lim["limit_range"][0] <= lim["limit"] <= lim["limit_range"][1]
@@ -478,6 +478,7 @@ BAD_INPUTS = [
     ("diagnosis.workers=0", "diagnosis.workers must be a whole number of processes running fits at once"),
     ("diagnosis.selector.false_alarm=1.5", "diagnosis.selector.false_alarm must be a probability between 0 and 1"),
     ("diagnosis.twins=0", "diagnosis.twins must be a whole number of null twins (1 or more"),
+    ("diagnosis.twins=1", "diagnosis.twins = 1: the score selector needs at least 2 null twins"),
     ("+diagnosis.detection.inject.telepathy=1", "diagnosis.detection.inject.telepathy: 'telepathy' is not one of "
                                                "diagnosis.candidates"),
     ("diagnosis.detection.inject.viscosity=-0.1", "diagnosis.detection.inject.viscosity must be a positive magnitude "

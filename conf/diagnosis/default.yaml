@@ -26,7 +26,7 @@ fit:                    # where the configured optimizer is fit.optimizer: its s
                         # scale_physical: Marquardt's scaling of the physical parameters' damping, which brings
                         # small effects much closer (docs/diagnosis.md); natgrad's max_log_step (0.5) guards it
   base: 150
-  twin: 100             # warm-started from the base fit (twin.warm_start)
+  twin: 150             # each null twin and injected twin, fitted as the base fit was (a fresh network, its budget)
   augmented: 450        # warm-started from the base fit (warm_start); 300 left density relaxation's alpha
                         # 0.38 % off with the scaling, still converging (docs/diagnosis.md)
   bias_twin: 100        # warm-started from the refit (bias_correction below); its values move in the first iterations
@@ -45,8 +45,9 @@ selector:               # picks effects from the candidates (crowd_pinn/diagnosi
                         # effects kept so far
   per_round: 1          # effects selected from one fitted state: 1 refits each and tests the next on the refit's
                         # own residual against its own twins (pipeline.py further_rounds)
-twins: 3                # null twins: independent noise draws of the declared model's simulation, each fitted like
-                        # the twin (own seed); the first sets the noise floor, all are the score test's null draws
+twins: 4                # null twins: independent noise draws of the declared model's simulation, each fitted as
+                        # the data were (own seed); the first sets the noise floor, all are the score test's null
+                        # draws (its t has twins - 1 degrees of freedom: 4 gives t_3)
 detection:              # detection limits in every report (crowd_pinn/diagnosis/detection.py); null: none
   power: 0.8            # the limit is the magnitude the score test selects with this probability
   inject:               # the magnitude injected into a twin to measure each effect's score gain: a third of the
@@ -59,7 +60,9 @@ warm_start: true        # the augmented fit starts from the base fit's network
 reuse: true             # a fit whose run directory holds net.pt and result.json of the same data and
                         # fit config (a hash of both, in net.pt) is loaded, not redone
 twin:
-  warm_start: true      # the twin fit starts from the base fit's network (the twin is simulated from its state)
+  warm_start: false     # the twins start from fresh networks, as the base fit did: a twin warm-started from the base
+                        # fit is fitted for longer than the data were, its reconstruction error smaller, and the
+                        # score test would read that difference as an effect
   cell: 0.1             # m: the twin's solver cell size
   snapshot_dt: 0.02     # s: the twin's snapshot spacing (observations interpolate linearly in time)
 map_times: 3            # x-y residual maps at this many interior times

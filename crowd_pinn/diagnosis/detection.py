@@ -1,19 +1,20 @@
 """Detection limits: how strong each library effect must be for this diagnosis to select it on
 these data, so that "nothing selected" says what could not have been seen.
 
-The score test (selection.py) selects candidate k when t_k = z_k / s_k exceeds t*, the Student-t
-quantile of its round at the stated false-alarm rate, with s_k the root mean square of k's scores
-on the K null twins. To learn what an effect of magnitude m does to z_k, it is injected into the
-twin: the declared model plus k at m_inj (``diagnosis.detection.inject``), simulated from the base
-fit's state, observed like the data with the twin's noise and fitted as the twin was. Its score
+The score test (selection.py) selects candidate k when t_k = (z_k - mean z_kj) / s_k exceeds t*,
+the Student-t quantile (K - 1 degrees of freedom) of its round at the stated false-alarm rate, with
+z_kj its scores on the K null twins and s_k = sd_j z_kj sqrt(1 + 1/K). To learn what an effect of
+magnitude m does to z_k, it is injected into the twin: the declared model plus k at m_inj
+(``diagnosis.detection.inject``), simulated from the base fit's state, observed like the data with
+the twin's noise and fitted as the twins were. Its score, less the twins' mean,
 
-    z_inj = g m_inj + e,   e ~ N(0, s_k^2)
+    z_inj - mean_j z_kj = g m_inj + e
 
 measures the gain g, the score one unit of magnitude adds through everything the pipeline does to
-it (the PINN's reconstruction takes part of an effect into the state). To first order in m,
-z(m) = g m + e, so t_k is noncentral t with K degrees of freedom and noncentrality g m / s_k, and
+it (the PINN's reconstruction takes part of an effect into the state). To first order in m, t_k is
+then noncentral t with K - 1 degrees of freedom and noncentrality g m / s_k, and
 
-    power(m) = P(T_K(g m / s_k) > t*).
+    power(m) = P(T_{K-1}(g m / s_k) > t*).
 
 The detection limit is the m at ``diagnosis.detection.power`` (0.8). Its range comes from g's own
 error, s_k / m_inj (one injected draw). The limit is that of the test; a selected effect must then
@@ -25,7 +26,8 @@ import numpy as np
 from scipy import optimize, stats
 
 from crowd_pinn.core.errors import ConfigError
-from crowd_pinn.diagnosis.attribution import effect_init, magnitude, score
+from crowd_pinn.diagnosis.attribution import effect_init, magnitude
+from crowd_pinn.diagnosis.selection import null_ratio
 from crowd_pinn.model import get_effect
 
 __all__ = ["check_detection", "detection_power", "injected_values", "limit_record", "magnitude_at_power"]
@@ -51,9 +53,10 @@ def check_detection(detection, candidates) -> dict | None:
 
 
 def detection_power(m, gain: float, spread: float, critical: float, twins: int):
-    """P(the score test selects an effect of magnitude m): the noncentral t tail above ``critical``."""
+    """P(the score test with ``twins`` null draws selects an effect of magnitude m): the noncentral
+    t tail (twins - 1 degrees of freedom) above ``critical``."""
     delta = gain * np.asarray(m, dtype=float) / spread
-    return stats.nct.sf(critical, twins, delta)
+    return stats.nct.sf(critical, twins - 1, delta)
 
 
 def magnitude_at_power(power: float, gain: float, spread: float, critical: float, twins: int) -> float:
@@ -75,15 +78,15 @@ def injected_values(name: str, m: float) -> dict:
 def limit_record(name: str, m_inj: float, z_inj: float, null_z, critical: float, power: float) -> dict:
     """One effect's detection limit from its injected score and its null scores (module docstring)."""
     K = len(null_z)
-    spread = float(np.sqrt(np.mean(np.square(null_z))))
-    gain = z_inj / m_inj
+    _, spread = null_ratio(z_inj, null_z)
+    gain = (z_inj - float(np.mean(null_z))) / m_inj
     err = spread / m_inj
     limit = magnitude_at_power(power, gain, spread, critical, K)
     span = [magnitude_at_power(power, gain + err, spread, critical, K),
             magnitude_at_power(power, gain - err, spread, critical, K)]
     grid = np.linspace(0.0, 3.0 * m_inj, 31)
     return {"effect": name, "parameter": magnitude(name), "unit": get_effect(name).units.get(magnitude(name), ""),
-            "injected": m_inj, "z_injected": z_inj, "null_rms": spread, "gain": gain, "gain_error": err,
+            "injected": m_inj, "z_injected": z_inj, "null_spread": spread, "gain": gain, "gain_error": err,
             "critical_t": critical, "twins": K, "power_goal": power,
             "power_at_injected": float(detection_power(m_inj, gain, spread, critical, K)),
             "limit": limit, "limit_range": span,

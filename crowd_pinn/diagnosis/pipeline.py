@@ -158,7 +158,10 @@ def twin_count(dg: dict) -> int:
     count = dg.get("twins", 1)
     if isinstance(count, bool) or not isinstance(count, int) or count < 1:
         raise ConfigError(f"diagnosis.twins must be a whole number of null twins (1 or more; the score selector's "
-                          f"test has that many degrees of freedom), got {count!r}")
+                          f"test needs 2 and has one degree of freedom fewer), got {count!r}")
+    if count < 2 and (dg.get("selector") or {}).get("name") == "score":
+        raise ConfigError(f"diagnosis.twins = {count}: the score selector needs at least 2 null twins (the spread "
+                          f"of their scores is its yardstick); set diagnosis.twins=2 or more")
     return count
 
 
@@ -169,23 +172,26 @@ def twin_noise(data: RunData, data_rmse: dict) -> dict:
 
 
 def fit_twins(fits: ChildFits, data: RunData, fitted: Fitted, sigma: dict, dg: dict, seed: int, points,
-              suffix: str = ""):
+              suffix: str = "", refit_from: Fitted | None = None):
     """The null-effect twins of the model ``fitted`` declares: simulated by the solver once at its
     fitted parameters from its fitted state at t0, observed like the data with diagnosis.twins
-    independent noise draws ``sigma``, each fitted alike (own seed; the round's ``suffix`` on the
-    folders). The first twin's residual RMS is the noise floor; all of them are the score test's
-    null draws. Returns (their fits, the twin's description)."""
+    independent noise draws ``sigma``, each fitted as ``fitted`` was (own seed; the round's
+    ``suffix`` on the folders): the base model's as the base fit, from a fresh network
+    (twin.warm_start: false) with its budget; a later round's, whose ``fitted`` is a refit, as
+    that refit: its effects trainable, from ``refit_from``'s network (the base fit), with the
+    refit's budget. The first twin's residual RMS is the noise floor; all of them are the score
+    test's null draws. Returns (their fits, the twin's description)."""
     count = twin_count(dg)
     runs, info = twin_data_of(data, fitted, sigma, dg, [twin_seed(seed, j) for j in range(count)], "twin")
-    # warm: the twin is simulated from the fit's state and values, so its network starts near it
-    # (its parameters start from identify.init, as the base fit's did)
     warm = fitted.problem if dg["twin"].get("warm_start") else None
-    config = None
-    if fitted.model.effects:  # a later round's twins are fitted with the effects kept so far, as the refit was
+    config, budget = None, "twin"
+    if refit_from is not None:  # a later round's twins are fitted with the effects kept so far, as the refit was
         config = copy.deepcopy(fits.c)
         config["identify"]["effects"] = list(fitted.model.effects)
         config["identify"]["init"] = {**config["identify"]["init"], **fitted.problem.values()}
-    jobs = [(name, run, {"c": config, "warm": warm, "seed": None if j == 0 else seed + j, "budget": "twin"})
+        warm = refit_from.problem if dg.get("warm_start", True) else None
+        budget = "augmented"
+    jobs = [(name, run, {"c": config, "warm": warm, "seed": None if j == 0 else seed + j, "budget": budget})
             for j, (name, run) in enumerate(zip(twin_names(count, suffix), runs))]
     return [Fitted.of(p, fitted.model, points) for p in fit_beside(fits, jobs)], {**info, "noise": sigma}
 
@@ -415,7 +421,7 @@ def further_rounds(fits: ChildFits, data: RunData, base: Fitted, current: Fitted
         if not remaining:
             break
         suffix = f"_r{len(rounds) + 2}"
-        twins, _ = fit_twins(fits, data, current, sigma, dg, seed, points, suffix)
+        twins, _ = fit_twins(fits, data, current, sigma, dg, seed, points, suffix, refit_from=base)
         floor = noise_floor(twins[0].residual)
         _, _, null_rows = A.rank(current.model, twins[0].state, twins[0].problem.values(), remaining, floor)
         null = {r["effect"]: r["explained_fraction"] for r in null_rows}

@@ -9,19 +9,22 @@ each row's ``null_explained_fraction`` and ``significant``, the selected names, 
 
 ``score`` (the default) is a test with a stated false-alarm rate. For a candidate k, z_k is its
 signed score on the data (attribution.score: the first-order chi2 the effect would remove, signed
-by the direction it would move the residual) and z_k1..z_kK its scores on the K twins. Under the
-null the scores are near-Gaussian with mean 0 and a spread s_k that depends on the residual's
-correlation and on how the fit reconstructs the state, which is why it is measured and not
-assumed. The ratio
+by the direction it would move the residual) and z_k1..z_kK its scores on the K null twins, each
+fitted exactly as the data were (a fresh network, the base fit's budget, its own seed). Under the
+null a score is near-Gaussian, a linear functional of the residual; its spread depends on the
+residual's correlation and on how the fit reconstructs the state, and its mean need not be 0: the
+network's own reconstruction error of this flow projects onto the effect's direction in the data
+and in every twin alike. Both are measured on the twins, never assumed. The two-sample ratio
 
-    t_k = z_k / sqrt(mean_j z_kj^2)
+    t_k = (z_k - mean_j z_kj) / (sd_j z_kj sqrt(1 + 1/K))
 
-is then Student-t with K degrees of freedom (a normal over an independent chi_K / sqrt(K)), so its
-one-sided p-value is exact for any s_k. With m candidates in a round, one is selected only when the
+is then Student-t with K - 1 degrees of freedom, so its one-sided p-value is exact for any spread
+and any shared offset (a ratio to the twins' root mean square alone is not: an offset of half a
+spread raises its tail by 1.6x). With m candidates in a round, one is selected only when the
 best has m p_k <= ``false_alarm`` (Bonferroni): on data with no effect, a diagnosis selects
 something with probability at most ``false_alarm``. After an effect is selected the remaining
-candidates are tested again, on the data and on each twin, against the model with the effects
-selected so far (their parameters free), until none passes or ``max_effects`` are in.
+candidates are tested again against the model with the effects selected so far (their
+parameters free), until none passes or ``per_round`` / ``max_effects`` are in.
 """
 from __future__ import annotations
 
@@ -34,7 +37,7 @@ from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.core.registry import Registry
 from crowd_pinn.diagnosis.attribution import effect_init, fit_parameters, rank, score, with_effects
 
-__all__ = ["SELECTORS", "ForwardStepwise", "ScoreTest", "Selector", "score_tests"]
+__all__ = ["SELECTORS", "ForwardStepwise", "ScoreTest", "Selector", "null_ratio", "score_tests"]
 
 
 class Selector(ABC):
@@ -104,10 +107,19 @@ def fitted_with(base, state, params: dict, current, floor: dict) -> dict:
     return fit_parameters(with_effects(base, current), state, init, floor)[0]
 
 
+def null_ratio(z: float, null_z) -> tuple[float, float]:
+    """(t, the spread it divides by) of a score against its K null scores: (z - their mean) over
+    their standard deviation times sqrt(1 + 1/K), Student-t with K - 1 degrees of freedom."""
+    K = len(null_z)
+    spread = float(np.std(null_z, ddof=1) * np.sqrt(1.0 + 1.0 / K))
+    shift = z - float(np.mean(null_z))
+    return (shift / spread if spread > 0 else (np.inf if shift > 0 else 0.0)), spread
+
+
 def score_tests(base, state, params: dict, twins, candidates, floor: dict, current=()) -> list[dict]:
     """Each candidate's score on the data and on every twin, against base + ``current`` refitted on
-    each; rows {effect, z, null_z, null_rms, t, p} sorted by p (t: the data's score over the twins'
-    root mean square; p: its one-sided Student-t tail with K = len(twins) degrees of freedom)."""
+    each; rows {effect, z, null_z, null_spread, t, p} sorted by p (t: null_ratio; p: its one-sided
+    Student-t tail with K - 1 degrees of freedom, K = len(twins) >= 2)."""
     model0 = with_effects(base, current)
     p_data = fitted_with(base, state, params, current, floor)
     p_twins = [fitted_with(base, s, p, current, floor) for s, p in twins]
@@ -115,10 +127,9 @@ def score_tests(base, state, params: dict, twins, candidates, floor: dict, curre
     for k in candidates:
         z = score(model0, state, p_data, k, floor)
         null_z = [score(model0, s, p, k, floor) for (s, _), p in zip(twins, p_twins)]
-        spread = float(np.sqrt(np.mean(np.square(null_z))))
-        t = z / spread if spread > 0 else (np.inf if z > 0 else 0.0)
-        rows.append({"effect": k, "z": z, "null_z": null_z, "null_rms": spread, "t": float(t),
-                     "p": float(stats.t.sf(t, len(twins)))})
+        t, spread = null_ratio(z, null_z)
+        rows.append({"effect": k, "z": z, "null_z": null_z, "null_spread": spread, "t": float(t),
+                     "p": float(stats.t.sf(t, len(twins) - 1))})
     rows.sort(key=lambda r: r["p"])
     return rows
 
@@ -146,11 +157,12 @@ class ScoreTest(Selector):
 
     def critical_t(self, candidates: int, twins: int) -> float:
         """The t a candidate must exceed in a round of ``candidates`` with ``twins`` null draws."""
-        return float(stats.t.isf(self.false_alarm / max(candidates, 1), twins))
+        return float(stats.t.isf(self.false_alarm / max(candidates, 1), twins - 1))
 
     def select(self, base, state, base_params: dict, candidates, floor: dict, null: dict, twins=()):
-        if not twins:
-            raise ConfigError("the score selector needs at least one twin (diagnosis.twins >= 1)")
+        if len(twins) < 2:
+            raise ConfigError(f"the score selector needs at least 2 null twins (diagnosis.twins), got {len(twins)}: "
+                              f"the spread of their scores is its yardstick")
         _, first_params, first = rank(base, state, base_params, candidates, floor)
         selected: list[str] = []
         params = first_params
@@ -168,7 +180,7 @@ class ScoreTest(Selector):
             remaining = [k for k in remaining if k != best["effect"]]
         if selected:
             params = fitted_with(base, state, first_params, selected, floor)
-        keys = ("z", "null_z", "null_rms", "t", "p", "p_family")
+        keys = ("z", "null_z", "null_spread", "t", "p", "p_family")
         for row in first:
             row["null_explained_fraction"] = float(null.get(row["effect"], 0.0))
             # the row's test in each round it was in: round 1 against the base model, round r against
