@@ -216,6 +216,9 @@ def test_a_diverged_fit_ends_the_diagnosis_with_one_sentence_and_a_failed_run(tm
     assert not (tmp_path / "run" / "diagnosis.json").exists()
 
 
+INJECT = {"pressure": 0.3, "viscosity": 0.17}  # two injected twins: the detection limits of two effects, the note for the rest
+
+
 def test_diagnose_command_writes_the_report_and_the_runs(tmp_path, store_template):
     out = tmp_path / "run"
     uri = seed_store(store_template, tmp_path)
@@ -224,7 +227,9 @@ def test_diagnose_command_writes_the_report_and_the_runs(tmp_path, store_templat
                  "data.n_observations=2000", "data.n_heldout=400", "data.n_initial=400", "data.truth.kappa=0.8",
                  "diagnosis.fit.base=40", "diagnosis.fit.twin=40", "diagnosis.fit.augmented=40",
                  "diagnosis.fit.settings.rows=256", "trainer.progress=false", "diagnosis.n_eval=512",
-                 "diagnosis.twin.cell=0.5", "sampler.n_collocation=256", f"hydra.run.dir={out}", f"tracking.uri={uri}"],
+                 "diagnosis.twin.cell=0.5", "sampler.n_collocation=256", "~diagnosis.detection.inject",
+                 f"+diagnosis.detection.inject={{{','.join(f'{k}:{v}' for k, v in INJECT.items())}}}",
+                 f"hydra.run.dir={out}", f"tracking.uri={uri}"],
                 tmp_path, tmp_path / "cache")
     assert r.returncode == 0, r.stderr[-3000:]
     rep = json.loads((out / "diagnosis.json").read_text())
@@ -259,7 +264,9 @@ def test_diagnose_command_writes_the_report_and_the_runs(tmp_path, store_templat
     assert unused <= {"base_seed1"} and not (unused and seeded)
     # the base fit, the null twins and one injected twin per candidate (the detection limits)
     fits_before = 1 + rep["twins"]["count"] + len(rep["detection"]["limits"])
-    assert rep["twins"]["count"] == 4 and len(rep["detection"]["limits"]) == len(CANDIDATES)
+    assert rep["twins"]["count"] == 4 and [lim["effect"] for lim in rep["detection"]["limits"]] == list(INJECT)
+    assert rep["detection"]["note"] == ("no injection magnitude in diagnosis.detection.inject for "
+                                        + ", ".join(k for k in CANDIDATES if k not in INJECT))
     assert kids == fits_before + 2 * bool(rep["selected"]) + seeded + corrected + len(unused)
     if rep["selected"]:  # the refit ran; it is the "after" only if it passed its test
         assert (rep["augmented"] is not None) == rep["refit_test"]["kept"] == bool(rep["kept"])
@@ -269,13 +276,13 @@ def test_diagnose_command_writes_the_report_and_the_runs(tmp_path, store_templat
     manifest = json.loads((out / ".crowd_pinn-manifest.json").read_text())["files"]
     assert {p.name for p in out.iterdir() if p.is_dir() and p.name != ".hydra"} <= set(manifest)
     assert "base_seed1" in manifest and "bias_twin" in manifest
-    assert {"twin2", "twin3", "twin4"} | {f"inject_{k}" for k in CANDIDATES} <= set(manifest)
+    assert {"twin2", "twin3", "twin4"} | {f"inject_{k}" for k in INJECT} <= set(manifest)
     # the score test on record, the detection limits in the report, the table, a figure and MLflow
     assert top["score"][0]["p_family"] <= 0.05 and len(top["score"][0]["null_z"]) == 4
     for lim in rep["detection"]["limits"]:
         assert lim["limit"] > 0 and 0 <= lim["power_at_injected"] <= 1
         assert lim["limit_range"][0] <= lim["limit"] <= lim["limit_range"][1]
-    assert r.stdout.count("  detect      ") == len(CANDIDATES) and (out / "detection.png").stat().st_size > 1000
+    assert r.stdout.count("  detect      ") == len(INJECT) + 1 and (out / "detection.png").stat().st_size > 1000
     limits = dict(db.execute("select key, value from metrics where run_uuid=? and key like 'detection_limit_%'",
                              (parent,)).fetchall())
     assert {f"detection_limit_{lim['effect']}" for lim in rep["detection"]["limits"] if math.isfinite(lim["limit"])} \
@@ -355,6 +362,7 @@ def test_fits_in_a_second_process_come_out_as_one_after_another(tmp_path, store_
     assert threads == {**{n: "1" for n in one_thread(par)}, "bias_twin": "2"}
 
 
+@pytest.mark.slow  # a system test: CI runs it (pytest -m slow)
 def test_after_a_kept_refit_the_loop_tests_the_next_effect_on_the_refits_own_residual(tmp_path, store_template):
     """One effect a round (per_round 1), the tests forced open: round 1 keeps one effect, round 2
     fits the twin of the augmented model, selects a second effect against it, refits with both
