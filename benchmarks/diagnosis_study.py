@@ -98,7 +98,8 @@ GROUPS = {
 }
 # The refit test under stress: the out-of-library sets with a selection that lets the best
 # candidate through whatever it explains, so that the refit test alone decides what is kept.
-FORCED = ["~diagnosis.selector", "+diagnosis.selector={name:stepwise,significance:0,min_explained:0,null_factor:0,max_effects:1}"]
+FORCED = ["diagnosis/selector=stepwise", "diagnosis.selector.significance=0", "diagnosis.selector.min_explained=0",
+             "diagnosis.selector.null_factor=0", "diagnosis.selector.max_effects=1"]
 GROUPS["forced"] = {f"{name}_forced": [*ov, *FORCED]
                     for name, ov in {"slow_zone": SETS["slow_zone"], **GROUPS["outside"]}.items()}
 

@@ -34,7 +34,7 @@ class Source(NamedTuple):
 
 _PERF = "python benchmarks/performance.py --out study/performance"
 _DIAG = ("python benchmarks/diagnosis_study.py --out study/today --sets main,outside --jobs 2 --threads 1 "
-         "--results benchmarks/results/diagnosis_today")
+         "--extra diagnosis=stepwise --results benchmarks/results/diagnosis_today")
 SOURCES: dict[tuple[str, str], Source] = {
     ("README.md", "RESULTS"): Source("benchmarks/results/reference/natgrad.json", "python benchmarks/readme_results.py",
                                      render="readme_results:results_block"),

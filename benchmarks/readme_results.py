@@ -31,7 +31,7 @@ TRAINING = [("reference/adam.json", "crowd-pinn-train trainer.threads=1", "Adam,
             ("reference/natgrad.json", "crowd-pinn-train optimizer=natgrad trainer.threads=1",
              "natgrad, 1,000 iterations, float64")]
 FORECAST = ("forecast/uo-180-180-095_steady.json", "python benchmarks/forecast_study.py")
-DIAGNOSIS = ("diagnosis_today/pressure.json", "crowd-pinn-diagnose data=hidden_pressure trainer.threads=1")
+DIAGNOSIS = ("diagnosis_today/pressure.json", "crowd-pinn-diagnose data=hidden_pressure diagnosis=stepwise trainer.threads=1")
 LOOP = ("loop/uo-145-180-180/diagnosis.json", "crowd-pinn-diagnose data=hermes_corridor data.run=uo-145-180-180.txt")
 
 

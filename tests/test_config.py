@@ -24,10 +24,17 @@ def _compose(overrides, command="train"):
         return compose(command, overrides=overrides)
 
 
-def test_the_diagnosis_fits_with_natgrad_and_diagnosis_adam_is_the_earlier_configuration():
+def test_the_diagnosis_fits_with_natgrad_and_diagnosis_stepwise_and_adam_are_the_earlier_configurations():
     fast = OmegaConf.to_container(_compose([], "diagnose"), resolve=True)
     assert fast["optimizer"]["name"] == "natgrad" and fast["diagnosis"]["fit"]["optimizer"] == "natgrad"
-    assert fast["diagnosis"]["twin"]["warm_start"] is True
+    # the twins are fitted as the data were (fresh networks), four of them for the score test
+    assert fast["diagnosis"]["twin"]["warm_start"] is False and fast["diagnosis"]["twins"] == 4
+    assert fast["diagnosis"]["selector"]["name"] == "score" and fast["diagnosis"]["detection"]["inject"]
+    earlier = OmegaConf.to_container(_compose(["diagnosis=stepwise"], "diagnose"), resolve=True)
+    assert earlier["diagnosis"]["selector"] == {"name": "stepwise", "significance": 0.1, "min_explained": 0.1,
+                                                "null_factor": 5.0, "max_effects": 2, "per_round": 2}
+    assert earlier["diagnosis"]["twin"]["warm_start"] is True and earlier["diagnosis"]["twins"] == 1
+    assert earlier["diagnosis"]["fit"]["twin"] == 100 and earlier["diagnosis"]["detection"] is None
     old = OmegaConf.to_container(_compose(["diagnosis=adam"], "diagnose"), resolve=True)
     assert old["optimizer"]["name"] == "adam" and old["trainer"]["iterations"] == 15000
     assert old["diagnosis"]["fit"] is None and old["diagnosis"]["twin"]["warm_start"] is False

@@ -295,7 +295,8 @@ EVERY_FIT = ["data=hidden_pressure", *SMALL_DATA, "data.refinement_check=false",
              "diagnosis.fit.twin=6", "diagnosis.fit.augmented=6", "diagnosis.fit.bias_twin=4",
              "diagnosis.fit.settings.rows=256", "trainer.progress=false", "diagnosis.n_eval=512",
              "diagnosis.twin.cell=0.5", "sampler.n_collocation=256", "diagnosis.twins=1", "diagnosis.detection=null",
-             "~diagnosis.selector", "+diagnosis.selector={name:stepwise,significance:0,min_explained:0,null_factor:0,max_effects:1}",
+             "diagnosis/selector=stepwise", "diagnosis.selector.significance=0", "diagnosis.selector.min_explained=0",
+             "diagnosis.selector.null_factor=0", "diagnosis.selector.max_effects=1",
              "diagnosis.refit_max_unexplained=1"]
 
 
@@ -369,12 +370,13 @@ def test_after_a_kept_refit_the_loop_tests_the_next_effect_on_the_refits_own_res
     and keeps that; the bias twin is the final model's, and every round's folder is in the manifest."""
     out = tmp_path / "run"
     uri = seed_store(store_template, tmp_path)
-    forced = [o for o in EVERY_FIT if "diagnosis.selector" not in o]
+    forced = [o for o in EVERY_FIT if "selector" not in o]
     # two candidates whose refits start inside their plausible ranges (a 6-iteration refit barely moves them)
     r = run_cli(["crowd-pinn-diagnose", *forced, "diagnosis.refit_z=-100", "diagnosis.refit_seeds=0",
                  "diagnosis.candidates=[pressure,viscosity]",
-                 "~diagnosis.selector", "+diagnosis.selector={name:stepwise,significance:0,min_explained:0,"
-                 "null_factor:0,max_effects:2,per_round:1}", f"hydra.run.dir={out}", f"tracking.uri={uri}"], tmp_path, tmp_path / "cache")
+                 "diagnosis/selector=stepwise", "diagnosis.selector.significance=0",
+                 "diagnosis.selector.min_explained=0", "diagnosis.selector.null_factor=0",
+                 "diagnosis.selector.max_effects=2", "diagnosis.selector.per_round=1", f"hydra.run.dir={out}", f"tracking.uri={uri}"], tmp_path, tmp_path / "cache")
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-3000:]
     rep = json.loads((out / "diagnosis.json").read_text())
     first, (second,) = rep["selected"], rep["rounds"]

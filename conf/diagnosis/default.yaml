@@ -3,6 +3,7 @@
 # The fits use natgrad (float64, the fastest accurate optimizer of docs/performance.md, and it fits
 # every effect of the library); diagnosis=adam is the earlier configuration (Adam, 15,000 iterations a fit).
 defaults:
+  - selector: score     # conf/diagnosis/selector/: score (a stated false-alarm rate) | stepwise (fixed floor multiples)
   - override /optimizer@_global_.optimizer: natgrad
 name: default
 fitter: auto            # which fitter runs the loop: pinn (the PINN's fitted state, scattered data) | simulation
@@ -34,17 +35,6 @@ candidates: [pressure, gradient_avoidance, viscosity, density_relaxation, antici
 pde_weight: 0.1         # every fit of a diagnosis weights the PDE term by this times loss.weights.pde:
                         # the state follows the data, and the residual shows what the model lacks
 n_eval: 8192            # scrambled-Sobol points where the residuals are evaluated
-selector:               # picks effects from the candidates (crowd_pinn/diagnosis/selection.py: SELECTORS)
-  name: score           # the score test against the null twins: a candidate's score on the data over its scores'
-                        # root mean square on the twins is Student-t with diagnosis.twins degrees of freedom under
-                        # the null; stepwise ({name: stepwise, significance, min_explained, null_factor,
-                        # max_effects}) is the earlier rule of fixed floor multiples, with no stated rate
-  false_alarm: 0.05     # the probability that a diagnosis of data without an effect selects one (Bonferroni over
-                        # the candidates of a round)
-  max_effects: 2        # stop after this many effects; each further one is tested against the model with the
-                        # effects kept so far
-  per_round: 1          # effects selected from one fitted state: 1 refits each and tests the next on the refit's
-                        # own residual against its own twins (pipeline.py further_rounds)
 twins: 4                # null twins: independent noise draws of the declared model's simulation, each fitted as
                         # the data were (own seed); the first sets the noise floor, all are the score test's null
                         # draws (its t has twins - 1 degrees of freedom: 4 gives t_3)
