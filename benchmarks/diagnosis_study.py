@@ -299,7 +299,8 @@ def false_alarm_table(out: Path, names) -> tuple[str, dict]:
     hi = float(stats.beta.ppf(0.975, alarms + 1, n - alarms)) if n else 1.0
     summary = {"sets": n, "selected": alarms, "kept": kept, "rate": alarms / n if n else None,
                "interval_95": [lo, hi], "stated_rate": sorted(x for x in rates if x is not None)}
-    foot = (f"\n{alarms} of {n} null diagnoses selected an effect ({kept} kept after the refit test): a false-alarm "
+    foot = (f"\n{n} of the group's {len(GROUPS['nulls'])} sets. "
+            f"{alarms} of {n} null diagnoses selected an effect ({kept} kept after the refit test): a false-alarm "
             f"rate of {alarms / max(n, 1):.2f} (95 % interval {lo:.2f}-{hi:.2f}) against the stated "
             f"{', '.join(f'{x:g}' for x in summary['stated_rate']) or '-'}.\n")
     return head + "\n".join(rows) + "\n" + foot, summary

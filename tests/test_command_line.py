@@ -68,6 +68,9 @@ def test_a_misspelt_key_is_refused_fast_naming_the_groups_keys(tmp_path):
     ("train", ["-m", "trainer.seed=0,1,2", "model.depth=2"], None),
     ("forecast", ["forecast.calibration.max_evals=3"], "the keys of forecast.calibration are"),
     ("diagnose", ["diagnosis.selector.max_efects=1"], "did you mean diagnosis.selector.max_effects?"),
+    ("diagnose", ["diagnosis/selector=stepwse"], "diagnosis/selector has no option stepwse (did you mean stepwise?)"),
+    ("diagnose", ["diagnosis/selector=stepwise", "diagnosis.selector.null_factor=0"], None),  # a key of that option
+    ("diagnose", ["diagnosis.selector.null_factor=0"], "no key diagnosis.selector.null_factor"),  # not of score's
     ("train", ["optimizer=adamw"], "optimizer has no option adamw (did you mean adam?); the options of optimizer are adam,"),
     ("train", ["-m", "optimizer=adam,natgard"], "optimizer has no option natgard (did you mean natgrad?)"),
     ("train", ["experiment=null", "hparams_search=null"], None),

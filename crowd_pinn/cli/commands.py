@@ -219,11 +219,13 @@ def _unknown_option(group: str, override, config_dirs: list[str]) -> str | None:
 
 
 def _group_names(config_dirs: list[str]) -> set[str]:
+    """The config groups, nested ones by their path (diagnosis/selector)."""
     from crowd_pinn.cli.entry import config_dir
 
     names = set()
-    for root in [config_dir(), *config_dirs]:
-        names |= {p.name for p in Path(root).iterdir() if p.is_dir() and not p.name.startswith("_")}
+    for root in map(Path, [config_dir(), *config_dirs]):
+        names |= {p.relative_to(root).as_posix() for p in root.rglob("*")
+                  if p.is_dir() and not any(part.startswith("_") for part in p.relative_to(root).parts)}
     return names
 
 
