@@ -46,6 +46,9 @@ SOURCES: dict[tuple[str, str], Source] = {
                                               "python benchmarks/jupedsim_corridor.py --scenes bottleneck --exit free"),
     ("docs/diagnosis.md", "TODAY"): Source("benchmarks/results/diagnosis_today/table.md", _DIAG),
     ("docs/diagnosis.md", "TODAY_BIAS"): Source("benchmarks/results/diagnosis_today/bias.md", _DIAG),
+    ("docs/diagnosis.md", "FALSE_ALARMS"): Source("benchmarks/results/false_alarms/false_alarms.md",
+                                                  "python benchmarks/diagnosis_study.py --sets nulls --out study/nulls "
+                                                  "--jobs 2 --threads 1 --results benchmarks/results/false_alarms"),
     ("docs/cluster.md", "COMMAND_TIMES"): Source("benchmarks/results/command_times.json",
                                                  "python benchmarks/command_times.py", render="command_times:table"),
     ("docs/optimizers.md", "TABLE3"): Source("benchmarks/results/reference/natgrad.json",

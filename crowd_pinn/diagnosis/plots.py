@@ -68,14 +68,14 @@ def ranking(rows, rule, path: Path):
 
         ax = axes[0, 1]
         twins = len(tests[0]["null_z"])
-        critical = float(stats.t.isf(float(rule["false_alarm"]) / len(rows), twins))
+        critical = float(stats.t.isf(float(rule["false_alarm"]) / len(rows), twins - 1))
         ax.barh(y, [float(np.clip(t["t"], -1e6, 1e6)) for t in tests], color=["tab:green" if r["significant"] else "tab:gray" for r in rows])
         ax.axvline(critical, color="tab:red", ls="--", lw=1,
                    label=f"critical t ({twins} twins, false alarm {rule['false_alarm']:g})")
         ax.set_yticks(y, names)
         ax.invert_yaxis()
         ax.set_xscale("symlog", linthresh=1.0)
-        ax.set_xlabel("score on the data / root mean square of the scores on the twins")
+        ax.set_xlabel("t: the score on the data against the twins' (selection.py)")
         ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
