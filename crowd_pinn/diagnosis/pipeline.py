@@ -242,19 +242,21 @@ def refit(fits: ChildFits, c: dict, data: RunData, base: Fitted, selected: list,
     return Fitted.of(problem, model, points)
 
 
-def detection_limits(fits: ChildFits, data: RunData, base: Fitted, draws, floor: dict, dg: dict, selector,
+def detection_limits(fits: ChildFits, data: RunData, base: Fitted, ranking, floor: dict, dg: dict, selector,
                      noise: dict, seed: int, points) -> dict:
     """Each injectable candidate's detection limit (detection.py): the twin with the effect injected
     at diagnosis.detection.inject, fitted as the twins were (two at a time where the diagnosis has a
-    second process), scored against the declared model. Returns {note, limits: [records]}."""
+    second process), scored against the declared model and set against the candidate's null scores
+    of the first round (``ranking``'s). Returns {note, limits: [records]}."""
     spec = check_detection(dg.get("detection"), dg["candidates"])
     critical_t = getattr(selector, "critical_t", None)
     if critical_t is None:
         return {"note": f"the {selector.rule['name']} selector states no false-alarm rate, so no detection limit",
                 "limits": []}
-    tested = [k for k in dg["candidates"] if k not in base.model.effects]
+    null_z = {r["effect"]: r["score"][0]["null_z"] for r in ranking if r.get("score")}
+    tested = [k for k in dg["candidates"] if k in null_z]
     names = [k for k in tested if k in spec["inject"]]
-    critical = critical_t(len(tested), len(draws))
+    critical = critical_t(len(tested), len(next(iter(null_z.values()))))
     warm = base.problem if dg["twin"].get("warm_start") else None
     jobs = []
     for i, k in enumerate(names):
@@ -264,8 +266,7 @@ def detection_limits(fits: ChildFits, data: RunData, base: Fitted, draws, floor:
     limits = []
     for k, problem in zip(names, fit_beside(fits, jobs)):
         z = A.score(base.model, A.evaluate_state(problem.net, points), problem.values(), k, floor)
-        null_z = [A.score(base.model, s, p, k, floor) for s, p in draws]
-        limits.append(limit_record(k, spec["inject"][k], z, null_z, critical, spec["power"]))
+        limits.append(limit_record(k, spec["inject"][k], z, null_z[k], critical, spec["power"]))
     skipped = [k for k in tested if k not in spec["inject"]]
     note = f"no injection magnitude in diagnosis.detection.inject for {', '.join(skipped)}" if skipped else ""
     return {"note": note, "limits": limits}
@@ -344,7 +345,7 @@ def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, p
                                                         dg["candidates"], floor, null, draws)
         limits = None
         if dg.get("detection"):
-            limits = detection_limits(fits, data, base, draws, floor, dg, selector, twin_info["noise"], seed, points)
+            limits = detection_limits(fits, data, base, ranking, floor, dg, selector, twin_info["noise"], seed, points)
         tried, test, bias, rounds, kept = None, None, None, [], []
         if selected:
             tried, test = try_refit(fits, data, base, selected, reg_params, points, floor, others, base)
