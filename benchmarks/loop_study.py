@@ -7,6 +7,11 @@ benchmarks/results/loop/RUN/, and table.md and the page's LOOP block are written
 
     python benchmarks/loop_study.py [--jobs 2] [--runs uo-050-180-180 ...] [--phases runs report]
     python benchmarks/loop_study.py --runs uo-300-300-200 --override data.box.x=[0,3.0] ...   # the 3.0 m run
+    python benchmarks/loop_study.py --window full     # the whole run (data.frames=null): filling and emptying
+
+``--window full`` runs each diagnosis on the whole run instead of the steady window; its records go to
+benchmarks/results/loop/full/RUN/, its table to benchmarks/results/loop/full/table.md and the page's
+LOOP_FULL block.
 
 Runs as at most two 1-thread processes (forecast.workers=1 each: the cores are shared).
 """
@@ -30,6 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 RUNS = ["uo-180-180-070", "uo-180-180-095", "uo-145-180-180", "uo-180-180-180", "uo-050-180-180", "uo-060-180-180",
         "uo-070-180-180"]  # the longest first: two workers finish together
 OUT = ROOT / "benchmarks" / "results" / "loop"
+WINDOWS = {"steady": ([], OUT, "LOOP"), "full": (["data.frames=null"], OUT / "full", "LOOP_FULL")}
 COPIED = ("diagnosis.json", "diagnosis.md", "loop_residual.png")
 # the 3.0 m corridor: its box and walkable area (docs/real-data.md, "Adding an experiment")
 WIDE = {"uo-300-300-200": ["data.box.x=[0,3.0]",
@@ -43,7 +49,7 @@ def command(run: str, work: Path, extra: list[str]) -> list[str]:
             f"hydra.run.dir={work / 'out'}", f"tracking.uri=sqlite:///{work / 'mlflow.db'}", *WIDE.get(run, []), *extra]
 
 
-def run_one(run: str, extra: list[str], scratch: Path) -> tuple[str, float, int]:
+def run_one(run: str, extra: list[str], scratch: Path, out: Path = OUT) -> tuple[str, float, int]:
     work = scratch / run
     work.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
@@ -53,7 +59,7 @@ def run_one(run: str, extra: list[str], scratch: Path) -> tuple[str, float, int]
         rc = subprocess.run(command(run, work, extra), cwd=work, env=env, stdout=log, stderr=subprocess.STDOUT).returncode
     wall = time.time() - start
     if rc == 0:
-        target = OUT / run
+        target = out / run
         target.mkdir(parents=True, exist_ok=True)
         for name in COPIED:
             shutil.copy2(work / "out" / name, target / name)
@@ -66,22 +72,22 @@ def ratio(r: dict, key: str) -> str:
     return "-" if v is None else f"{v:.2f}"
 
 
-def measured_records() -> list[Path]:
-    """The measured runs' records (the JuPedSim scenes of jupedsim_corridor.py have their own table)."""
-    return [p for p in sorted(OUT.glob("*/diagnosis.json")) if not p.parent.name.startswith("jupedsim-")]
+def measured_records(out: Path = OUT) -> list[Path]:
+    """The measured runs' records in ``out`` (the JuPedSim scenes of jupedsim_corridor.py have their own table)."""
+    return [p for p in sorted(out.glob("*/diagnosis.json")) if not p.parent.name.startswith("jupedsim-")]
 
 
 def share(step: dict) -> str:
     return "n/a" if step["share"] is None else f"{step['share']:.0%}"
 
 
-def report() -> str:
+def report(out: Path = OUT) -> str:
     """table.md: per run, the kept effects, the steps with their reasons, and before → after."""
     lines = ["| run | kept | tried (score-test share; calibration cost fall; verdict) | unexplained | "
              "rho / best: before → after | vx / best: before → after | far rho: before → after | "
              "far vx: before → after | wall |",
              "|---|---|---|---|---|---|---|---|---|"]
-    for path in measured_records():
+    for path in measured_records(out):
         rec = json.loads(path.read_text())
         loop, ba = rec["loop"], rec["before_after"]
         tried = "; ".join(f"{s['effect']} ({share(s)}; {s['cost_fall']:.1%}; {'kept' if s['kept'] else 'rejected'})"
@@ -93,7 +99,7 @@ def report() -> str:
                      f"{ratio(a, 'ratio_far_rho')} | {ratio(b, 'ratio_far_vx')} → {ratio(a, 'ratio_far_vx')} | "
                      f"{rec['wall_s'] / 60:.0f} min |")
     reasons = []
-    for path in measured_records():
+    for path in measured_records(out):
         rec = json.loads(path.read_text())
         for s in rec["loop"]["steps"]:
             reasons.append(f"- {rec['dataset']}, round {s['round']}, + {s['effect']}: {s['why']}")
@@ -106,22 +112,28 @@ def main(argv=None):
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--phases", nargs="+", default=["runs", "report"], choices=["runs", "report"])
     ap.add_argument("--override", nargs="*", default=[], help="further overrides for every run")
+    ap.add_argument("--window", choices=sorted(WINDOWS), default="steady",
+                    help="steady: the steady window (data.frames default); full: the whole run (data.frames=null)")
     args = ap.parse_args(argv)
+    frames, out, block = WINDOWS[args.window]
     if "runs" in args.phases:
         scratch = Path(tempfile.mkdtemp(prefix="crowd_pinn_loop_"))
         with ThreadPoolExecutor(max(1, min(2, args.jobs))) as pool:
-            done = list(pool.map(lambda r: run_one(r, args.override, scratch), args.runs))
+            done = list(pool.map(lambda r: run_one(r, [*frames, *args.override], scratch, out), args.runs))
         failed = [r for r, _, rc in done if rc]
         if failed:
             print(f"failed: {', '.join(failed)} (logs in {scratch})", file=sys.stderr)
     if "report" in args.phases:
-        text = ("### The loop on each run (`python benchmarks/loop_study.py`; benchmarks/results/loop/)\n\n"
+        where = out.relative_to(ROOT)
+        title = ("### The loop on each run (`python benchmarks/loop_study.py`; benchmarks/results/loop/)" if args.window == "steady"
+                 else f"### The loop on each whole run (`python benchmarks/loop_study.py --window full`; {where}/)")
+        text = (title + "\n\n"
                 "Ratios: the forecast of the held-out last quarter over the best baseline on the same cells, by the "
                 "base model (before) and the loop's final model (after), both recalibrated on the whole calibration "
-                "window. Unexplained: the final model's calibration cost over the base model's.\n\n" + report())
-        OUT.mkdir(parents=True, exist_ok=True)
-        (OUT / "table.md").write_text(text)
-        replace_block(ROOT / "docs" / "real-data.md", "LOOP", text)
+                "window. Unexplained: the final model's calibration cost over the base model's.\n\n" + report(out))
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "table.md").write_text(text)
+        replace_block(ROOT / "docs" / "real-data.md", block, text)
         print(text)
 
 
