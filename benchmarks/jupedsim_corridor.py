@@ -94,23 +94,32 @@ def simulate(scene: str, path: Path, agents: int, exit_width: float, seed: int) 
             "capacity_per_m_of_corridor": float(flow / WIDTH), "simulated_s": float(sim.elapsed_time())}
 
 
-def loop_command(sqlite: Path, work: Path, exit: str) -> list[str]:
+# The loop sees the whole run by default (data.frames=null): the crowd arriving in free flow, the
+# queue backing up through the box and its discharge. The steady window (at least half the largest
+# count in the box) holds the queue alone, and a queue's uniform congested state is carried as well
+# by a diagram bent to it (v_max on its lower edge) as by an exit capacity: there the capacity's fit
+# lowers the calibration cost by 0.04 %.
+FRAMES = "null"
+
+
+def loop_command(sqlite: Path, work: Path, exit: str, frames: str = FRAMES) -> list[str]:
     exe = Path(sys.executable).parent / "crowd-pinn-diagnose"
     return [str(exe), "data=hermes_corridor", f"data.root={sqlite.parent}", f"data.run={sqlite.name}",
             "data.format=jupedsim_sqlite", "data.unit=null", "data.fps=null", "data.walking_direction=auto",
             "data.walkable_area=null", f"data.box={{x: [{BOX[0]}, {BOX[1]}], y: [0.0, {WIDTH}]}}",
-            f"data.slice_frames={FPS // 4}", "data.frame_step=4", f"forecast.exit={exit}", "forecast.workers=1",
+            f"data.slice_frames={FPS // 4}", "data.frame_step=4", f"data.frames={frames}", f"forecast.exit={exit}",
+            "forecast.workers=1",
             "forecast.threads=1",
             f"hydra.run.dir={work / 'out'}", f"tracking.uri=sqlite:///{work / 'mlflow.db'}"]
 
 
-def run_loop(scene: str, exit: str, sqlite: Path, work: Path):
+def run_loop(scene: str, exit: str, sqlite: Path, work: Path, frames: str = FRAMES):
     """crowd-pinn-diagnose on the scene's trajectories; its records copied to the results."""
     work.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     start = time.time()
     with open(work / "log.txt", "w") as log:
-        rc = subprocess.run(loop_command(sqlite, work, exit), cwd=work, env=env, stdout=log,
+        rc = subprocess.run(loop_command(sqlite, work, exit, frames), cwd=work, env=env, stdout=log,
                             stderr=subprocess.STDOUT).returncode
     print(f"{scene}, exit {exit}: loop exit {rc} after {time.time() - start:.0f} s (log {work / 'log.txt'})", flush=True)
     if rc == 0:
@@ -118,7 +127,8 @@ def run_loop(scene: str, exit: str, sqlite: Path, work: Path):
         target.mkdir(parents=True, exist_ok=True)
         for name in COPIED:
             shutil.copy2(work / "out" / name, target / name)
-        shutil.copy2(sqlite.parent / "truth.json", target / "truth.json")
+        truth = json.loads((sqlite.parent / "truth.json").read_text())
+        (target / "truth.json").write_text(json.dumps({**truth, "frames": frames}, indent=1))
 
 
 def main(argv=None):
@@ -131,6 +141,7 @@ def main(argv=None):
     ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "crowd_pinn_jupedsim")
     ap.add_argument("--exit", nargs="+", default=["measured", "free"], choices=["measured", "free"],
                     help="forecast.exit of the loop: the exit's door sensor fed to the model, or a free outflow")
+    ap.add_argument("--frames", default=FRAMES, help="data.frames of the loop: null (the whole run) or steady")
     args = ap.parse_args(argv)
     for scene in args.scenes:
         work = args.work / scene
@@ -144,14 +155,14 @@ def main(argv=None):
             print(f"{scene}: simulated in {time.time() - start:.0f} s: {truth}", flush=True)
         if "loop" in args.phases:
             for exit in args.exit:
-                run_loop(scene, exit, sqlite, work / f"exit-{exit}")
+                run_loop(scene, exit, sqlite, work / f"exit-{exit}", args.frames)
     if "report" in args.phases:
         print(report())
 
 
 def report() -> str:
-    lines = ["| scene | exit | truth: exit capacity (1/(m s)) | kept | found | off | rho / best: before → after |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| scene | window | exit | truth: exit capacity (1/(m s)) | kept | found | off | rho / best: before → after |",
+             "|---|---|---|---|---|---|---|---|"]
     for folder in sorted(OUT.glob("jupedsim-*")):
         truth = json.loads((folder / "truth.json").read_text())
         rec = json.loads((folder / "diagnosis.json").read_text())
@@ -161,7 +172,8 @@ def report() -> str:
         off = f"{100 * (found - want) / want:+.1f} %" if found is not None and want else "-"
         ba = rec["before_after"]
         exit = folder.name.rsplit("-exit-", 1)[-1]
-        lines.append(f"| {truth['scene']} | {exit} | {'-' if want is None else f'{want:.3f}'} | "
+        window = {"null": "whole run", "steady": "steady"}.get(str(truth.get("frames", "steady")), str(truth.get("frames")))
+        lines.append(f"| {truth['scene']} | {window} | {exit} | {'-' if want is None else f'{want:.3f}'} | "
                      f"{', '.join(rec['loop']['kept']) or 'nothing'} | {'-' if found is None else f'{found:.3f}'} | "
                      f"{off} | {ba['before']['ratio_rho']:.2f} → {ba['after']['ratio_rho']:.2f} |")
     text = ("### The loop on JuPedSim trajectories (`python benchmarks/jupedsim_corridor.py`)\n\n"

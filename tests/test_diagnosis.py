@@ -16,7 +16,7 @@ from crowd_pinn.data.dataset import Scenario
 from crowd_pinn.model import CrowdModel
 from crowd_pinn.data.synthetic import simulate
 from crowd_pinn.diagnosis import SELECTORS
-from crowd_pinn.diagnosis.twin import scatter_noise, twin_dataset
+from crowd_pinn.diagnosis.twin import observed_state, scatter_noise, smoothing_spline, twin_dataset
 
 from conftest import SMALL_DATA, run_cli, seed_store
 
@@ -133,6 +133,42 @@ def test_twin_reproduces_the_declared_model_from_the_fitted_state():
     pts = np.c_[rng.uniform(0, 2, 500), rng.uniform(0.5, 11.5, 500), rng.uniform(0.5, 5.5, 500)]
     ds, info = twin_dataset(scn, init, sc.truth, [], pts, pts[:0], {"rho": 0.0, "vx": 0.0, "vy": 0.0},
                             cell=12 / 96, snapshot_dt=0.02)
+    ref = sol.sample(pts[:, 0], pts[:, 1], pts[:, 2])
+    assert np.sqrt(np.mean((ds.observations[:, 3:] - ref) ** 2)) < 5e-3
+
+
+def test_the_smoothing_spline_follows_noisy_rows_no_closer_than_their_noise():
+    """Morozov's rule: the misfit at the rows is the noise; the spline is nearer the clean field than
+    the rows are; without noise it interpolates."""
+    rng = np.random.default_rng(3)
+    xy = rng.uniform([0.0, 0.0], [12.0, 6.0], (800, 2))
+    clean = lambda p: 0.1 + 0.4 * np.exp(-((p[:, 1] - 2.0) / 1.2) ** 2 / 2) / (1 + np.exp((p[:, 0] - 4.0) / 0.8))
+    grid = rng.uniform([0.5, 0.5], [11.5, 5.5], (2000, 2))
+    for sigma in (0.0, 0.004):
+        rows = clean(xy) + rng.normal(0.0, sigma, len(xy))
+        spline = smoothing_spline(xy, rows, sigma, np.array([12.0, 6.0]))
+        misfit = np.sqrt(np.mean((spline(xy[:, 0], xy[:, 1]) - rows) ** 2))
+        error = np.sqrt(np.mean((spline(grid[:, 0], grid[:, 1]) - clean(grid)) ** 2))
+        if sigma == 0.0:
+            assert misfit < 1e-9 and error < 2e-3
+        else:
+            assert abs(misfit - sigma) < 1e-3 * sigma and error < sigma
+
+
+def test_a_twin_started_from_the_observed_initial_rows_is_the_data():
+    """The observed start (diagnosis.twin.initial = observed): the solver's state at t0 sampled at
+    scattered rows, smoothed back onto the twin's grid, gives the solver's solution again; too few
+    rows give None (the fitted state is used)."""
+    sc, sol = _solve()
+    scn = Scenario(sc.name, sc.domain, sc.v_max, sc.v0, sc.boundaries, truth=sc.truth)
+    rng = np.random.default_rng(2)
+    xy = np.c_[rng.uniform(0, 12, 1500), rng.uniform(0, 6, 1500)]
+    initial = np.c_[np.zeros(len(xy)), xy, sol.sample(np.zeros(len(xy)), xy[:, 0], xy[:, 1])]
+    quiet = {"rho": 0.0, "vx": 0.0, "vy": 0.0}
+    start = observed_state(initial, quiet, sc.domain)
+    assert observed_state(initial[:20], quiet, sc.domain) is None
+    pts = np.c_[rng.uniform(0, 2, 500), rng.uniform(0.5, 11.5, 500), rng.uniform(0.5, 5.5, 500)]
+    ds, _ = twin_dataset(scn, start, sc.truth, [], pts, pts[:0], quiet, cell=12 / 96, snapshot_dt=0.02)
     ref = sol.sample(pts[:, 0], pts[:, 1], pts[:, 2])
     assert np.sqrt(np.mean((ds.observations[:, 3:] - ref) ** 2)) < 5e-3
 
@@ -495,6 +531,7 @@ BAD_INPUTS = [
                                                  "of mu"),
     ("diagnosis.selector.per_round=0", "diagnosis.selector.per_round must be a whole number of effects (1 or more)"),
     ("diagnosis.detection.power=2", "diagnosis.detection.power must be a probability between 0 and 1"),
+    ("diagnosis.twin.initial=measured", "diagnosis.twin.initial must be one of observed, fitted (the twins' state at t0)"),
 ]
 
 

@@ -53,6 +53,9 @@ twin:
   warm_start: false     # the twins start from fresh networks, as the base fit did: a twin warm-started from the base
                         # fit is fitted for longer than the data were, its reconstruction error smaller, and the
                         # score test would read that difference as an effect
+  initial: fitted       # the twins' state at t0: observed = the data's initial rows (initial.csv) through a smoothing
+                        # spline at their noise (diagnosis/twin.py), falling back to fitted where the data have fewer
+                        # than 50 rows; fitted = the base fit's state at t0
   cell: 0.1             # m: the twin's solver cell size
   snapshot_dt: 0.02     # s: the twin's snapshot spacing (observations interpolate linearly in time)
 map_times: 3            # x-y residual maps at this many interior times

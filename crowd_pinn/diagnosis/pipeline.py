@@ -48,7 +48,7 @@ from crowd_pinn.diagnosis.detection import check_detection, injected_values, lim
 from crowd_pinn.diagnosis.fits import ChildFits, Pending, ThreadSplit, check_workers, fit_config, seed_fit_names
 from crowd_pinn.diagnosis.refit_verdict import RefitVerdict, implausible, judge_refit
 from crowd_pinn.diagnosis.selection import SELECTORS
-from crowd_pinn.diagnosis.twin import scatter_noise, twin_datasets
+from crowd_pinn.diagnosis.twin import observed_state, scatter_noise, twin_datasets
 from crowd_pinn.model import EFFECTS, get_effect, inside_boxes
 from crowd_pinn.training.metrics import FIELDS, field_rmse, relative_errors
 
@@ -99,23 +99,33 @@ def noise_floor(residual: dict) -> dict:
     return {k: max(v, 1e-3 * top, 1e-12) for k, v in r.items()}
 
 
+TWIN_STARTS = ("observed", "fitted")  # diagnosis.twin.initial (twin.py)
+
+
 def twin_data_of(data: RunData, fitted: Fitted, sigma: dict, dg: dict, seeds, label: str, effects=(),
                  values=None) -> tuple[list[RunData], dict]:
     """Twins of the data made by the model ``fitted`` declares (with ``effects`` added at ``values``,
-    an injected effect): simulated by the solver at its fitted values from its fitted state at t0,
-    observed at the data's points (training and held-out) with noise ``sigma``, one noise draw per
-    seed. Returns (their RunData, the twin's description)."""
+    an injected effect): simulated by the solver at its fitted values from a state at t0 (twin.py,
+    diagnosis.twin.initial: the data's observed initial rows smoothed, or the fitted state), observed
+    at the data's points (training and held-out) with noise ``sigma``, one noise draw per seed.
+    Returns (their RunData, the twin's description, with which state it started from)."""
     sc = data.dataset.scenario
 
     def at_t0(x, y):
         u = fitted.problem.predict(np.c_[np.full(len(x), sc.domain["t"][0]), x, y])
         return u[:, 0], u[:, 1], u[:, 2]
 
-    sets, info = twin_datasets(sc, at_t0, {**fitted.problem.values(), **(values or {})},
+    start, initial = at_t0, "fitted state"
+    if dg["twin"].get("initial", "fitted") == "observed":
+        observed = observed_state(data.initial, sigma, sc.domain)
+        if observed is not None:
+            start, initial = observed, f"observed initial rows ({len(data.initial)})"
+    sets, info = twin_datasets(sc, start, {**fitted.problem.values(), **(values or {})},
                                list(fitted.model.effects) + list(effects), data.train, data.heldout, sigma,
                                float(dg["twin"]["cell"]), float(dg["twin"]["snapshot_dt"]), list(seeds),
                                fitted.model.constants)
     info.pop("solution")
+    info["initial"] = initial
     runs = [RunData(d, d.observations, d.heldout if d.heldout is not None else np.empty((0, 6)), d.initial,
                     f"{label} of {data.source}", []) for d in sets]
     return runs, info
@@ -310,6 +320,9 @@ def prepare(c: dict) -> Prepared:
                           f"excess, got {limit!r}")
     if not isinstance(dg.get("bias_correction", False), bool):
         raise ConfigError(f"diagnosis.bias_correction must be true or false, got {dg['bias_correction']!r}")
+    if dg["twin"].get("initial", "fitted") not in TWIN_STARTS:
+        raise ConfigError(f"diagnosis.twin.initial must be one of {', '.join(TWIN_STARTS)} (the twins' state at t0), "
+                          f"got {dg['twin']['initial']!r}")
     selector = SELECTORS.build(dg["selector"])
     c = copy.deepcopy(c)
     c["loss"]["weights"]["pde"] = float(c["loss"]["weights"].get("pde", 1.0)) * float(dg["pde_weight"])

@@ -2,25 +2,37 @@
 
 The twin answers "what residual would this pipeline leave if the declared model were exactly
 true?". It is simulated by the forward solver with the declared model at the fitted parameters,
-from the fitted state at t0, on the data set's geometry; it is observed at the same space-time
-points as the data, with Gaussian noise at the data's own scatter. Fitting it exactly like the
-data gives the residual noise floor and the explained fractions candidates reach by chance.
+on the data set's geometry, from a state at t0; it is observed at the same space-time points as
+the data, with Gaussian noise at the data's own scatter. Fitting it exactly like the data gives
+the residual noise floor and the explained fractions candidates reach by chance.
+
+The state at t0 (``diagnosis.twin.initial``): ``observed`` smooths the data's own initial rows
+onto the twin's grid (:func:`observed_state`), ``fitted`` takes the fitted network's state there.
+Why the observed one where the data have it: the data were made from a state that no fit
+produced, and a twin started from the network's own state is easier for the next network to
+follow, so its residual is not the one the data leave (a score offset the test reads as an effect).
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 
 import numpy as np
+from scipy.interpolate import RBFInterpolator
 from scipy.spatial import cKDTree
 
 from crowd_pinn.data.dataset import Dataset, Scenario
 from crowd_pinn.model import CrowdModel
 from crowd_pinn.solver.finite_volume import FiniteVolumeSolver, Grid
 
-__all__ = ["MAX_CELLS", "MAX_SNAPSHOTS", "scatter_noise", "twin_dataset", "twin_datasets"]
+__all__ = ["MAX_CELLS", "MAX_SNAPSHOTS", "MIN_INITIAL_ROWS", "observed_state", "scatter_noise", "smoothing_spline",
+           "twin_dataset", "twin_datasets"]
 
 MAX_CELLS = 40_000      # the twin's grid is coarsened beyond this many cells
 MAX_SNAPSHOTS = 1_000   # and its snapshots spread out beyond this many (memory)
+MIN_INITIAL_ROWS = 50   # fewer observed initial rows than this: the twin starts from the fitted state
+MAX_SPLINE_ROWS = 3_000  # a spline through more rows takes an even subsample (a dense solve per trial)
 
 
 def scatter_noise(obs: np.ndarray, domain: dict, k: int = 40) -> dict[str, float]:
@@ -45,6 +57,62 @@ def scatter_noise(obs: np.ndarray, domain: dict, k: int = 40) -> dict[str, float
             res.append(float(r @ r) / max(len(row) - A.shape[1], 1))
         out[name] = float(np.sqrt(np.median(res)))
     return out
+
+
+def smoothing_spline(xy: np.ndarray, values: np.ndarray, sigma: float, scale: np.ndarray):
+    """The thin-plate smoothing spline through ``values`` at ``xy`` whose misfit at the rows has the
+    root mean square ``sigma`` (Morozov's discrepancy principle: it follows the rows no closer than
+    their noise), on coordinates divided by ``scale``. The misfit grows with the smoothing, so the
+    smoothing is found by bisection on its logarithm; ``sigma`` = 0 interpolates."""
+    P = xy / scale
+
+    def spline(smoothing: float):
+        return RBFInterpolator(P, values, kernel="thin_plate_spline", smoothing=smoothing)
+
+    def misfit(smoothing: float) -> float:
+        return float(np.sqrt(np.mean((spline(smoothing)(P) - values) ** 2)))
+
+    lo, hi = -12.0, 2.0  # log10 of the smoothing
+    if sigma <= 0.0 or misfit(10.0 ** lo) >= sigma:
+        chosen = 10.0 ** lo
+    elif misfit(10.0 ** hi) <= sigma:
+        chosen = 10.0 ** hi
+    else:
+        for _ in range(14):  # a thousandth of a decade
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if misfit(10.0 ** mid) < sigma else (lo, mid)
+        chosen = 10.0 ** (0.5 * (lo + hi))
+    fitted = spline(chosen)
+    return lambda x, y: fitted(np.c_[x, y] / scale)
+
+
+def observed_state(initial: np.ndarray | None, sigma: dict, domain: dict):
+    """The state at t0 from the data's initial rows (t, x, y, rho, vx, vy): per field a smoothing
+    spline (:func:`smoothing_spline`) at that field's noise ``sigma``, as a function (x, y) ->
+    (rho, vx, vy); None where the data hold fewer than MIN_INITIAL_ROWS rows with all fields."""
+    if initial is None:
+        return None
+    key = (hashlib.sha256(np.ascontiguousarray(initial, dtype=np.float64).tobytes()).hexdigest(),
+           tuple(float(sigma[k]) for k in ("rho", "vx", "vy")), json.dumps(domain, sort_keys=True, default=str))
+    if key not in _OBSERVED:  # every twin of a diagnosis (null, injected, later rounds) starts from the same rows
+        _OBSERVED.clear()
+        _OBSERVED[key] = observed_splines(initial, sigma, domain)
+    return _OBSERVED[key]
+
+
+_OBSERVED: dict = {}
+
+
+def observed_splines(initial: np.ndarray, sigma: dict, domain: dict):
+    """:func:`observed_state`, computed."""
+    rows = initial[np.isfinite(initial[:, 1:6]).all(axis=1)]
+    if len(rows) < MIN_INITIAL_ROWS:
+        return None
+    rows = rows[:: max(1, int(math.ceil(len(rows) / MAX_SPLINE_ROWS)))]
+    scale = np.array([domain["x"][1] - domain["x"][0], domain["y"][1] - domain["y"][0]], float)
+    splines = [smoothing_spline(rows[:, 1:3], rows[:, 3 + i], float(sigma[k]), scale)
+               for i, k in enumerate(("rho", "vx", "vy"))]
+    return lambda x, y: tuple(s(x, y) for s in splines)
 
 
 def twin_dataset(sc: Scenario, state_t0, params: dict, effects, points: np.ndarray, heldout: np.ndarray,
