@@ -12,4 +12,5 @@ bias_correction: false  # as the earlier configuration ran (its bias twin would 
 twins: 1
 detection: null
 twin:
+  initial: fitted       # as it ran then: the twin from the base fit's state at t0
   warm_start: false

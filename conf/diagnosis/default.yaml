@@ -53,9 +53,12 @@ twin:
   warm_start: false     # the twins start from fresh networks, as the base fit did: a twin warm-started from the base
                         # fit is fitted for longer than the data were, its reconstruction error smaller, and the
                         # score test would read that difference as an effect
-  initial: fitted       # the twins' state at t0: observed = the data's initial rows (initial.csv) through a smoothing
+  initial: observed     # the twins' state at t0: observed = the data's initial rows (initial.csv) through a smoothing
                         # spline at their noise (diagnosis/twin.py), falling back to fitted where the data have fewer
-                        # than 50 rows; fitted = the base fit's state at t0
+                        # than 50 rows; fitted = the base fit's state at t0. Why observed: twins started from the
+                        # network's own state are fitted closer and alike (on the study's null corridor their pressure
+                        # scores spread 0.008 about -0.038, against the data's +0.084: t 13, a false alarm); from the
+                        # observed rows they spread 0.058 and the data's score sits among them (t 1.1)
   cell: 0.1             # m: the twin's solver cell size
   snapshot_dt: 0.02     # s: the twin's snapshot spacing (observations interpolate linearly in time)
 map_times: 3            # x-y residual maps at this many interior times

@@ -11,4 +11,5 @@ detection: null
 fit:
   twin: 100
 twin:
+  initial: fitted       # as it ran then: the twin from the base fit's state at t0
   warm_start: true
