@@ -195,6 +195,25 @@ def test_the_loop_finds_a_capacity_limited_exit():
     assert all(not s.kept for s in result.steps if s.effect == "pressure")
 
 
+def test_the_capacity_starts_at_the_exit_flow_and_empty_slices_do_not_count():
+    """The capacity's start: the 90th percentile over the fitting slices of the width-averaged
+    specific flow rho v rho_max in the exit column, counted by hand; slices where nobody was at
+    the exit (an empty box, all NaN) are left out without a warning."""
+    import warnings
+    fields = corridor(CrowdModel(1.34), {"alpha": 1.5, "c": 0.8})
+    fields.values[:4, :, :, -1] = np.nan  # nobody at the exit in the first four slices
+    fields.scenario.rho_max = 3.0  # persons/m^2 at rho = 1: flows inside the capacity's plausible range
+    split = fields.split_index(0.25)
+    fitter = SimulationFitter([fields], [split], BASE, FAST, "free")
+    end = fitter.fit_ends[0]
+    by_hand = [3.0 * np.mean(fields.values[k, 0, :, -1] * fields.values[k, 1, :, -1]) for k in range(4, end)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        start = fitter.exit_flow()
+    assert 0.3 < np.percentile(by_hand, 90) < 3.0  # not clipped into the range
+    assert start == pytest.approx(np.percentile(by_hand, 90), rel=1e-12)
+
+
 # ---------------------------------------------------------------- the command on measured fields
 SMALL = ["data=hermes_corridor", "data.run=uo-180-180-070-frames-800-831.txt", "data.frames=[800,831]",
          "data.frame_step=2", "forecast.calibration.horizon=2", "forecast.calibration.every=2",

@@ -97,9 +97,10 @@ class SimulationFitter(Fitter):
         flows = []
         for f, end in zip(self.runs, self.fit_ends):
             column = -1 if f.scenario.v0[0] >= 0 else 0
-            rho, vx = f.values[:end, 0, :, column], f.values[:end, 1, :, column]
-            flow = np.nanmean(rho * vx, axis=1) * np.sign(f.scenario.v0[0] or 1.0) * (f.scenario.rho_max or 1.0)
-            flows.append(flow[np.isfinite(flow)])
+            specific = f.values[:end, 0, :, column] * f.values[:end, 1, :, column]
+            seen = np.isfinite(specific).any(axis=1)  # slices where someone was at the exit (an empty box: none)
+            flow = np.nanmean(specific[seen], axis=1) * np.sign(f.scenario.v0[0] or 1.0) * (f.scenario.rho_max or 1.0)
+            flows.append(flow)
         lo, hi, _ = PLAUSIBLE[EXIT_CAPACITY]
         flows = np.concatenate(flows)
         return float(np.clip(np.percentile(flows, 90), lo * 1.05, hi * 0.95)) if len(flows) else float(np.sqrt(lo * hi))
