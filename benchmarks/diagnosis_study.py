@@ -280,11 +280,12 @@ def false_alarm_table(out: Path, names) -> tuple[str, dict]:
     from scipy import stats
     head = ("| null set | noise | best candidate | t | twins | p (family) | selected | kept |\n"
             "|---|---|---|---|---|---|---|---|\n")
-    rows, alarms, kept, rates = [], 0, 0, set()
+    rows, alarms, kept, rates, starts = [], 0, 0, set(), set()
     sets = [n for n in names if n in GROUPS["nulls"] and (out / n / "diagnosis.json").exists()]
     for name in sets:
         r = json.loads((out / name / "diagnosis.json").read_text())
         rates.add(r["rule"].get("false_alarm"))
+        starts.add(str(r.get("twin", {}).get("initial", "fitted state")).split(" (")[0])
         tests = [c["score"][0] for c in r["candidates"] if c.get("score")]
         best = max(tests, key=lambda t: t["t"]) if tests else None
         effect = next(c["effect"] for c in r["candidates"] if c.get("score") and c["score"][0] is best) if best else "-"
@@ -298,11 +299,13 @@ def false_alarm_table(out: Path, names) -> tuple[str, dict]:
     lo = float(stats.beta.ppf(0.025, alarms, n - alarms + 1)) if alarms else 0.0
     hi = float(stats.beta.ppf(0.975, alarms + 1, n - alarms)) if n else 1.0
     summary = {"sets": n, "selected": alarms, "kept": kept, "rate": alarms / n if n else None,
-               "interval_95": [lo, hi], "stated_rate": sorted(x for x in rates if x is not None)}
+               "interval_95": [lo, hi], "stated_rate": sorted(x for x in rates if x is not None),
+               "twins_started_from": sorted(starts)}
     foot = (f"\n{n} of the group's {len(GROUPS['nulls'])} sets. "
             f"{alarms} of {n} null diagnoses selected an effect ({kept} kept after the refit test): a false-alarm "
             f"rate of {alarms / max(n, 1):.2f} (95 % interval {lo:.2f}-{hi:.2f}) against the stated "
-            f"{', '.join(f'{x:g}' for x in summary['stated_rate']) or '-'}.\n")
+            f"{', '.join(f'{x:g}' for x in summary['stated_rate']) or '-'}. The twins started from: "
+            f"{', '.join(summary['twins_started_from']) or '-'}.\n")
     return head + "\n".join(rows) + "\n" + foot, summary
 
 
