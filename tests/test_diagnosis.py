@@ -16,7 +16,7 @@ from crowd_pinn.data.dataset import Scenario
 from crowd_pinn.model import CrowdModel
 from crowd_pinn.data.synthetic import simulate
 from crowd_pinn.diagnosis import SELECTORS
-from crowd_pinn.diagnosis.twin import observed_state, scatter_noise, smoothing_spline, twin_dataset
+from crowd_pinn.diagnosis.twin import observed_state, scatter_noise, smoothing_spline, twin_dataset, twin_datasets
 
 from conftest import SMALL_DATA, run_cli, seed_store
 
@@ -165,12 +165,39 @@ def test_a_twin_started_from_the_observed_initial_rows_is_the_data():
     xy = np.c_[rng.uniform(0, 12, 1500), rng.uniform(0, 6, 1500)]
     initial = np.c_[np.zeros(len(xy)), xy, sol.sample(np.zeros(len(xy)), xy[:, 0], xy[:, 1])]
     quiet = {"rho": 0.0, "vx": 0.0, "vy": 0.0}
-    start = observed_state(initial, quiet, sc.domain)
-    assert observed_state(initial[:20], quiet, sc.domain) is None
+    start, rows, row_noise = observed_state(initial, sc.domain)
+    assert observed_state(initial[:20], sc.domain) is None
+    assert len(rows) == 1500 and max(row_noise.values()) < 2e-3  # exact rows: what a quadratic cannot follow
     pts = np.c_[rng.uniform(0, 2, 500), rng.uniform(0.5, 11.5, 500), rng.uniform(0.5, 5.5, 500)]
     ds, _ = twin_dataset(scn, start, sc.truth, [], pts, pts[:0], quiet, cell=12 / 96, snapshot_dt=0.02)
     ref = sol.sample(pts[:, 0], pts[:, 1], pts[:, 2])
     assert np.sqrt(np.mean((ds.observations[:, 3:] - ref) ** 2)) < 5e-3
+
+
+def test_the_twin_is_observed_at_t0_where_the_data_were_with_their_noise():
+    """With the observed start the twin's initial rows are the data's positions (not its own cells),
+    noisy as the data's initial rows are (their scatter, measured by a 2-D local quadratic)."""
+    sc, sol = _solve()
+    scn = Scenario(sc.name, sc.domain, sc.v_max, sc.v0, sc.boundaries, truth=sc.truth)
+    rng = np.random.default_rng(4)
+    xy = np.c_[rng.uniform(0, 12, 1200), rng.uniform(0, 6, 1200)]
+    clean = sol.sample(np.zeros(len(xy)), xy[:, 0], xy[:, 1])
+    sig = np.array([0.01, 0.03, 0.02])
+    initial = np.c_[np.zeros(len(xy)), xy, clean + rng.normal(0.0, 1.0, clean.shape) * sig]
+    start, rows, row_noise = observed_state(initial, sc.domain)
+    for k, s in zip(("rho", "vx", "vy"), sig):
+        assert abs(row_noise[k] - s) / s < 0.2, row_noise
+    pts = np.c_[rng.uniform(0, 2, 300), rng.uniform(0.5, 11.5, 300), rng.uniform(0.5, 5.5, 300)]
+    quiet = {"rho": 0.0, "vx": 0.0, "vy": 0.0}
+    (ds,), _ = twin_datasets(scn, start, sc.truth, [], pts, pts[:0], quiet, 12 / 96, 0.02, [0], None, rows, row_noise)
+    assert ds.initial.shape == (1200, 6) and np.array_equal(ds.initial[:, 1:3], xy) and (ds.initial[:, 0] == 0).all()
+    spread = (ds.initial[:, 3:] - clean).std(axis=0)
+    assert np.all(np.abs(spread - sig) < 0.25 * sig), spread  # noise as the rows', about the smoothed state
+    (exact,), _ = twin_datasets(scn, start, sc.truth, [], pts, pts[:0], quiet, 12 / 96, 0.02, [0])
+    assert len(exact.initial) == 96 * 48  # without rows: the twin's own cells, noise-free
+    smoothed = np.stack(start(exact.initial[:, 1], exact.initial[:, 2]), 1)
+    smoothed[:, 0] = np.clip(smoothed[:, 0], 1e-3, 0.99)  # the twin's own clip of rho at t0
+    assert np.abs(exact.initial[:, 3:] - smoothed).max() < 1e-12
 
 
 def test_the_bias_twin_is_the_augmented_model_fitted_as_the_refit_was():

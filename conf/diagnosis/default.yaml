@@ -54,8 +54,9 @@ twin:
                         # fit is fitted for longer than the data were, its reconstruction error smaller, and the
                         # score test would read that difference as an effect
   initial: observed     # the twins' state at t0: observed = the data's initial rows (initial.csv) through a smoothing
-                        # spline at their noise (diagnosis/twin.py), falling back to fitted where the data have fewer
-                        # than 50 rows; fitted = the base fit's state at t0. Why observed: twins started from the
+                        # spline at their own noise (diagnosis/twin.py), the twins observed at t0 where those rows
+                        # are, with that noise; falling back to fitted where the data have fewer than 50 rows;
+                        # fitted = the base fit's state at t0, observed on ~2,000 cells. Why observed: twins started from the
                         # network's own state are fitted closer and alike (on the study's null corridor their pressure
                         # scores spread 0.008 about -0.038, against the data's +0.084: t 13, a false alarm); from the
                         # observed rows they spread 0.058 and the data's score sits among them (t 1.1)

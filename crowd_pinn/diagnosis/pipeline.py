@@ -107,7 +107,8 @@ def twin_data_of(data: RunData, fitted: Fitted, sigma: dict, dg: dict, seeds, la
     """Twins of the data made by the model ``fitted`` declares (with ``effects`` added at ``values``,
     an injected effect): simulated by the solver at its fitted values from a state at t0 (twin.py,
     diagnosis.twin.initial: the data's observed initial rows smoothed, or the fitted state), observed
-    at the data's points (training and held-out) with noise ``sigma``, one noise draw per seed.
+    at the data's points (training and held-out) with noise ``sigma``, one noise draw per seed;
+    with the observed start also at the data's initial rows, with their own noise.
     Returns (their RunData, the twin's description, with which state it started from)."""
     sc = data.dataset.scenario
 
@@ -115,17 +116,20 @@ def twin_data_of(data: RunData, fitted: Fitted, sigma: dict, dg: dict, seeds, la
         u = fitted.problem.predict(np.c_[np.full(len(x), sc.domain["t"][0]), x, y])
         return u[:, 0], u[:, 1], u[:, 2]
 
-    start, initial = at_t0, "fitted state"
+    start, initial, rows, row_noise = at_t0, "fitted state", None, None
     if dg["twin"].get("initial", "fitted") == "observed":
-        observed = observed_state(data.initial, sigma, sc.domain)
+        observed = observed_state(data.initial, sc.domain)
         if observed is not None:
-            start, initial = observed, f"observed initial rows ({len(data.initial)})"
+            start, rows, row_noise = observed
+            initial = f"observed initial rows ({len(rows)})"
     sets, info = twin_datasets(sc, start, {**fitted.problem.values(), **(values or {})},
                                list(fitted.model.effects) + list(effects), data.train, data.heldout, sigma,
                                float(dg["twin"]["cell"]), float(dg["twin"]["snapshot_dt"]), list(seeds),
-                               fitted.model.constants)
+                               fitted.model.constants, rows, row_noise)
     info.pop("solution")
     info["initial"] = initial
+    if row_noise is not None:
+        info["initial_noise"] = row_noise
     runs = [RunData(d, d.observations, d.heldout if d.heldout is not None else np.empty((0, 6)), d.initial,
                     f"{label} of {data.source}", []) for d in sets]
     return runs, info
