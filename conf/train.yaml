@@ -56,7 +56,8 @@ hydra:
   job:
     config:
       override_dirname:
-        exclude_keys: [hydra.run.dir, hydra.sweep.dir, data.path, data.cache_dir, trainer.progress, trainer.threads,
+        exclude_keys: [hydra.run.dir, hydra.sweep.dir, data.path, data.cache_dir, trainer.progress, trainer.figures,
+                       trainer.threads,
                        tracking.uri, tracking.experiment]
   callbacks:
     mlflow_setup:

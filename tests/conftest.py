@@ -42,6 +42,9 @@ def seed_store(template: Path, directory: Path) -> str:
     return f"sqlite:///{target}"
 
 
+# the default diagnosis.candidates (conf/diagnosis/default.yaml)
+DIAGNOSIS_CANDIDATES = ["pressure", "gradient_avoidance", "viscosity", "density_relaxation", "anticipation"]
+
 SMALL_DATA = [
     "data.grid=[40,20]", "data.n_observations=400", "data.n_heldout=100", "data.n_initial=200",
     "data.domain.t=[0.0,1.0]",

@@ -15,7 +15,7 @@ import pytest
 
 from conftest import SMALL_DATA
 from helpers import small_problem
-from crowd_pinn.cli.commands import COMMANDS, help_text, unknown_key_problem
+from crowd_pinn.cli.commands import COMMANDS, config_problem, help_text, unknown_key_problem
 from crowd_pinn.cli.entry import run_command
 from crowd_pinn.core.errors import Interrupted
 
@@ -49,7 +49,7 @@ def test_a_misspelt_key_is_refused_fast_naming_the_groups_keys(tmp_path):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in r.stderr
     assert "no key trainer.n_collocatoin (did you mean sampler.n_collocation?)" in lines[0]
-    assert "the keys of trainer are allocator, checkpoint_every, device, dtype, iterations," in lines[0]
+    assert "the keys of trainer are allocator, checkpoint_every, device, dtype, figures, iterations," in lines[0]
     assert not list(tmp_path.iterdir())  # no run folder, no store
 
 
@@ -81,6 +81,34 @@ def test_unknown_keys_are_refused_and_known_ones_pass(module, args, problem):
         assert found is None
     else:
         assert found is not None and problem in found and found.endswith("Nothing was run")
+
+
+@pytest.mark.parametrize("module,args,problem", [
+    ("diagnose", ["diagnosis.twin.initial=measured"], "diagnosis.twin.initial must be one of observed, fitted"),
+    ("diagnose", ["trainer.figures=maybe"], "trainer.figures must be true or false, got 'maybe'"),
+    ("diagnose", ["diagnosis.twins=1"], "the score selector needs at least 2 null twins"),
+    ("diagnose", ["-m", "diagnosis.twins=1,4"], None),  # a sweep: each job checks its own values
+    ("diagnose", ["diagnosis.twins=1,4"], None),        # a sweep without -m: Hydra says what is wrong
+    ("diagnose", ["diagnosis.twins=4", "hydra.run.dir=/x"], None),
+    ("train", ["trainer.progress=no"], "trainer.progress must be true or false, got 'no'"),
+    ("train", ["trainer.seed=1"], None),
+    ("simulate", ["+out=x"], None),  # no check of its own
+])
+def test_the_commands_own_checks_run_before_the_run_folder(module, args, problem):
+    found = config_problem(COMMANDS[module], args)
+    if problem is None:
+        assert found is None, found
+    else:
+        assert found is not None and problem in found and found.endswith("(nothing was written)")
+
+
+def test_a_refused_value_leaves_no_run_folder(tmp_path):
+    r = subprocess.run([str(BIN / "crowd-pinn-train"), "trainer.figures=maybe", f"hydra.run.dir={tmp_path / 'run'}"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.strip() == ("crowd-pinn: error: trainer.figures must be true or false, got 'maybe' "
+                                "(nothing was written)")
+    assert not list(tmp_path.iterdir())  # no run folder, no store
 
 
 def test_the_help_lists_the_groups_of_the_commands_own_config():

@@ -117,3 +117,12 @@ def test_bad_values_get_config_errors(override, match):
     c = OmegaConf.to_container(_compose([override, *SMALL_DATA]), resolve=True)
     with pytest.raises(ConfigError, match=match):
         build_problem(c, load_data(c, 0), 0)
+
+
+@pytest.mark.parametrize("key", ["progress", "figures"])
+def test_the_trainer_switches_must_be_true_or_false(key):
+    from crowd_pinn.training.build import check_trainer
+
+    assert check_trainer({key: False})[key] is False
+    with pytest.raises(ConfigError, match=f"trainer.{key} must be true or false, got 'no'"):
+        check_trainer({key: "no"})

@@ -1,5 +1,7 @@
 """The diagnosis: attribution on exact (solver) states of scenarios unlike the study's, the
-noise estimate, the region, and the command end to end (report, figures, MLflow runs)."""
+noise estimate, the twins, the region, the refit as a test and the checks of its inputs. The
+command end to end is test_diagnose_command.py; how its fits run (processes, threads, stops)
+test_diagnosis_fits.py."""
 import copy
 import json
 import math
@@ -18,9 +20,8 @@ from crowd_pinn.data.synthetic import simulate
 from crowd_pinn.diagnosis import SELECTORS
 from crowd_pinn.diagnosis.twin import observed_state, scatter_noise, smoothing_spline, twin_dataset, twin_datasets
 
-from conftest import SMALL_DATA, run_cli, seed_store
+from conftest import DIAGNOSIS_CANDIDATES as CANDIDATES, SMALL_DATA, run_cli, seed_store
 
-CANDIDATES = ["pressure", "gradient_avoidance", "viscosity", "density_relaxation", "anticipation"]
 RULE = dict(significance=1.0, min_explained=0.25, null_factor=2.0, max_effects=2)
 # a scenario unlike the study's corridor: 12 m x 6 m, other density profile, speeds, parameters
 # and a 2 s horizon (expansive along x, so the solution stays resolved)
@@ -257,255 +258,6 @@ def test_region_finds_a_box():
     assert 6 <= r["x"][0] < r["x"][1] <= 8 and 1 <= r["y"][0] < r["y"][1] <= 2
 
 
-def test_a_diverged_fit_ends_the_diagnosis_with_one_sentence_and_a_failed_run(tmp_path, store_template):
-    """With the physical parameters' damping scaled and the bound on their step lifted, the
-    12-iteration base fit of a tiny problem sends c to infinity (docs/optimizers.md); the diagnosis
-    says so in one sentence, exit 2, and its parent run is FAILED, instead of scipy's traceback from
-    the regression's start. (The same command with the bound, the default, is the next test.)"""
-    from mlflow.tracking import MlflowClient
-
-    uri = seed_store(store_template, tmp_path)
-    r = run_cli(["crowd-pinn-diagnose", "data=hidden_pressure", *SMALL_DATA, "data.refinement_check=false",
-                 "diagnosis.fit.base=12", "diagnosis.fit.twin=6", "diagnosis.fit.augmented=6",
-                 "diagnosis.fit.settings.rows=256", "diagnosis.fit.settings.scale_physical=true",
-                 "++diagnosis.fit.settings.max_log_step=1e9", "trainer.progress=false",
-                 "diagnosis.n_eval=512", "diagnosis.twin.cell=0.5", "sampler.n_collocation=256",
-                 f"hydra.run.dir={tmp_path / 'run'}", f"tracking.uri={uri}"], tmp_path, tmp_path / "cache")
-    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr[-3000:]
-    assert "the base fit diverged (c = inf); give it more iterations (diagnosis.fit.base)" in r.stderr
-    client = MlflowClient(uri)
-    runs = client.search_runs([client.get_experiment_by_name("crowd_pinn").experiment_id])
-    assert {x.info.run_name: x.info.status for x in runs}["diagnose"] == "FAILED"
-    assert not (tmp_path / "run" / "diagnosis.json").exists()
-
-
-INJECT = {"pressure": 0.3, "viscosity": 0.17}  # two injected twins: the detection limits of two effects, the note for the rest
-
-
-def test_diagnose_command_writes_the_report_and_the_runs(tmp_path, store_template):
-    out = tmp_path / "run"
-    uri = seed_store(store_template, tmp_path)
-    # the pressure set at a larger kappa (0.8) and 2,000 observations: fits of 40 iterations see it
-    r = run_cli(["crowd-pinn-diagnose", "data=hidden_pressure", *SMALL_DATA, "data.refinement_check=false",
-                 "data.n_observations=2000", "data.n_heldout=400", "data.n_initial=400", "data.truth.kappa=0.8",
-                 "diagnosis.fit.base=40", "diagnosis.fit.twin=40", "diagnosis.fit.augmented=40",
-                 "diagnosis.fit.settings.rows=256", "trainer.progress=false", "diagnosis.n_eval=512",
-                 "diagnosis.twin.cell=0.5", "sampler.n_collocation=256", "~diagnosis.detection.inject",
-                 f"+diagnosis.detection.inject={{{','.join(f'{k}:{v}' for k, v in INJECT.items())}}}",
-                 f"hydra.run.dir={out}", f"tracking.uri={uri}"],
-                tmp_path, tmp_path / "cache")
-    assert r.returncode == 0, r.stderr[-3000:]
-    rep = json.loads((out / "diagnosis.json").read_text())
-    # the loop finds the undeclared effect: pressure explains the most, far beyond its share on the
-    # twin, and is the one selected (whether the short refit then passes its test is not asked here)
-    top = rep["candidates"][0] if rep["candidates"][0]["effect"] == "pressure" else None
-    assert rep["selected"] == ["pressure"] and top is not None, rep["candidates"]
-    assert top["explained_fraction"] > 5 * top["null_explained_fraction"] and top["significant"]
-    for key in ("dataset", "base", "noise_floor", "candidates", "selected", "augmented", "unexplained_fraction",
-                "unexplained_region"):
-        assert key in rep
-    assert set(rep["base"]) >= {"params", "data_rmse", "heldout_rmse", "residual_rms"}
-    assert sorted(c["effect"] for c in rep["candidates"]) == sorted(CANDIDATES)
-    assert set(rep["unexplained_region"]) >= {"x", "y", "t"}
-    for f in ("residual_base.png", "candidates.png", "parameters.png"):
-        assert (out / f).stat().st_size > 1000
-    assert "candidates    explained" in r.stdout
-    db = sqlite3.connect(f"{tmp_path}/mlflow.db")
-    runs = dict(db.execute("select name, status from runs").fetchall())
-    assert runs["diagnose"] == "FINISHED" and runs["base"] == "FINISHED" and runs["twin"] == "FINISHED"
-    parent = db.execute("select run_uuid from runs where name='diagnose'").fetchone()[0]
-    kids = db.execute("select count(*) from tags where key='mlflow.parentRunId' and value=?", (parent,)).fetchone()[0]
-    # base and twin; with a selection also the refit and its control, and the seed fit when the
-    # refit passed the held-out test against the control
-    seeded = bool(rep["selected"]) and rep["refit_test"]["seed_spread"] is not None
-    # and the bias twin when the refit was kept (diagnosis.bias_correction)
-    corrected = rep.get("bias_correction") is not None
-    assert corrected == bool(rep.get("kept")) and corrected == (runs.get("bias_twin") == "FINISHED")
-    # and, where the command had two threads (diagnosis.workers), the seed fit run ahead beside the
-    # base fit that no refit needed, listed as unused
-    unused = set(rep.get("unused_fits", {}))
-    assert unused <= {"base_seed1"} and not (unused and seeded)
-    # the base fit, the null twins and one injected twin per candidate (the detection limits)
-    fits_before = 1 + rep["twins"]["count"] + len(rep["detection"]["limits"])
-    assert rep["twins"]["count"] == 4 and [lim["effect"] for lim in rep["detection"]["limits"]] == list(INJECT)
-    assert rep["detection"]["note"] == ("no injection magnitude in diagnosis.detection.inject for "
-                                        + ", ".join(k for k in CANDIDATES if k not in INJECT))
-    assert kids == fits_before + 2 * bool(rep["selected"]) + seeded + corrected + len(unused)
-    if rep["selected"]:  # the refit ran; it is the "after" only if it passed its test
-        assert (rep["augmented"] is not None) == rep["refit_test"]["kept"] == bool(rep["kept"])
-        assert runs["control"] == "FINISHED" and (out / "control" / "result.json").exists()
-    assert (seeded or bool(unused)) == (runs.get("base_seed1") == "FINISHED")
-    # the manifest lists every folder the diagnosis wrote, the seed fit's and the bias twin's too
-    manifest = json.loads((out / ".crowd_pinn-manifest.json").read_text())["files"]
-    assert {p.name for p in out.iterdir() if p.is_dir() and p.name != ".hydra"} <= set(manifest)
-    assert "base_seed1" in manifest and "bias_twin" in manifest
-    assert {"twin2", "twin3", "twin4"} | {f"inject_{k}" for k in INJECT} <= set(manifest)
-    # the score test on record, the detection limits in the report, the table, a figure and MLflow
-    assert top["score"][0]["p_family"] <= 0.05 and len(top["score"][0]["null_z"]) == 4
-    for lim in rep["detection"]["limits"]:
-        assert lim["limit"] > 0 and 0 <= lim["power_at_injected"] <= 1
-        assert lim["limit_range"][0] <= lim["limit"] <= lim["limit_range"][1]
-    assert r.stdout.count("  detect      ") == len(INJECT) + 1 and (out / "detection.png").stat().st_size > 1000
-    limits = dict(db.execute("select key, value from metrics where run_uuid=? and key like 'detection_limit_%'",
-                             (parent,)).fetchall())
-    assert {f"detection_limit_{lim['effect']}" for lim in rep["detection"]["limits"] if math.isfinite(lim["limit"])} \
-        == set(limits)
-
-
-# a tiny diagnosis that always selects one effect and keeps its refit (every selection test and the
-# held-out rule switched off), so that every fit of the loop runs
-EVERY_FIT = ["data=hidden_pressure", *SMALL_DATA, "data.refinement_check=false", "diagnosis.fit.base=12",
-             "diagnosis.fit.twin=6", "diagnosis.fit.augmented=6", "diagnosis.fit.bias_twin=4",
-             "diagnosis.fit.settings.rows=256", "trainer.progress=false", "diagnosis.n_eval=512",
-             "diagnosis.twin.cell=0.5", "sampler.n_collocation=256", "diagnosis.twins=1", "diagnosis.detection=null",
-             "diagnosis/selector=stepwise", "diagnosis.selector.significance=0", "diagnosis.selector.min_explained=0",
-             "diagnosis.selector.null_factor=0", "diagnosis.selector.max_effects=1",
-             "diagnosis.refit_max_unexplained=1"]
-
-
-def fit_values(out: Path) -> dict:
-    return {p.name: json.loads((p / "result.json").read_text())["params"]
-            for p in sorted(out.iterdir()) if (p / "result.json").exists()}
-
-
-def test_split_threads_never_gives_a_diagnosis_more_threads_than_it_has():
-    from crowd_pinn.diagnosis.fits import split_threads
-
-    assert split_threads(2, 2) == (2, 1, 2) and split_threads(1, 2) == (1, 1, 1) and split_threads(2, 1) == (1, 2, 2)
-    assert split_threads(8, 3) == (3, 2, 8) and split_threads(3, 8) == (3, 1, 3)
-    split = split_threads(2, 2)
-    assert (split.processes, split.per_process, split.threads) == (2, 1, 2)
-    for threads in range(1, 9):  # never more threads at once than given
-        for workers in range(1, 5):
-            s = split_threads(threads, workers)
-            assert s.processes * s.per_process <= threads and s.threads == threads
-    with pytest.raises(ConfigError, match="diagnosis.workers must be a whole number"):
-        split_threads(2, True)
-
-
-def test_fits_in_a_second_process_come_out_as_one_after_another(tmp_path, store_template):
-    """At 2 threads with diagnosis.workers=2, the seed fit runs beside the base fit and the control
-    beside the refit, each in a spawned process, every fit at one thread until the control and the
-    seed fit are in, then the bias twin at two; at one thread the same fits run one after another.
-    Every fit run at one thread either way, and the refit test, come out the same to the last
-    digit, every child run is FINISHED under its parent, and the log says which fits ran in their
-    own process."""
-    uri = seed_store(store_template, tmp_path)
-    runs = {}
-    for label, extra in (("parallel", ["trainer.threads=2", "diagnosis.workers=2"]),
-                         ("serial", ["trainer.threads=1", "diagnosis.workers=2"])):
-        out = tmp_path / label
-        r = run_cli(["crowd-pinn-diagnose", *EVERY_FIT, "diagnosis.refit_z=-100", *extra, f"hydra.run.dir={out}",
-                     f"tracking.uri={uri}"], tmp_path, tmp_path / "cache")
-        assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-3000:]
-        runs[label] = (out, json.loads((out / "diagnosis.json").read_text()), r.stdout + r.stderr)
-    (par, rep_par, err_par), (ser, rep_ser, err_ser) = runs["parallel"], runs["serial"]
-    assert rep_par["kept"] and rep_par["bias_correction"]["applied"]
-    assert set(fit_values(par)) == {"base", "twin", "augmented", "control", "base_seed1", "bias_twin"}
-    one_thread = lambda out: {k: v for k, v in fit_values(out).items() if k != "bias_twin"}  # noqa: E731
-    assert one_thread(par) == one_thread(ser)
-    for key in ("refit_test", "kept", "selected", "unexplained_fraction"):
-        assert rep_par[key] == rep_ser[key], key
-    assert rep_ser["bias_correction"]["applied"]
-    assert "unused_fits" not in rep_par and "unused_fits" not in rep_ser
-    log_par = (par / "diagnose.log").read_text()  # the fits' processes append to the command's log
-    for name in ("base_seed1", "control"):
-        assert f"[{name}] started in a second process" in err_par and f"[{name}] fitting alpha, c" in log_par
-        assert f"[{name}] done in its own process" in log_par
-    assert "second process" not in err_ser
-    db = sqlite3.connect(f"{tmp_path}/mlflow.db")
-    for out in (par, ser):
-        parent = json.loads((out / "diagnosis.json").read_text())["mlflow_run_id"]
-        kids = db.execute("select r.name, r.status from runs r join tags t on t.run_uuid = r.run_uuid "
-                          "where t.key = 'mlflow.parentRunId' and t.value = ?", (parent,)).fetchall()
-        assert sorted(kids) == sorted((n, "FINISHED") for n in fit_values(out))
-    parent = rep_par["mlflow_run_id"]
-    threads = dict(db.execute("select r.name, t.value from runs r join tags t on t.run_uuid = r.run_uuid "
-                              "join tags p on p.run_uuid = r.run_uuid where t.key = 'torch.threads' "
-                              "and p.key = 'mlflow.parentRunId' and p.value = ?", (parent,)).fetchall())
-    assert threads == {**{n: "1" for n in one_thread(par)}, "bias_twin": "2"}
-
-
-@pytest.mark.slow  # a system test: CI runs it (pytest -m slow)
-def test_after_a_kept_refit_the_loop_tests_the_next_effect_on_the_refits_own_residual(tmp_path, store_template):
-    """One effect a round (per_round 1), the tests forced open: round 1 keeps one effect, round 2
-    fits the twin of the augmented model, selects a second effect against it, refits with both
-    and keeps that; the bias twin is the final model's, and every round's folder is in the manifest."""
-    out = tmp_path / "run"
-    uri = seed_store(store_template, tmp_path)
-    forced = [o for o in EVERY_FIT if "selector" not in o]
-    # two candidates whose refits start inside their plausible ranges (a 6-iteration refit barely moves them)
-    r = run_cli(["crowd-pinn-diagnose", *forced, "diagnosis.refit_z=-100", "diagnosis.refit_seeds=0",
-                 "diagnosis.candidates=[pressure,viscosity]",
-                 "diagnosis/selector=stepwise", "diagnosis.selector.significance=0",
-                 "diagnosis.selector.min_explained=0", "diagnosis.selector.null_factor=0",
-                 "diagnosis.selector.max_effects=2", "diagnosis.selector.per_round=1", f"hydra.run.dir={out}", f"tracking.uri={uri}"], tmp_path, tmp_path / "cache")
-    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-3000:]
-    rep = json.loads((out / "diagnosis.json").read_text())
-    first, (second,) = rep["selected"], rep["rounds"]
-    assert len(first) == 1 and second["round"] == 2 and second["model"] == first
-    assert second["selected"] and second["selected"][0] not in first and second["kept"] == second["selected"]
-    assert rep["kept"] == first + second["selected"]
-    fits = fit_values(out)
-    assert {"twin_r2", "augmented_r2", "control_r2", "bias_twin"} <= set(fits)
-    magnitudes = {e: A.magnitude(e) for e in rep["kept"]}
-    assert set(magnitudes.values()) <= set(rep["augmented"]["params"]) <= set(fits["bias_twin"])
-    assert set(magnitudes.values()) <= set(fits["twin_r2"]) | {A.magnitude(second["selected"][0])}
-    assert A.magnitude(first[0]) in fits["twin_r2"] and A.magnitude(first[0]) in fits["control_r2"]
-    manifest = json.loads((out / ".crowd_pinn-manifest.json").read_text())["files"]
-    assert {"twin_r2", "augmented_r2", "control_r2"} <= set(manifest)
-
-
-@pytest.mark.slow  # a system test: CI runs it (pytest -m slow)
-def test_a_fit_run_ahead_and_not_needed_is_on_record_and_not_in_the_result(tmp_path, store_template):
-    """A refit the held-out test rejects: with a second process the seed fit, run beside the base
-    fit, was run for nothing. Its run is FINISHED and the report lists it under unused_fits, with
-    why; no bias twin runs, and the "after" stays the base model."""
-    uri = seed_store(store_template, tmp_path)
-    out = tmp_path / "run"
-    r = run_cli(["crowd-pinn-diagnose", *EVERY_FIT, "diagnosis.refit_z=100", "trainer.threads=2",
-                 "diagnosis.workers=2", f"hydra.run.dir={out}", f"tracking.uri={uri}"], tmp_path, tmp_path / "cache")
-    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-3000:]
-    rep = json.loads((out / "diagnosis.json").read_text())
-    assert rep["selected"] and not rep["kept"] and rep["augmented"] is None and "bias_correction" not in rep
-    assert set(rep["unused_fits"]) == {"base_seed1"} and "no refit needed" in rep["unused_fits"]["base_seed1"]
-    assert "unused fits   base_seed1" in r.stdout
-    assert set(fit_values(out)) == {"base", "twin", "augmented", "control", "base_seed1"}
-    db = sqlite3.connect(f"{tmp_path}/mlflow.db")
-    assert set(db.execute("select status from runs").fetchall()) == {("FINISHED",)}
-
-
-@pytest.mark.slow  # a system test: CI runs it (pytest -m slow)
-def test_a_stopped_diagnosis_stops_the_fit_in_its_second_process(tmp_path, store_template):
-    """SIGTERM to the command while the seed fit runs in its own process: the command says one
-    line (exit 130), and every run it opened, the second process's included, ends KILLED, none
-    left RUNNING; the second process is gone."""
-    from conftest import sigterm_once_started
-
-    uri = seed_store(store_template, tmp_path)
-    out = tmp_path / "run"
-    code, err = sigterm_once_started(["crowd-pinn-diagnose", *EVERY_FIT, "diagnosis.fit.base=2000",
-                                      "trainer.threads=2", "diagnosis.workers=2", f"hydra.run.dir={out}",
-                                      f"tracking.uri={uri}"], tmp_path, tmp_path / "cache", out / "base_seed1")
-    assert code == 130 and "Traceback" not in err, err[-3000:]
-    db = sqlite3.connect(f"{tmp_path}/mlflow.db")
-    status = dict(db.execute("select name, status from runs").fetchall())
-    assert status == {"diagnose": "KILLED", "base": "KILLED", "base_seed1": "KILLED"}
-    assert not spawned_with(str(tmp_path / "cache"))
-
-
-def spawned_with(marker: str) -> list[int]:
-    """The pids of live multiprocessing-spawned processes whose environment holds ``marker``."""
-    found = []
-    for proc in Path("/proc").glob("[0-9]*"):
-        try:
-            if b"spawn_main" in (proc / "cmdline").read_bytes() and marker.encode() in (proc / "environ").read_bytes():
-                found.append(int(proc.name))
-        except OSError:
-            continue
-    return found
-
-
 def test_a_residual_no_candidate_explains_is_called_outside_the_library_with_its_region():
     from crowd_pinn.diagnosis.pipeline import verdict
 
@@ -591,6 +343,7 @@ def test_diagnose_rejects_bad_input_before_any_run_opens(tmp_path, override, mes
                 tmp_path / "cache")
     assert r.returncode == 2
     assert message in r.stderr and "Traceback" not in r.stderr, r.stderr[-2000:]
+    assert not (tmp_path / "o").exists()  # refused before Hydra made the run folder (commands.config_problem)
     if (tmp_path / "mlflow.db").exists():
         db = sqlite3.connect(f"{tmp_path}/mlflow.db")
         tables = {row[0] for row in db.execute("select name from sqlite_master where type='table'")}

@@ -1,10 +1,12 @@
-"""The console scripts: each checks its command line before torch and MLflow are loaded, then runs
-its command module (train, diagnose, simulate, convert, forecast).
+"""The console scripts: each checks its command line before Hydra makes a run folder, then runs its
+command module (train, diagnose, simulate, convert, forecast).
 
 What is checked here, in a fraction of a second and with one sentence for each problem:
 ``--help`` (the command's own text), overrides that need quoting, a ``hydra.run.dir`` or ``+out``
-that holds someone else's files, and keys that the composed config does not have
-(:func:`unknown_key_problem`). Everything else is checked by the command itself.
+that holds someone else's files, keys that the composed config does not have
+(:func:`unknown_key_problem`), and the values the command's own check refuses
+(:func:`config_problem`: it loads the command's module, so torch, but writes nothing). The data
+are checked by the command itself.
 """
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["COMMANDS", "Command", "convert", "diagnose", "forecast", "help_text", "launch", "simulate", "tracking_problem",
+__all__ = ["COMMANDS", "Command", "config_problem", "convert", "diagnose", "forecast", "help_text", "launch", "simulate", "tracking_problem",
            "train", "unknown_key_problem"]
 
 # config nodes whose keys are the user's to choose: parameter values and constants of the declared
@@ -30,6 +32,7 @@ class Command:
     options: tuple[str, ...]
     example: str
     top_keys: tuple[str, ...] = ()  # keys the command takes as +KEY=VALUE (not in its config)
+    check: str = ""  # "module:function" checking the composed config's values before Hydra makes the run folder
 
     @property
     def name(self) -> str:
@@ -43,13 +46,15 @@ COMMANDS = {c.module: c for c in (
              "trainer.device=auto  optimizer.lr=1e-3  model.depth=3  model.width=64  sampler.n_collocation=1024",
              "identify.effects=[pressure]  noise.level=0.01 (with noise=gaussian)  data.path=DIR (with data=dataset)",
              "optimized_metric=null  tracking.uri=sqlite:///ABS/mlflow.db (or http://HOST:PORT)  hydra.run.dir=DIR"),
-            "crowd-pinn-train optimizer=natgrad trainer.iterations=2000 trainer.seed=1"),
+            "crowd-pinn-train optimizer=natgrad trainer.iterations=2000 trainer.seed=1",
+            check="crowd_pinn.training.build:check_command"),
     Command("diagnose", "fit the declared model, trace the residual it leaves to the effect it lacks, add that "
             "effect and report the error before and after",
             ("diagnosis.candidates=[...]  diagnosis.selector.max_effects=1  diagnosis.workers=2",
              "diagnosis.fit.iterations=N  diagnosis.fit.settings.rows=512  diagnosis.n_eval=2048",
              "diagnosis.bias_correction=true  plus every crowd-pinn-train option (trainer.*, data.*, model.*)"),
-            "crowd-pinn-diagnose data=hidden_pressure diagnosis.selector.max_effects=1"),
+            "crowd-pinn-diagnose data=hidden_pressure diagnosis.selector.max_effects=1",
+            check="crowd_pinn.diagnosis.pipeline:check_command"),
     Command("simulate", "run the finite-volume solver on a scenario and write the data set, the solution "
             "snapshots and a figure of the density to +out",
             ("+out=DIR (new, empty, or a data set crowd_pinn wrote; default simulation/)",
@@ -113,9 +118,10 @@ def _all_keys(node, prefix: str = "") -> list[str]:
     return out
 
 
-def _compose(config: str, choices: list[str], config_dirs: list[str]) -> dict | None:
-    """The command's config under the group choices ``choices`` (no values), as a plain dict with
-    interpolations unresolved; None where it does not compose (Hydra then says why)."""
+def _compose(config: str, choices: list[str], config_dirs: list[str], resolve: bool = False) -> dict | None:
+    """The command's config under the overrides ``choices`` (group choices, or values too), as a
+    plain dict, its interpolations resolved or not; None where it does not compose (Hydra then says
+    why)."""
     from hydra import compose, initialize_config_module
     from hydra.core.global_hydra import GlobalHydra
     from omegaconf import OmegaConf
@@ -125,7 +131,7 @@ def _compose(config: str, choices: list[str], config_dirs: list[str]) -> dict | 
         GlobalHydra.instance().clear()
         with initialize_config_module("crowd_pinn.conf", version_base="1.3"):
             cfg = compose(config, overrides=choices + extra)
-        return OmegaConf.to_container(cfg, resolve=False)
+        return OmegaConf.to_container(cfg, resolve=resolve)
     except Exception:  # any composition problem is Hydra's to report, with its own message
         return None
     finally:
@@ -266,6 +272,35 @@ def _key_problem(command: Command, config: dict, line: str, key: str, adds: bool
             f"{', '.join(valid) or '(none)'}{extras}. Nothing was run")
 
 
+def config_problem(command: Command, args: list[str]) -> str | None:
+    """The sentence of the command's own check of its values (``Command.check``: each fit's budget,
+    the diagnosis's rules) on the composed command line, so that a refused command stops before
+    Hydra makes its run folder and leaves nothing behind; None where the values pass, where the
+    line sweeps (-m: each job checks its own) or where it does not compose (Hydra then says why)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from crowd_pinn.core.errors import CrowdPinnError
+
+    if not command.check or "-m" in args or "--multirun" in args:
+        return None
+    overrides, dirs, renamed = _split_command_line(args)
+    overrides = [o for o in overrides if not o.lstrip("+~").startswith("hydra")]
+    try:
+        if renamed or any(o.is_sweep_override() for o in OverridesParser.create().parse_overrides(overrides)):
+            return None
+    except Exception:  # Hydra reports what it cannot parse
+        return None
+    config = _compose(command.module, overrides, dirs, resolve=True)
+    if config is None:
+        return None
+    module, _, function = command.check.partition(":")
+    try:
+        getattr(importlib.import_module(module), function)(config)
+    except CrowdPinnError as e:
+        return f"{e} (nothing was written)"
+    return None
+
+
 def tracking_problem(args: list[str]) -> str | None:
     """A ``tracking.uri`` on the command line that cannot be used (a server that does not answer, a
     database without its driver), refused before Hydra makes a run folder."""
@@ -289,7 +324,7 @@ def launch(module: str, argv: list[str] | None = None):
         return
     problem = (override_problem(args) or tracking_problem(args) or run_dir_problem(args, command.name)
                or (out_dir_problem(args, command.name) if "out" in command.top_keys else None)
-               or unknown_key_problem(command, args))
+               or unknown_key_problem(command, args) or config_problem(command, args))
     if problem:
         print(f"crowd-pinn: error: {problem}", file=sys.stderr)
         sys.exit(2)

@@ -152,7 +152,7 @@ def run(cfg: DictConfig) -> float | None:
     run_name, tags = run_tags(config, choices, run_name, tr.get("resume") if start is not None else None, parent,
                               out_dir)
     plan = FitPlan(iterations, log_every, bool(tr.get("progress", True)), tr["checkpoint_every"], tr.get("max_wall_s"),
-                   start)
+                   start, bool(tr.get("figures", True)))
     result = tracked_fit(config, cfg, data, problem, stages, plan, out_dir, MlflowClient(config["tracking"]["uri"]), exp_id,
                          run_name, tags)
     # report

@@ -222,7 +222,8 @@ class ChildFits:
         stages = build_stages(c, problem, iterations)
         log.info(f"[{name}] fitting {', '.join(problem.model.parameter_names)} on {data.source}")
         plan = FitPlan(iterations, log_every, bool(c["trainer"].get("progress", True)),
-                       c["trainer"].get("checkpoint_every", 0), c["trainer"].get("max_wall_s"))
+                       c["trainer"].get("checkpoint_every", 0), c["trainer"].get("max_wall_s"),
+                       figures=bool(c["trainer"].get("figures", True)))
         result = tracked_fit(c, self.composed, data, problem, stages, plan, folder, self.client, self.exp, name,
                              {"mlflow.parentRunId": self.parent, "diagnosis.role": name})
         torch.save({"net": problem.net.state_dict(), "raw": {k: v.detach() for k, v in problem.raw.items()},

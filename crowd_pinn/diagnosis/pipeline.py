@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import qmc
 
-from crowd_pinn.training.build import RunData, declared_model, load_data, refuse_simulation_only
+from crowd_pinn.training.build import RunData, check_trainer, declared_model, load_data, refuse_simulation_only
 from crowd_pinn.core.errors import ConfigError
 from crowd_pinn.diagnosis import attribution as A
 from crowd_pinn.diagnosis import plots as dplots
@@ -52,7 +52,7 @@ from crowd_pinn.diagnosis.twin import observed_state, scatter_noise, twin_datase
 from crowd_pinn.model import EFFECTS, get_effect, inside_boxes
 from crowd_pinn.training.metrics import FIELDS, field_rmse, relative_errors
 
-__all__ = ["Fitted", "Prepared", "detection_limits", "diagnose", "eval_points", "fit_beside", "fit_twins", "further_rounds", "prepare",
+__all__ = ["Fitted", "Prepared", "check_command", "check_diagnosis", "detection_limits", "diagnose", "eval_points", "fit_beside", "fit_twins", "further_rounds", "prepare",
            "problem_train", "round_folders", "twin_names", "unseen"]
 
 log = logging.getLogger("crowd_pinn")
@@ -307,6 +307,24 @@ class Prepared:
 
 def prepare(c: dict) -> Prepared:
     started = time.perf_counter()
+    selector = check_diagnosis(c)
+    c = copy.deepcopy(c)
+    c["loss"]["weights"]["pde"] = float(c["loss"]["weights"].get("pde", 1.0)) * float(c["diagnosis"]["pde_weight"])
+    data = load_data(c, c["trainer"]["seed"])
+    data.log_notes(log)
+    return Prepared(c, data, selector, started)
+
+
+def check_command(c: dict) -> None:
+    """crowd-pinn-diagnose's values that need no data: the trainer's and the diagnosis's."""
+    check_trainer(c["trainer"])
+    check_diagnosis(c)
+
+
+def check_diagnosis(c: dict):
+    """The diagnosis group's values, each checked (one sentence for the first bad one); returns the
+    selector. Needs the config only, not the data: crowd-pinn-diagnose runs it on the composed
+    command line before Hydra makes the run folder, so a refused command leaves nothing behind."""
     dg = c["diagnosis"]
     check_candidates(dg["candidates"])
     for name in ("base", "twin", "augmented", "bias_twin"):  # a bad iteration count is refused before any run opens
@@ -327,12 +345,7 @@ def prepare(c: dict) -> Prepared:
     if dg["twin"].get("initial", "fitted") not in TWIN_STARTS:
         raise ConfigError(f"diagnosis.twin.initial must be one of {', '.join(TWIN_STARTS)} (the twins' state at t0), "
                           f"got {dg['twin']['initial']!r}")
-    selector = SELECTORS.build(dg["selector"])
-    c = copy.deepcopy(c)
-    c["loss"]["weights"]["pde"] = float(c["loss"]["weights"].get("pde", 1.0)) * float(dg["pde_weight"])
-    data = load_data(c, c["trainer"]["seed"])
-    data.log_notes(log)
-    return Prepared(c, data, selector, started)
+    return SELECTORS.build(dg["selector"])
 
 
 def diagnose(prepared: Prepared, composed, out_dir: Path, client, exp_id: str, parent_id: str,

@@ -22,7 +22,7 @@ from crowd_pinn.core.runtime import resolve_device
 from crowd_pinn.pinn.samplers import SAMPLERS
 from crowd_pinn.data.sources import open_source
 
-__all__ = ["MIN_HELDOUT_ROWS", "MIN_TRAINING_ROWS", "RunData", "build_problem", "build_stages", "check_trainer", "declared_model", "iteration_budget", "load_data", "refuse_simulation_only",
+__all__ = ["MIN_HELDOUT_ROWS", "MIN_TRAINING_ROWS", "RunData", "build_problem", "build_stages", "check_command", "check_trainer", "declared_model", "iteration_budget", "load_data", "refuse_simulation_only",
            "thin_data_warnings"]
 
 log = logging.getLogger(__name__)
@@ -46,6 +46,11 @@ class RunData:
             log.warning(warning)
 
 
+def check_command(c: dict) -> None:
+    """crowd-pinn-train's values that need no data (its trainer's), checked before the run folder."""
+    check_trainer(c["trainer"])
+
+
 def check_trainer(tr: dict) -> dict:
     """The trainer group with every value checked and in its type (one sentence per bad key)."""
     out = dict(tr)
@@ -55,8 +60,9 @@ def check_trainer(tr: dict) -> dict:
         out["threads"] = positive_int(tr["threads"], "trainer.threads")
     if tr.get("max_wall_s") is not None:
         out["max_wall_s"] = positive_float(tr["max_wall_s"], "trainer.max_wall_s")
-    if not isinstance(tr.get("progress", True), bool):
-        raise ConfigError(f"trainer.progress must be true or false, got {tr.get('progress')!r}")
+    for key in ("progress", "figures"):
+        if not isinstance(tr.get(key, True), bool):
+            raise ConfigError(f"trainer.{key} must be true or false, got {tr.get(key)!r}")
     return out
 
 

@@ -31,6 +31,7 @@ class FitPlan:
     checkpoint_every: int = 0
     max_wall_s: float | None = None
     start: tuple | None = None  # a restored checkpoint (ckpt.restore)
+    figures: bool = True  # trainer.figures
 
 
 def tracked_fit(config: dict, composed, data, problem, stages, plan: FitPlan, out_dir: Path, client,
@@ -51,7 +52,7 @@ def tracked_fit(config: dict, composed, data, problem, stages, plan: FitPlan, ou
         run.metrics.flush()
         result = fit_record(problem, data, history, terms, time.perf_counter() - t_start, run, uri)
         values = result["params"]
-        outputs = fit_figures(out_dir, history, problem, data, values)
+        outputs = fit_figures(out_dir, history, problem, data, values) if plan.figures else []
         outputs += [write_json(out_dir / "result.json", result), write_history(out_dir / "history.csv", history.rows)]
         run.log_outputs(outputs)
     return result
