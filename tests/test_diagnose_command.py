@@ -4,6 +4,8 @@ import json
 import math
 import sqlite3
 
+import pytest
+
 from conftest import DIAGNOSIS_CANDIDATES as CANDIDATES, SMALL_DATA, run_cli, seed_store
 
 
@@ -32,6 +34,7 @@ def test_a_diverged_fit_ends_the_diagnosis_with_one_sentence_and_a_failed_run(tm
 INJECT = {"pressure": 0.3, "viscosity": 0.17}  # two injected twins: the detection limits of two effects, the note for the rest
 
 
+@pytest.mark.slow  # a system test (eleven fits that must see the effect, about 3 minutes): CI runs it (pytest -m slow)
 def test_diagnose_command_writes_the_report_and_the_runs(tmp_path, store_template):
     out = tmp_path / "run"
     uri = seed_store(store_template, tmp_path)

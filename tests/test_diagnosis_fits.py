@@ -45,6 +45,7 @@ def test_split_threads_never_gives_a_diagnosis_more_threads_than_it_has():
         split_threads(2, True)
 
 
+@pytest.mark.slow  # a system test (two diagnoses, one with spawned processes): CI runs it (pytest -m slow)
 def test_fits_in_a_second_process_come_out_as_one_after_another(tmp_path, store_template):
     """At 2 threads with diagnosis.workers=2, the seed fit runs beside the base fit and the control
     beside the refit, each in a spawned process, every fit at one thread until the control and the

@@ -415,6 +415,34 @@ def test_a_fit_says_whether_it_converged_and_the_table_shows_it():
     assert fit_phrase(old).endswith("convergence not recorded")
 
 
+def test_a_window_drawn_three_times_counts_three_times_for_one_simulation():
+    """The bootstrap's weights: a draw's windows simulated once each, weighted by how often they
+    were drawn, give the cost, gradient and J^T J of the draw's windows repeated, and the same
+    fit to round-off, in the same number of passes."""
+    from crowd_pinn.forecast.calibrate import field_scales, residual_jacobian, shooting_windows
+
+    fields, _ = truth_fields(CrowdModel(1.34), {"alpha": 1.5, "c": 0.8})
+    split = fields.split_index(0.25)
+    spec = ModelSpec("bellomo_dogbe", False, (), ("alpha", "c"), {"alpha": 1.0, "c": 0.5, "v_max": 1.34})
+    windows = shooting_windows([fields], [split], 8, 4)
+    assert len(windows) >= 3
+    repeated = [windows[0], windows[2], windows[2], windows[1], windows[2]]
+    once, counts = windows[:3], [1, 1, 3]
+    scales = field_scales([fields], [split])
+    r1, J1 = residual_jacobian([fields], repeated, spec, {"alpha": 1.2, "c": 0.6}, scales, "free")
+    r3, J3 = residual_jacobian([fields], once, spec, {"alpha": 1.2, "c": 0.6}, scales, "free", counts)
+    assert len(r3) == len(r1) * 3 // 5
+    assert r3 @ r3 == pytest.approx(r1 @ r1, rel=1e-12)
+    np.testing.assert_allclose(J3.T @ r3, J1.T @ r1, rtol=1e-10)
+    np.testing.assert_allclose(J3.T @ J3, J1.T @ J1, rtol=1e-10)
+    settings = {"horizon": 8, "every": 4, "max_evaluations": 30, "exit": "free"}
+    a = calibrate([fields], [split], spec, windows=repeated, **settings)
+    b = calibrate([fields], [split], spec, windows=once, weights=counts, **settings)
+    assert a.converged and b.evaluations == a.evaluations and b.cost == pytest.approx(a.cost, rel=1e-10)
+    for k in ("alpha", "c"):
+        assert b.theta[k] == pytest.approx(a.theta[k], rel=1e-8)
+
+
 @pytest.mark.slow
 def test_two_worker_processes_give_the_serial_table():
     """The ladder step's two starts and the bootstrap replicates on two spawned worker processes

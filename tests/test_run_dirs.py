@@ -17,7 +17,8 @@ from crowd_pinn.core.owned_dir import check_writable, claim_run_dir
 from crowd_pinn.core.resolvers import MAX_DIR_NAME, folder_name
 
 BIN = Path(sys.executable).parent
-TINY = ["trainer.iterations=3", "trainer.log_every=1", "trainer.progress=false", "trainer.threads=1", *SMALL_DATA]
+TINY = ["trainer.iterations=3", "trainer.log_every=1", "trainer.progress=false", "trainer.figures=false", "trainer.threads=1",
+        *SMALL_DATA]
 
 
 def _run_dir(composed) -> str:

@@ -35,6 +35,7 @@ def sweep(tmp_path_factory):
     return wd
 
 
+@pytest.mark.slow  # a system test (a joblib sweep on a fresh store): CI runs it (pytest -m slow)
 def test_joblib_sweep_makes_one_parent_and_finished_children(sweep):
     client = MlflowClient(f"sqlite:///{sweep / 'mlflow.db'}")
     assert client.get_experiment_by_name("Default") is None or not client.search_runs(["0"])
@@ -52,6 +53,7 @@ def test_joblib_sweep_makes_one_parent_and_finished_children(sweep):
         assert k.data.tags["torch.threads"] == "1"  # one torch thread per job under the joblib launcher
 
 
+@pytest.mark.slow  # a system test, on the sweep above: CI runs it (pytest -m slow)
 def test_report_builds_a_table_from_the_sweep(sweep):
     client = MlflowClient(f"sqlite:///{sweep / 'mlflow.db'}")
     exp = client.get_experiment_by_name("study")

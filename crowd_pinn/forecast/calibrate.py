@@ -135,61 +135,74 @@ def field_scales(runs: list[GridFields], ends: list[int]) -> np.ndarray:
     return np.maximum(np.array([np.nanstd(np.concatenate([p[:, k] for p in parts])) for k in range(3)]), 1e-3)
 
 
-def residuals(runs, windows, spec: ModelSpec, theta: dict, scales, exit: str) -> np.ndarray:
+def residuals(runs, windows, spec: ModelSpec, theta: dict, scales, exit: str, weights=None) -> np.ndarray:
     """r(theta): the scaled forecast errors over the windows' slices, scored cells and fields."""
-    return window_residuals(runs, windows, spec, theta, scales, exit)[0]
+    return window_residuals(runs, windows, spec, theta, scales, exit, weights)[0]
 
 
-def window_residuals(runs, windows, spec: ModelSpec, theta: dict, scales, exit: str):
+def window_residuals(runs, windows, spec: ModelSpec, theta: dict, scales, exit: str, weights=None):
     """(r, dr): the residual and, when values of ``theta`` are Duals (solver/tangents.py), its
     derivatives in their P directions, (len(r), P) (else None). An entry the measurement lacks
-    is 0 in both; a simulation that blows up gives the constant residual 10 (derivative 0)."""
+    is 0 in both; a simulation that blows up gives the constant residual 10 (derivative 0).
+    ``weights[i]``: how many times window i counts (a bootstrap draw's repeats); its block is
+    scaled by sqrt(weights[i]), so that 1/2 ||r||^2, its gradient and J^T J are those of the
+    window repeated, for one simulation of it."""
     f0 = runs[0]
     model, params, capacity = spec.build(theta, f0.scenario.v0, f0.scenario.rho_max or 1.0)
     masks = {r: runs[r].interior() for r in {w.run for w in windows}}  # once per evaluation, not per window
+    root = np.sqrt(np.asarray(weights, float)) if weights is not None else np.ones(len(windows))
     try:
         sims, tangents = window_tangents(runs, windows, model, params, exit, spec.first_order, capacity)
     except FloatingPointError:
-        r = np.full(sum(w.length * masks[w.run].sum() * 3 for w in windows), 10.0)
+        r = np.concatenate([np.full(w.length * int(masks[w.run].sum()) * 3, 10.0 * k) for w, k in zip(windows, root)])
         duals = [v for v in theta.values() if not isinstance(v, numbers.Real)]
         return r, (np.zeros((len(r), len(duals[0].tangent))) if duals else None)
     out, slopes = [], []
-    for w, sim, tangent in zip(windows, sims, tangents):
+    for w, sim, tangent, k in zip(windows, sims, tangents, root):
         mask = masks[w.run]
         truth = runs[w.run].values[w.start + 1:w.start + w.length + 1][:, :, mask]
-        err = (sim[1:][:, :, mask] - truth) / scales[None, :, None]
+        err = k * (sim[1:][:, :, mask] - truth) / scales[None, :, None]
         seen = np.isfinite(err)
         out.append(np.where(seen, err, 0.0).ravel())
         if tangent is not None:  # (P, length + 1, 3, ny, nx)
-            part = np.where(seen[None], tangent[:, 1:][:, :, :, mask] / scales[None, None, :, None], 0.0)
+            part = np.where(seen[None], k * tangent[:, 1:][:, :, :, mask] / scales[None, None, :, None], 0.0)
             slopes.append(part.reshape(len(part), -1))
     return np.concatenate(out), (np.concatenate(slopes, axis=1).T if slopes else None)
 
 
-def residual_jacobian(runs, windows, spec: ModelSpec, theta: dict, scales, exit: str) -> tuple[np.ndarray, np.ndarray]:
+def residual_jacobian(runs, windows, spec: ModelSpec, theta: dict, scales, exit: str,
+                      weights=None) -> tuple[np.ndarray, np.ndarray]:
     """(r, J) at ``theta`` (every free parameter's value) with J[:, j] = dr / d log(theta_j),
     exact: one forward-mode pass through the solver with every free parameter's tangent
     (dr/d log theta_j = theta_j dr/d theta_j)."""
     if not spec.free:
-        r = residuals(runs, windows, spec, theta, scales, exit)
+        r = residuals(runs, windows, spec, theta, scales, exit, weights)
         return r, np.zeros((len(r), 0))
-    r, J = window_residuals(runs, windows, spec, seeded(theta, spec.free), scales, exit)
+    r, J = window_residuals(runs, windows, spec, seeded(theta, spec.free), scales, exit, weights)
     return r, J * np.array([float(theta[k]) for k in spec.free])[None, :]
 
 
 def calibrate(runs: list[GridFields], ends: list[int], spec: ModelSpec, horizon: int = 16, every: int = 8,
               exit: str = "measured", max_evaluations: int = 40, windows: list[Window] | None = None,
-              ftol: float = 1e-6, gtol: float = 1e-8, jacobian: str = "exact") -> Calibration:
+              ftol: float = 1e-6, gtol: float = 1e-8, jacobian: str = "exact", weights=None) -> Calibration:
     """Least-squares calibration of ``spec.free`` on the calibration windows of ``runs``. The fit
     stops when the cost changes by less than ``ftol`` of itself, or the projected gradient falls
     below ``gtol``, or after ``max_evaluations`` least-squares evaluations; only the first two
-    count as converged. ``evaluations`` counts simulations: residuals and Jacobian passes."""
+    count as converged. ``evaluations`` counts simulations: residuals and Jacobian passes.
+    ``weights``: how many times each window counts (:func:`window_residuals`); the cost is then
+    the mean over the windows as repeated."""
     check_jacobian(jacobian)
     windows = windows or shooting_windows(runs, ends, horizon, every)
     scales = field_scales(runs, ends)
+    entries = None if weights is None else \
+        sum(wt * w.length * int(runs[w.run].interior().sum()) * 3 for w, wt in zip(windows, weights))
+
+    def mean_square(r: np.ndarray) -> float:
+        return float(np.mean(r ** 2)) if entries is None else float(r @ r) / entries
+
     if not spec.free:
-        r = residuals(runs, windows, spec, {}, scales, exit)
-        return Calibration(spec, {}, float(np.mean(r ** 2)), 1, stop="nothing to fit")
+        r = residuals(runs, windows, spec, {}, scales, exit, weights)
+        return Calibration(spec, {}, mean_square(r), 1, stop="nothing to fit")
     lo = np.log([PLAUSIBLE[k][0] for k in spec.free])
     hi = np.log([PLAUSIBLE[k][1] for k in spec.free])
     start = np.clip(np.log([spec.values.get(k, get_effect_init(k)) for k in spec.free]), lo + 1e-6, hi - 1e-6)
@@ -197,10 +210,11 @@ def calibrate(runs: list[GridFields], ends: list[int], spec: ModelSpec, horizon:
 
     def fun(z):
         calls[0] += 1
-        return residuals(runs, windows, spec, dict(zip(spec.free, np.exp(z))), scales, exit)
+        return residuals(runs, windows, spec, dict(zip(spec.free, np.exp(z))), scales, exit, weights)
 
     if jacobian == "exact":
-        fit = solve_bounded(lambda z: residual_jacobian(runs, windows, spec, dict(zip(spec.free, np.exp(z))), scales, exit),
+        fit = solve_bounded(lambda z: residual_jacobian(runs, windows, spec, dict(zip(spec.free, np.exp(z))), scales, exit,
+                                                        weights),
                             start, lo, hi, ftol=ftol, gtol=gtol, max_passes=max_evaluations, residual=fun)
         calls[0] = fit.passes
         stop = fit.message
@@ -211,7 +225,7 @@ def calibrate(runs: list[GridFields], ends: list[int], spec: ModelSpec, horizon:
     theta = {k: float(v) for k, v in zip(spec.free, np.exp(fit.x))}
     edge = [k for k, z, a, b in zip(spec.free, fit.x, lo, hi) if min(z - a, b - z) < 0.02]
     converged = fit.converged if jacobian == "exact" else fit.status > 0
-    return Calibration(spec, theta, float(np.mean(fit.fun ** 2)), calls[0], edge, converged=converged,
+    return Calibration(spec, theta, mean_square(fit.fun), calls[0], edge, converged=converged,
                        stop=stop, optimality=float(fit.optimality))
 
 
@@ -254,8 +268,12 @@ def bootstrap(runs: list[GridFields], ends: list[int], cal: Calibration, replica
     windows = shooting_windows(runs, ends, settings.get("horizon", 16), settings.get("every", 8))
     rng = np.random.default_rng(seed)
     spec = ModelSpec(cal.spec.name, cal.spec.first_order, cal.spec.effects, cal.spec.free, {**cal.spec.values, **cal.theta})
-    picks = [[windows[i] for i in rng.integers(0, len(windows), len(windows))] for _ in range(int(replicates))]
-    calls = [(calibrate, (runs, ends, spec), {"exit": exit, **settings, "windows": pick}) for pick in picks]
+    draws_of_windows = [np.bincount(rng.integers(0, len(windows), len(windows)), minlength=len(windows))
+                        for _ in range(int(replicates))]
+    # a window drawn k times is simulated once and counts k times (weights): the same fit as the
+    # draw's windows repeated, for about 63 % of their simulations (1 - 1/e of the windows are drawn)
+    calls = [(calibrate, (runs, ends, spec), {"exit": exit, **settings, "windows": [windows[i] for i in np.flatnonzero(k)],
+                                               "weights": [int(n) for n in k[k > 0]]}) for k in draws_of_windows]
     fits = workers.run(calls) if workers is not None else [fn(*a, **k) for fn, a, k in calls]
     draws = [fit.theta for fit in fits]
     out = {}
