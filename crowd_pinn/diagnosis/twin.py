@@ -28,13 +28,13 @@ from crowd_pinn.data.dataset import Dataset, Scenario
 from crowd_pinn.model import CrowdModel
 from crowd_pinn.solver.finite_volume import FiniteVolumeSolver, Grid
 
-__all__ = ["MAX_CELLS", "MAX_SNAPSHOTS", "MIN_INITIAL_ROWS", "initial_noise", "observed_state", "quadratic_design", "scatter_noise", "smoothing_spline",
-           "smoothing_splines", "thin_plate_spectrum", "twin_dataset", "twin_datasets"]
+__all__ = ["MAX_CELLS", "MAX_SNAPSHOTS", "MIN_INITIAL_ROWS", "initial_noise", "observed_state", "quadratic_design",
+           "scatter_noise", "smoothing_spline", "smoothing_splines", "thin_plate_spectrum", "twin_dataset", "twin_datasets"]
 
 MAX_CELLS = 40_000      # the twin's grid is coarsened beyond this many cells
 MAX_SNAPSHOTS = 1_000   # and its snapshots spread out beyond this many (memory)
 MIN_INITIAL_ROWS = 50   # fewer observed initial rows than this: the twin starts from the fitted state
-MAX_SPLINE_ROWS = 3_000  # a spline through more rows takes an even subsample (a dense solve per trial)
+MAX_SPLINE_ROWS = 3_000  # a spline through more rows takes an even subsample (the kernel's dense n x n spectrum)
 
 
 def scatter_noise(obs: np.ndarray, domain: dict, k: int = 40, axes=("x", "y", "t")) -> dict[str, float]:
