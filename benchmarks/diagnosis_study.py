@@ -21,7 +21,8 @@ four scenes at 0-3 % noise (``--results`` with ``--sets nulls`` alone writes its
 false_alarms.md and .json, and docs/diagnosis.md's FALSE_ALARMS block).
 
 Runs the diagnoses (--jobs at a time, one torch thread each), then reads every diagnosis.json
-under --out and prints / writes the tables (``--table-only`` skips the runs).
+under --out and prints / writes the tables (``--table-only`` skips the runs; ``--reuse`` takes
+the sets already recorded in --results, for a group run over several sittings).
 """
 from __future__ import annotations
 
@@ -375,6 +376,9 @@ def main():
     ap.add_argument("--results", type=Path, default=None,
                     help="commit the study: copy its diagnosis.json files and tables here (benchmarks/results/diagnosis_today) "
                          "and write docs/diagnosis.md's blocks")
+    ap.add_argument("--reuse", action="store_true",
+                    help="take the sets already recorded in --results (each SET.json) instead of running them again: "
+                         "a group spread over several sittings; the records must come from the same code")
     ap.add_argument("--threads", type=int, default=None,
                     help="torch threads per diagnosis (default: 1 with --jobs above 1, else 2); 1 where another "
                          "study shares the cores")
@@ -387,6 +391,10 @@ def main():
     group_names = [n for g in a.sets.split(",") for n in GROUPS[g]]
     names = [n for n in group_names if not a.only or n in a.only.split(",")]
     a.out.mkdir(parents=True, exist_ok=True)
+    if a.reuse:
+        if not a.results:
+            ap.error("--reuse reads the records in --results; give --results")
+        reuse_records(a.results, a.out, names)
     if not a.table_only:
         # create the store once, before parallel jobs (they would race creating it)
         from crowd_pinn.tracking.store import ensure_experiment
@@ -418,6 +426,20 @@ def main():
         commit_false_alarms(a.out, nulls, a.results)
     elif a.results:
         commit_results(a.out, done, a.results)
+
+
+def reuse_records(results: Path, out: Path, names: list[str]) -> list[str]:
+    """Copies each set's record SET.json from ``results`` to ``out``/SET/diagnosis.json where the
+    set has no diagnosis there yet, so that run_one skips it and the tables count it."""
+    reused = []
+    for name in names:
+        record, target = results / f"{name}.json", out / name / "diagnosis.json"
+        if record.exists() and not target.exists():
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(record, target)
+            reused.append(name)
+    print(f"reused {len(reused)} recorded sets from {results}", flush=True)
+    return reused
 
 
 def commit_false_alarms(out: Path, done: list[str], results: Path) -> None:

@@ -128,6 +128,22 @@ def test_detection_points_tell_kept_from_rejected_and_not_selected(tmp_path):
     assert diag.detection_plot(tmp_path / "empty") is None
 
 
+def test_recorded_sets_are_reused_and_a_set_run_here_is_kept(tmp_path):
+    """--reuse: a set recorded in --results is copied where the study reads it (so it is not run
+    again); a set already diagnosed in --out keeps its own diagnosis; a set without a record is left
+    to run."""
+    diag = load("diagnosis_study")
+    results, out = tmp_path / "results", tmp_path / "out"
+    results.mkdir()
+    (results / "a.json").write_text('{"selected": ["pressure"]}')
+    (results / "b.json").write_text('{"selected": []}')
+    write_diagnosis(out / "b", "viscosity", 0.2, False, False)  # diagnosed here: stays
+    assert diag.reuse_records(results, out, ["a", "b", "c"]) == ["a"]
+    assert json.loads((out / "a" / "diagnosis.json").read_text()) == {"selected": ["pressure"]}
+    assert json.loads((out / "b" / "diagnosis.json").read_text())["candidates"][0]["effect"] == "viscosity"
+    assert not (out / "c").exists()
+
+
 SMALL_HALL = ["domain.t=[0.0,0.5]", "domain.x=[0.0,12.0]", "domain.y=[0.0,6.0]",
               "initial.ridges=[{amplitude: 0.45, y: 2.0, sigma_y: 1.2, x_front: 4.0, width: 1.5}]"]
 
