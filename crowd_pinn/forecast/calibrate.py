@@ -154,7 +154,7 @@ def window_residuals(runs, windows, spec: ModelSpec, theta: dict, scales, exit: 
     try:
         sims, tangents = window_tangents(runs, windows, model, params, exit, spec.first_order, capacity)
     except FloatingPointError:
-        r = np.concatenate([np.full(w.length * int(masks[w.run].sum()) * 3, 10.0 * k) for w, k in zip(windows, root)])
+        r = np.concatenate([np.full(window_entries(runs, w), 10.0 * k) for w, k in zip(windows, root)])
         duals = [v for v in theta.values() if not isinstance(v, numbers.Real)]
         return r, (np.zeros((len(r), len(duals[0].tangent))) if duals else None)
     out, slopes = [], []
@@ -168,6 +168,11 @@ def window_residuals(runs, windows, spec: ModelSpec, theta: dict, scales, exit: 
             part = np.where(seen[None], k * tangent[:, 1:][:, :, :, mask] / scales[None, None, :, None], 0.0)
             slopes.append(part.reshape(len(part), -1))
     return np.concatenate(out), (np.concatenate(slopes, axis=1).T if slopes else None)
+
+
+def window_entries(runs, w: Window) -> int:
+    """How many residual entries window ``w`` gives: its slices x scored cells x 3 fields."""
+    return w.length * int(runs[w.run].interior().sum()) * 3
 
 
 def residual_jacobian(runs, windows, spec: ModelSpec, theta: dict, scales, exit: str,
@@ -194,8 +199,7 @@ def calibrate(runs: list[GridFields], ends: list[int], spec: ModelSpec, horizon:
     check_jacobian(jacobian)
     windows = windows or shooting_windows(runs, ends, horizon, every)
     scales = field_scales(runs, ends)
-    entries = None if weights is None else \
-        sum(wt * w.length * int(runs[w.run].interior().sum()) * 3 for w, wt in zip(windows, weights))
+    entries = None if weights is None else sum(wt * window_entries(runs, w) for w, wt in zip(windows, weights))
 
     def mean_square(r: np.ndarray) -> float:
         return float(np.mean(r ** 2)) if entries is None else float(r @ r) / entries
